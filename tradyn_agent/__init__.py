@@ -1,0 +1,1 @@
+"""tradyn_agent: the TRADYN dynamics model, its training, and MPC planning."""

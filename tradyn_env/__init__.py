@@ -1,0 +1,38 @@
+"""tradyn_env: the ``TerrainUnicycle-v0`` Gymnasium environment of the TRADYN paper.
+
+Importing the package registers ``TerrainUnicycle-v0`` (safe to import twice). Terrain layouts
+are built lazily on first use.
+"""
+
+from gymnasium.envs.registration import register, registry
+
+from tradyn_env.dynamics import PAPER_PARAM_RANGES, RobotParams, sample_robot_params, step
+from tradyn_env.noise import colored_noise_actions
+from tradyn_env.terrain import TEST_TERRAINS, TRAIN_TERRAINS, Terrain, builtin_terrain, generate_layout
+
+__version__ = "0.1.0"
+ENV_ID = "TerrainUnicycle-v0"
+MAX_EPISODE_STEPS = 50
+
+if ENV_ID not in registry:
+    register(
+        id=ENV_ID,
+        entry_point="tradyn_env.env:TerrainUnicycleEnv",
+        vector_entry_point="tradyn_env.vector:TerrainUnicycleVectorEnv",
+        max_episode_steps=MAX_EPISODE_STEPS,
+    )
+
+__all__ = [
+    "ENV_ID",
+    "MAX_EPISODE_STEPS",
+    "PAPER_PARAM_RANGES",
+    "TEST_TERRAINS",
+    "TRAIN_TERRAINS",
+    "RobotParams",
+    "Terrain",
+    "builtin_terrain",
+    "colored_noise_actions",
+    "generate_layout",
+    "sample_robot_params",
+    "step",
+]

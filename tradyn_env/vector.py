@@ -1,0 +1,372 @@
+"""A natively batched ``VectorEnv`` for ``TerrainUnicycle-v0`` over the same step function.
+
+Each sub-env has its own generator (seeded ``seed + i`` like Gymnasium's ``SyncVectorEnv``),
+terrain, robot and goal. Random numbers are drawn per sub-env in the same order as the single env,
+so with the same seeds and options each sub-env's trajectory equals the single env's bit for bit.
+Autoreset mode: ``NEXT_STEP`` (the step after an episode ends returns the first observation of
+the next episode, with reward 0).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+from gymnasium.utils import seeding
+from gymnasium.vector import AutoresetMode, VectorEnv
+from gymnasium.vector.utils import batch_space
+
+from tradyn_env.dynamics import RobotParams, exact_step_arrays, step
+from tradyn_env.env import TerrainUnicycleEnv, reward_terms
+from tradyn_env.render import draw_frame
+from tradyn_env.task import (
+    N_TASK_UNIFORMS,
+    OBS_HIGH,
+    OBS_LOW,
+    PHYSICAL_DIMS,
+    EnvConfig,
+    Task,
+    check_options,
+    layout_key,
+    noisy_map,
+    observation_noise_std,
+    sample_task,
+    tasks_from_uniforms,
+)
+from tradyn_env.terrain import Terrain, builtin_terrain
+
+
+class TerrainUnicycleVectorEnv(VectorEnv):
+    """``num_envs`` copies of ``TerrainUnicycleEnv`` stepped together with numpy.
+
+    Takes the single env's keyword arguments plus ``num_envs`` and ``max_episode_steps``
+    (default 50, from the registration). ``reset(options=...)`` takes the single env's keys with a
+    value for all sub-envs or a sequence of ``num_envs`` values (arrays with a leading
+    ``num_envs`` axis), and ``reset_mask`` (bool, (num_envs,)) to reset only some sub-envs.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP, "render_fps": 20}
+
+    def __init__(self, num_envs: int = 1, max_episode_steps: int = 50, render_mode: str | None = None, **kwargs: Any):
+        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
+            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
+        if (
+            isinstance(max_episode_steps, bool)
+            or not isinstance(max_episode_steps, (int, np.integer))
+            or max_episode_steps < 1
+        ):
+            raise ValueError(f"max_episode_steps must be a positive integer, got {max_episode_steps!r}")
+        # The single env validates every keyword and provides the spaces.
+        proto = TerrainUnicycleEnv(render_mode=render_mode, **kwargs)
+        self.config: EnvConfig = proto.config
+        self.render_mode = render_mode
+        self.num_envs = int(num_envs)
+        self.max_episode_steps = int(max_episode_steps)
+        self.single_observation_space = proto.observation_space
+        self.single_action_space = proto.action_space
+        self.observation_space = batch_space(self.single_observation_space, self.num_envs)
+        self.action_space = batch_space(self.single_action_space, self.num_envs)
+        self._proto = proto
+        n = self.num_envs
+        self._rngs: list[np.random.Generator] = [None] * n  # type: ignore[list-item]
+        self._map_keys: list[int | None] = [None] * n
+        self._map_caches: list[dict[int, Terrain]] = [{} for _ in range(n)]
+        self.states = np.zeros((n, 4))
+        self._starts = np.zeros((n, 4))
+        self._terrain_index = np.zeros(n, dtype=np.int64)
+        self._mu = np.zeros(n)
+        self.goals = np.zeros((n, 2))
+        self.params = np.ones((n, 3))
+        self.energy = np.zeros(n)
+        self.steps = np.zeros(n, dtype=np.int64)
+        self._slot = np.zeros(n, dtype=np.int64)
+        self._autoreset = np.zeros(n, dtype=bool)
+        self._trails: list[list[np.ndarray]] = [[] for _ in range(n)]
+        self._started = False
+        # Friction of the true maps and features of the agent's maps, concatenated per slot.
+        self._slot_of: dict[tuple[int, int], int] = {}
+        self._slot_maps: list[tuple[Terrain, Terrain]] = []
+        self._stack_dirty = True
+
+    # -- public ----------------------------------------------------------------------------------
+    @property
+    def tasks(self) -> list[Task]:
+        """Each sub-env's current task (start state, goal, robot, true terrain)."""
+        self._check_started()
+        return [
+            Task(
+                state=self._starts[i].copy(),
+                goal=self.goals[i].copy(),
+                robot=RobotParams(*self.params[i].tolist()),
+                terrain=self._slot_maps[self._slot[i]][0],
+                terrain_index=None if self._terrain_index[i] < 0 else int(self._terrain_index[i]),
+            )
+            for i in range(self.num_envs)
+        ]
+
+    @property
+    def agent_terrains(self) -> list[Terrain]:
+        """Each sub-env's agent map (noisy under map noise)."""
+        self._check_started()
+        return [self._slot_maps[s][1] for s in self._slot]
+
+    def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
+        n = self.num_envs
+        options = dict(options or {})
+        mask = options.pop("reset_mask", None)
+        mask = np.ones(n, dtype=bool) if mask is None else np.asarray(mask, dtype=bool)
+        if mask.shape != (n,):
+            raise ValueError(f"reset_mask must have shape ({n},), got {mask.shape}")
+        if not self._started and not mask.all():
+            raise ValueError("the first reset must reset every sub-env (reset_mask all True)")
+        seeds = self._seeds(seed)
+        idx = np.flatnonzero(mask)
+        for i in idx:
+            if seeds[i] is not None or self._rngs[i] is None:
+                self._rngs[i], _ = seeding.np_random(seeds[i])
+        if options:
+            per_env = self._split_options(options)
+            for i in idx:
+                self._reset_one(int(i), check_options(per_env[i]), reseeded=seeds[i] is not None)
+        else:
+            self._reset_many(idx, reseeded=np.array([seeds[i] is not None for i in idx], dtype=bool))
+        self._started = True
+        self._autoreset[mask] = False
+        flat = self._flat_index(self.states[:, :2])
+        self._mu = self._fric_flat[flat]
+        obs = self._observe(idx, flat)
+        return obs, self._info(self.distance())
+
+    def step(self, actions):
+        self._check_started()
+        n = self.num_envs
+        a = np.asarray(actions, dtype=np.float64)
+        if a.shape != (n, 2):
+            raise ValueError(f"actions must have shape ({n}, 2), got {a.shape}")
+        if not np.all(np.isfinite(a)):
+            bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
+            raise ValueError(f"actions must be finite; sub-envs {bad.tolist()} got {a[bad].tolist()}")
+        cfg = self.config
+        resetting = self._autoreset.copy()
+        stepping = ~resetting
+        throttle = np.clip(a[:, 0], -1.0, 1.0)
+        if resetting.any():
+            self._reset_many(np.flatnonzero(resetting), reseeded=np.zeros(int(resetting.sum()), dtype=bool))
+            idx = np.flatnonzero(stepping)
+        else:
+            idx = slice(None)  # every sub-env steps: plain views, no gathers
+        if stepping.any():
+            noise = None
+            if cfg.action_noise > 0:
+                noise = np.stack(
+                    [self._rngs[i].normal(0.0, cfg.action_noise, size=2) for i in np.flatnonzero(stepping)]
+                )
+            if cfg.integrator == "exact":
+                nxt = exact_step_arrays(self.states[idx], a[idx], self.params[idx], self._mu[idx], noise)
+            else:
+                nxt = step(self.states[idx], a[idx], self.params[idx], self._mu[idx], noise, "rk45")
+            self.states[idx] = nxt
+            self.energy[idx] += throttle[idx] * throttle[idx]
+            self.steps[idx] += 1
+            if self.render_mode is not None:
+                for i in np.flatnonzero(stepping):
+                    self._trails[i].append(self.states[i, :2].copy())
+        flat = self._flat_index(self.states[:, :2])
+        self._mu = self._fric_flat[flat]
+        d = self.distance()
+        reward = np.where(stepping, reward_terms(d, throttle, cfg), 0.0)
+        terminated = stepping & (d < cfg.success_radius) if cfg.terminate_on_success else np.zeros(n, dtype=bool)
+        truncated = stepping & (self.steps >= self.max_episode_steps)
+        self._autoreset = terminated | truncated
+        obs = self._observe(np.flatnonzero(stepping), flat)
+        info = self._info(d)
+        if cfg.goal_conditioned:
+            info["throttle"] = np.where(stepping, throttle, 0.0)
+        return obs, reward, terminated, truncated, info
+
+    def render(self):
+        """Frames of every sub-env, uint8 (num_envs, H, W, 3), or None without a render mode."""
+        if self.render_mode is None:
+            return None
+        self._check_started()
+        radius = self.config.success_radius
+        return np.stack(
+            [
+                draw_frame(
+                    self._slot_maps[self._slot[i]][1], self.states[i], self.goals[i], np.array(self._trails[i]), radius
+                )
+                for i in range(self.num_envs)
+            ]
+        )
+
+    def distance(self) -> np.ndarray:
+        """Distance of each robot to its goal in m, shape (num_envs,)."""
+        dx = self.states[:, 0] - self.goals[:, 0]
+        dy = self.states[:, 1] - self.goals[:, 1]
+        return np.sqrt(dx * dx + dy * dy)
+
+    def friction_at_robots(self) -> np.ndarray:
+        """True friction at each robot's position, shape (num_envs,)."""
+        self._check_started()
+        return self._mu.copy()
+
+    # -- internals -------------------------------------------------------------------------------
+    def _check_started(self) -> None:
+        if not self._started:
+            raise RuntimeError("call reset() before step() on the vector env")
+
+    def _seeds(self, seed) -> list[int | None]:
+        n = self.num_envs
+        if seed is None:
+            return [None] * n
+        if isinstance(seed, (int, np.integer)) and not isinstance(seed, bool):
+            return [int(seed) + i for i in range(n)]
+        seeds = list(seed)
+        if len(seeds) != n:
+            raise ValueError(f"seed must be an int or a sequence of {n} ints, got {len(seeds)} values")
+        return [None if s is None else int(s) for s in seeds]
+
+    def _split_options(self, options: dict[str, Any]) -> list[dict[str, Any]]:
+        n = self.num_envs
+        per_env: list[dict[str, Any]] = [{} for _ in range(n)]
+        single_ndim = {"state": 1, "goal": 1}
+        for key, value in options.items():
+            if key in single_ndim:
+                arr = np.asarray(value, dtype=np.float64)
+                values = list(arr) if arr.ndim == 2 else [arr] * n
+            elif isinstance(value, (RobotParams, Terrain, str, int, np.integer)):
+                values = [value] * n
+            elif isinstance(value, Sequence):
+                values = list(value)
+            else:
+                values = [value] * n
+            if len(values) != n:
+                raise ValueError(f"options[{key!r}] must hold one value or {n} values, got {len(values)}")
+            for i in range(n):
+                per_env[i][key] = values[i]
+        return per_env
+
+    def _reset_one(self, i: int, opts: dict, reseeded: bool) -> None:
+        """Reset sub-env ``i`` with options (the general path)."""
+        rng = self._rngs[i]
+        task = sample_task(rng, self.config, opts)
+        agent = task.terrain
+        if self.config.map_noise > 0:
+            if reseeded or self._map_keys[i] is None:
+                self._map_keys[i] = int(rng.integers(2**63))
+                self._map_caches[i].clear()
+            key = layout_key(task)
+            cache = self._map_caches[i]
+            if key not in cache:
+                cache[key] = noisy_map(task.terrain, self.config.map_noise, self._map_keys[i], key)
+            agent = cache[key]
+        self._set_task(np.array([i]), task.state[None], task.goal[None], task.robot.as_array()[None])
+        self._terrain_index[i] = -1 if task.terrain_index is None else task.terrain_index
+        self._slot[i] = self._slot_for(task.terrain, agent)
+
+    def _reset_many(self, idx: np.ndarray, reseeded: np.ndarray) -> None:
+        """Reset sub-envs ``idx`` without options: one batched mapping of their uniforms."""
+        if self.config.map_noise > 0:
+            for i, r in zip(idx, reseeded, strict=True):
+                self._reset_one(int(i), {}, reseeded=bool(r))
+            return
+        u = np.stack([self._rngs[i].random(N_TASK_UNIFORMS) for i in idx])
+        states, goals, params, index = tasks_from_uniforms(u, self.config)
+        self._set_task(idx, states, goals, params)
+        self._terrain_index[idx] = index
+        for t in np.unique(index):
+            terrain = self.config.terrain if t < 0 else builtin_terrain(int(t))
+            self._slot[idx[index == t]] = self._slot_for(terrain, terrain)
+
+    def _set_task(self, idx: np.ndarray, states: np.ndarray, goals: np.ndarray, params: np.ndarray) -> None:
+        self.states[idx] = states
+        self._starts[idx] = states
+        self.goals[idx] = goals
+        self.params[idx] = params
+        self.energy[idx] = 0.0
+        self.steps[idx] = 0
+        if self.render_mode is not None:
+            for i in idx:
+                self._trails[i] = [self.states[i, :2].copy()]
+
+    def _slot_for(self, true_map: Terrain, agent_map: Terrain) -> int:
+        key = (id(true_map), id(agent_map))
+        slot = self._slot_of.get(key)
+        if slot is None:
+            slot = len(self._slot_maps)
+            self._slot_of[key] = slot
+            self._slot_maps.append((true_map, agent_map))  # keeps both alive, so ids stay unique
+            self._stack_dirty = True
+        return slot
+
+    def _rebuild_stack(self) -> None:
+        frictions, features, offsets, hw = [], [], [], []
+        offset = 0
+        for true_map, agent_map in self._slot_maps:
+            h, w = true_map.shape
+            if agent_map.shape != (h, w):
+                raise ValueError(f"agent map shape {agent_map.shape} differs from the true map's {(h, w)}")
+            frictions.append(true_map.friction.reshape(-1))
+            features.append(agent_map.features.reshape(-1, 3))
+            offsets.append(offset)
+            hw.append((h, w))
+            offset += h * w
+        self._fric_flat = np.concatenate(frictions)
+        self._feat_flat = np.concatenate(features)
+        self._offsets = np.asarray(offsets, dtype=np.int64)
+        self._hw = np.asarray(hw, dtype=np.int64)
+        self._stack_dirty = False
+
+    def _flat_index(self, xy: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
+        if self._stack_dirty:
+            self._rebuild_stack()
+        slot = self._slot if rows is None else self._slot[rows]
+        h = self._hw[slot, 0]
+        w = self._hw[slot, 1]
+        # Same arithmetic as tradyn_env.terrain.pixel_index, with per-env image sizes.
+        col = np.clip(np.floor(xy[:, 0] * w), 0, w - 1).astype(np.int64)
+        row = (h - 1) - np.clip(np.floor(xy[:, 1] * h), 0, h - 1).astype(np.int64)
+        return self._offsets[slot] + row * w + col
+
+    def _observe(self, drawn: np.ndarray, flat: np.ndarray):
+        """Observations of all sub-envs.
+
+        Observation noise is drawn for sub-envs in ``drawn``; ``flat`` is the map index of the
+        true positions, reused for the colours when positions are not noised.
+        """
+        n = self.num_envs
+        phys = np.empty((n, PHYSICAL_DIMS))
+        phys[:, :3] = self.states[:, :3]
+        phys[:, 3] = np.cos(self.states[:, 3])
+        phys[:, 4] = np.sin(self.states[:, 3])
+        if self.config.observation_noise > 0:
+            std = observation_noise_std(self.config.observation_noise)
+            for i in drawn:
+                noisy = phys[i] + self._rngs[i].normal(0.0, 1.0, size=PHYSICAL_DIMS) * std
+                phys[i] = np.clip(noisy, OBS_LOW[:PHYSICAL_DIMS], OBS_HIGH[:PHYSICAL_DIMS])
+        obs = np.empty((n, 10), dtype=np.float32)
+        obs[:, :5] = phys
+        if self.config.observation_noise > 0:
+            flat = self._flat_index(phys[:, :2])
+        obs[:, 5:8] = self._feat_flat[flat]
+        obs[:, 8:] = self.goals
+        if not self.config.goal_conditioned:
+            return obs
+        return {"observation": obs[:, :8].copy(), "achieved_goal": obs[:, :2].copy(), "desired_goal": obs[:, 8:].copy()}
+
+    def _info(self, d: np.ndarray) -> dict[str, np.ndarray]:
+        info = {
+            "distance": d,
+            "throttle_energy": self.energy.copy(),
+            "is_success": d < self.config.success_radius,
+            "friction": self._mu.copy(),
+        }
+        everyone = np.ones(self.num_envs, dtype=bool)
+        for key in list(info):
+            info[f"_{key}"] = everyone
+        return info
+
+    def close_extras(self, **kwargs: Any) -> None:
+        self._slot_maps.clear()
+        self._slot_of.clear()
