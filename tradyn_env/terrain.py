@@ -75,6 +75,7 @@ class Terrain:
         features: float32 (H, W, 3) in [0, 1], the agent's view (``rgb / 255``).
         friction: float64 (H, W) in [0.1, 10].
         rgb: uint8 (H, W, 3), the 8-bit colours.
+        is_8bit: whether ``features == rgb / 255`` exactly.
     """
 
     def __init__(self, image: np.ndarray, name: str = "terrain") -> None:
@@ -93,6 +94,10 @@ class Terrain:
             self.rgb = np.rint(arr.astype(np.float64) * 255.0).astype(np.uint8)
         else:
             raise TypeError(f"terrain image must be uint8 colours or float features, got dtype {arr.dtype}")
+        # True when the features are exactly rgb / 255 (lets lookups work on 8-bit colour codes).
+        self.is_8bit = arr.dtype == np.uint8 or bool(
+            np.array_equal(self.features, self.rgb.astype(np.float32) / np.float32(255.0))
+        )
         self.features.setflags(write=False)
         self.rgb.setflags(write=False)
         self.friction = friction_from_rgb(self.rgb)
@@ -232,3 +237,68 @@ def builtin_terrain(index: int) -> Terrain:
     if not 0 <= index < N_BUILTIN:
         raise ValueError(f"terrain index must be in 0..{N_BUILTIN - 1}, got {index}")
     return generate_layout(np.random.default_rng([_LAYOUT_SEED, int(index)]), name=f"builtin-{int(index)}")
+
+
+class TerrainStack:
+    """Many terrains behind one batched lookup: ``friction_at`` / ``feature_at`` for items on
+    different maps, with the convention of :func:`pixel_index` (used by the vector env and the
+    oracle planner). Tables are concatenated lazily, only for the quantity that is looked up.
+    """
+
+    def __init__(self, terrains: list[Terrain] | tuple[Terrain, ...] = ()) -> None:
+        self._maps: list[Terrain] = []
+        self._ids: dict[int, int] = {}
+        self._friction: np.ndarray | None = None
+        self._features: np.ndarray | None = None
+        for t in terrains:
+            self.add(t)
+
+    def __len__(self) -> int:
+        return len(self._maps)
+
+    def __getitem__(self, map_id: int) -> Terrain:
+        return self._maps[map_id]
+
+    def add(self, terrain: Terrain) -> int:
+        """Id of ``terrain`` in the stack, adding it if new (identity, not equality)."""
+        if not isinstance(terrain, Terrain):
+            raise TypeError(f"expected a Terrain, got {type(terrain).__name__}")
+        map_id = self._ids.get(id(terrain))
+        if map_id is None:
+            map_id = len(self._maps)
+            self._ids[id(terrain)] = map_id
+            self._maps.append(terrain)  # the reference keeps the id unique
+            self._friction = self._features = None
+            shapes = np.array([m.shape for m in self._maps], dtype=np.int64)
+            self._hw = shapes
+            self._offsets = np.concatenate([[0], np.cumsum(shapes[:, 0] * shapes[:, 1])[:-1]])
+        return map_id
+
+    def flat_index(self, xy: np.ndarray, map_ids: np.ndarray) -> np.ndarray:
+        """Index into the concatenated tables of positions ``xy`` (N, 2) on maps ``map_ids`` (N,)."""
+        xy = np.asarray(xy, dtype=np.float64)
+        h = self._hw[map_ids, 0]
+        w = self._hw[map_ids, 1]
+        col = np.clip(np.floor(xy[..., 0] * w), 0, w - 1).astype(np.int64)
+        row = (h - 1) - np.clip(np.floor(xy[..., 1] * h), 0, h - 1).astype(np.int64)
+        return self._offsets[map_ids] + row * w + col
+
+    def friction_flat(self, flat: np.ndarray) -> np.ndarray:
+        """Friction at flat indices from :meth:`flat_index`."""
+        if self._friction is None:
+            self._friction = np.concatenate([m.friction.reshape(-1) for m in self._maps])
+        return self._friction[flat]
+
+    def features_flat(self, flat: np.ndarray) -> np.ndarray:
+        """Features (..., 3) at flat indices from :meth:`flat_index`."""
+        if self._features is None:
+            self._features = np.concatenate([m.features.reshape(-1, 3) for m in self._maps])
+        return self._features[flat]
+
+    def friction_at(self, xy: np.ndarray, map_ids: np.ndarray) -> np.ndarray:
+        """Friction at ``xy`` (N, 2) on maps ``map_ids`` (N,) -> (N,)."""
+        return self.friction_flat(self.flat_index(xy, map_ids))
+
+    def feature_at(self, xy: np.ndarray, map_ids: np.ndarray) -> np.ndarray:
+        """Features at ``xy`` (N, 2) on maps ``map_ids`` (N,) -> float32 (N, 3)."""
+        return self.features_flat(self.flat_index(xy, map_ids))

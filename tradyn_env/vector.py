@@ -34,7 +34,7 @@ from tradyn_env.task import (
     sample_task,
     tasks_from_uniforms,
 )
-from tradyn_env.terrain import Terrain, builtin_terrain
+from tradyn_env.terrain import Terrain, TerrainStack, builtin_terrain
 
 
 class TerrainUnicycleVectorEnv(VectorEnv):
@@ -80,14 +80,14 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         self.params = np.ones((n, 3))
         self.energy = np.zeros(n)
         self.steps = np.zeros(n, dtype=np.int64)
-        self._slot = np.zeros(n, dtype=np.int64)
+        self._true_id = np.zeros(n, dtype=np.int64)
+        self._agent_id = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=bool)
         self._trails: list[list[np.ndarray]] = [[] for _ in range(n)]
         self._started = False
-        # Friction of the true maps and features of the agent's maps, concatenated per slot.
-        self._slot_of: dict[tuple[int, int], int] = {}
-        self._slot_maps: list[tuple[Terrain, Terrain]] = []
-        self._stack_dirty = True
+        # True maps (friction) and agent maps (features); one stack when the agent sees the truth.
+        self._true_maps = TerrainStack()
+        self._agent_maps = self._true_maps if self.config.map_noise == 0 else TerrainStack()
 
     # -- public ----------------------------------------------------------------------------------
     @property
@@ -99,7 +99,7 @@ class TerrainUnicycleVectorEnv(VectorEnv):
                 state=self._starts[i].copy(),
                 goal=self.goals[i].copy(),
                 robot=RobotParams(*self.params[i].tolist()),
-                terrain=self._slot_maps[self._slot[i]][0],
+                terrain=self._true_maps[self._true_id[i]],
                 terrain_index=None if self._terrain_index[i] < 0 else int(self._terrain_index[i]),
             )
             for i in range(self.num_envs)
@@ -109,7 +109,7 @@ class TerrainUnicycleVectorEnv(VectorEnv):
     def agent_terrains(self) -> list[Terrain]:
         """Each sub-env's agent map (noisy under map noise)."""
         self._check_started()
-        return [self._slot_maps[s][1] for s in self._slot]
+        return [self._agent_maps[a] for a in self._agent_id]
 
     def reset(self, *, seed: int | Sequence[int] | None = None, options: dict[str, Any] | None = None):
         n = self.num_envs
@@ -133,8 +133,8 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             self._reset_many(idx, reseeded=np.array([seeds[i] is not None for i in idx], dtype=bool))
         self._started = True
         self._autoreset[mask] = False
-        flat = self._flat_index(self.states[:, :2])
-        self._mu = self._fric_flat[flat]
+        flat = self._locate(self.states[:, :2])
+        self._mu = self._true_maps.friction_flat(flat)
         obs = self._observe(idx, flat)
         return obs, self._info(self.distance())
 
@@ -172,8 +172,8 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             if self.render_mode is not None:
                 for i in np.flatnonzero(stepping):
                     self._trails[i].append(self.states[i, :2].copy())
-        flat = self._flat_index(self.states[:, :2])
-        self._mu = self._fric_flat[flat]
+        flat = self._locate(self.states[:, :2])
+        self._mu = self._true_maps.friction_flat(flat)
         d = self.distance()
         reward = np.where(stepping, reward_terms(d, throttle, cfg), 0.0)
         terminated = stepping & (d < cfg.success_radius) if cfg.terminate_on_success else np.zeros(n, dtype=bool)
@@ -194,7 +194,11 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         return np.stack(
             [
                 draw_frame(
-                    self._slot_maps[self._slot[i]][1], self.states[i], self.goals[i], np.array(self._trails[i]), radius
+                    self._agent_maps[self._agent_id[i]],
+                    self.states[i],
+                    self.goals[i],
+                    np.array(self._trails[i]),
+                    radius,
                 )
                 for i in range(self.num_envs)
             ]
@@ -263,7 +267,8 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             agent = cache[key]
         self._set_task(np.array([i]), task.state[None], task.goal[None], task.robot.as_array()[None])
         self._terrain_index[i] = -1 if task.terrain_index is None else task.terrain_index
-        self._slot[i] = self._slot_for(task.terrain, agent)
+        self._true_id[i] = self._true_maps.add(task.terrain)
+        self._agent_id[i] = self._agent_maps.add(agent)
 
     def _reset_many(self, idx: np.ndarray, reseeded: np.ndarray) -> None:
         """Reset sub-envs ``idx`` without options: one batched mapping of their uniforms."""
@@ -277,7 +282,9 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         self._terrain_index[idx] = index
         for t in np.unique(index):
             terrain = self.config.terrain if t < 0 else builtin_terrain(int(t))
-            self._slot[idx[index == t]] = self._slot_for(terrain, terrain)
+            map_id = self._true_maps.add(terrain)
+            self._true_id[idx[index == t]] = map_id
+            self._agent_id[idx[index == t]] = map_id
 
     def _set_task(self, idx: np.ndarray, states: np.ndarray, goals: np.ndarray, params: np.ndarray) -> None:
         self.states[idx] = states
@@ -290,44 +297,9 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             for i in idx:
                 self._trails[i] = [self.states[i, :2].copy()]
 
-    def _slot_for(self, true_map: Terrain, agent_map: Terrain) -> int:
-        key = (id(true_map), id(agent_map))
-        slot = self._slot_of.get(key)
-        if slot is None:
-            slot = len(self._slot_maps)
-            self._slot_of[key] = slot
-            self._slot_maps.append((true_map, agent_map))  # keeps both alive, so ids stay unique
-            self._stack_dirty = True
-        return slot
-
-    def _rebuild_stack(self) -> None:
-        frictions, features, offsets, hw = [], [], [], []
-        offset = 0
-        for true_map, agent_map in self._slot_maps:
-            h, w = true_map.shape
-            if agent_map.shape != (h, w):
-                raise ValueError(f"agent map shape {agent_map.shape} differs from the true map's {(h, w)}")
-            frictions.append(true_map.friction.reshape(-1))
-            features.append(agent_map.features.reshape(-1, 3))
-            offsets.append(offset)
-            hw.append((h, w))
-            offset += h * w
-        self._fric_flat = np.concatenate(frictions)
-        self._feat_flat = np.concatenate(features)
-        self._offsets = np.asarray(offsets, dtype=np.int64)
-        self._hw = np.asarray(hw, dtype=np.int64)
-        self._stack_dirty = False
-
-    def _flat_index(self, xy: np.ndarray, rows: np.ndarray | None = None) -> np.ndarray:
-        if self._stack_dirty:
-            self._rebuild_stack()
-        slot = self._slot if rows is None else self._slot[rows]
-        h = self._hw[slot, 0]
-        w = self._hw[slot, 1]
-        # Same arithmetic as tradyn_env.terrain.pixel_index, with per-env image sizes.
-        col = np.clip(np.floor(xy[:, 0] * w), 0, w - 1).astype(np.int64)
-        row = (h - 1) - np.clip(np.floor(xy[:, 1] * h), 0, h - 1).astype(np.int64)
-        return self._offsets[slot] + row * w + col
+    def _locate(self, xy: np.ndarray) -> np.ndarray:
+        """Flat index of positions (num_envs, 2) into the true maps' tables."""
+        return self._true_maps.flat_index(xy, self._true_id)
 
     def _observe(self, drawn: np.ndarray, flat: np.ndarray):
         """Observations of all sub-envs.
@@ -347,9 +319,12 @@ class TerrainUnicycleVectorEnv(VectorEnv):
                 phys[i] = np.clip(noisy, OBS_LOW[:PHYSICAL_DIMS], OBS_HIGH[:PHYSICAL_DIMS])
         obs = np.empty((n, 10), dtype=np.float32)
         obs[:, :5] = phys
-        if self.config.observation_noise > 0:
-            flat = self._flat_index(phys[:, :2])
-        obs[:, 5:8] = self._feat_flat[flat]
+        if self._agent_maps is not self._true_maps:
+            obs[:, 5:8] = self._agent_maps.feature_at(phys[:, :2], self._agent_id)
+        else:
+            if self.config.observation_noise > 0:
+                flat = self._locate(phys[:, :2])
+            obs[:, 5:8] = self._true_maps.features_flat(flat)
         obs[:, 8:] = self.goals
         if not self.config.goal_conditioned:
             return obs
@@ -368,5 +343,4 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         return info
 
     def close_extras(self, **kwargs: Any) -> None:
-        self._slot_maps.clear()
-        self._slot_of.clear()
+        self._true_maps = self._agent_maps = TerrainStack()

@@ -1,0 +1,256 @@
+"""Dataset generation through the vector env, the ``.npz`` file format, and training batches.
+
+File format (``.npz``, written by :func:`save_dataset`): for each split ``s`` in
+``train`` / ``val``:
+
+- ``{s}_obs``: float32 (S, 2, T + 1, 8), the env observations without the goal
+  ``[px, py, v, cos phi, sin phi, r, g, b]``, two trajectories per setting;
+- ``{s}_actions``: float32 (S, 2, T, 2), the commanded ``[u_throttle, u_steer]``;
+- ``{s}_params``: float64 (S, 3), ``[mass, k_throttle, k_steer]`` per setting;
+- ``{s}_terrain``: int64 (S,), built-in terrain index per setting;
+
+and ``metadata``: a JSON string with ``format_version``, ``package_version``, ``seed``, the noise
+levels, ``n_steps`` and the split sizes.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from os import PathLike
+from pathlib import Path
+
+import numpy as np
+from tqdm.auto import tqdm
+
+import tradyn_env
+from tradyn_env.noise import colored_noise_actions
+from tradyn_env.terrain import TRAIN_TERRAINS
+from tradyn_env.vector import TerrainUnicycleVectorEnv
+
+FORMAT_VERSION = 1
+OBS_DIM = 8
+STATE_DIM = 5
+ACTION_DIM = 2
+SPLITS = ("train", "val")
+
+
+@dataclass(frozen=True)
+class DataConfig:
+    """Settings of a generated dataset (paper scale by default)."""
+
+    n_train: int = 10_000
+    """Training settings (terrain, robot) pairs."""
+    n_val: int = 5_000
+    """Validation settings."""
+    n_steps: int = 100
+    """Actions per trajectory."""
+    seed: int = 0
+    """Seeds the env (sub-env i gets seed + i) and the action noise."""
+    action_noise: float = 0.0
+    """Std of the action noise inside the dynamics."""
+    observation_noise: float = 0.0
+    """Physical observation noise level (see ``tradyn_env.wrappers``)."""
+    map_noise: float = 0.0
+    """Terrain-map noise level."""
+    terrains: tuple[int, ...] = field(default=TRAIN_TERRAINS)
+    """Built-in layouts the settings are drawn from."""
+
+    def __post_init__(self) -> None:
+        for name in ("n_train", "n_val", "n_steps"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < (1 if name != "n_val" else 0):
+                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        if self.n_steps < 2:
+            raise ValueError(f"n_steps must be >= 2, got {self.n_steps}")
+        for name in ("action_noise", "observation_noise", "map_noise"):
+            value = getattr(self, name)
+            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if len(self.terrains) == 0 or any(not 0 <= int(t) < 100 for t in self.terrains):
+            raise ValueError(f"terrains must be built-in indices in 0..99, got {self.terrains!r}")
+
+
+@dataclass
+class Split:
+    """One split of a dataset; shapes as in the module docstring."""
+
+    obs: np.ndarray
+    actions: np.ndarray
+    params: np.ndarray
+    terrain: np.ndarray
+
+    def __len__(self) -> int:
+        return self.obs.shape[0]
+
+
+@dataclass
+class Dataset:
+    """A generated dataset: ``train`` and ``val`` splits plus the metadata record."""
+
+    train: Split
+    val: Split
+    metadata: dict
+
+
+def _generate_split(n_settings: int, cfg: DataConfig, seed: int, desc: str, progress: bool, chunk: int = 4096) -> Split:
+    rng = np.random.default_rng([seed, 1])
+    n_steps = cfg.n_steps
+    obs = np.empty((n_settings, 2, n_steps + 1, OBS_DIM), dtype=np.float32)
+    actions = np.empty((n_settings, 2, n_steps, ACTION_DIM), dtype=np.float32)
+    params = tradyn_env.sample_robot_params(rng, n_settings)
+    terrain = np.asarray(cfg.terrains, dtype=np.int64)[rng.integers(len(cfg.terrains), size=n_settings)]
+    bar = tqdm(total=n_settings, desc=desc, unit="setting", disable=not progress)
+    for start in range(0, n_settings, chunk):
+        sl = slice(start, min(start + chunk, n_settings))
+        k = sl.stop - sl.start
+        n_envs = 2 * k
+        env = TerrainUnicycleVectorEnv(
+            num_envs=n_envs,
+            max_episode_steps=n_steps + 1,
+            action_noise=cfg.action_noise,
+            observation_noise=cfg.observation_noise,
+            map_noise=cfg.map_noise,
+        )
+        # Initial states as in the paper: px, py in [0, 1), v in [-5, 5), phi in [0, 2 pi).
+        init = np.column_stack(
+            [
+                rng.uniform(0, 1, n_envs),
+                rng.uniform(0, 1, n_envs),
+                rng.uniform(-5, 5, n_envs),
+                rng.uniform(0, 2 * np.pi, n_envs),
+            ]
+        )
+        robots = [tradyn_env.RobotParams(*p) for p in np.repeat(params[sl], 2, axis=0).tolist()]
+        options = {
+            "state": init,
+            "robot": robots,
+            "terrain": np.repeat(terrain[sl], 2).tolist(),
+            "goal": np.full((n_envs, 2), 0.5),
+        }
+        first, _ = env.reset(seed=seed * 1_000_003 + 2 * start, options=options)
+        acts = colored_noise_actions(rng, n_steps, (n_envs,))
+        traj = np.empty((n_envs, n_steps + 1, OBS_DIM), dtype=np.float32)
+        traj[:, 0] = first[:, :OBS_DIM]
+        for t in range(n_steps):
+            o, *_ = env.step(acts[:, t])
+            traj[:, t + 1] = o[:, :OBS_DIM]
+        obs[sl] = traj.reshape(k, 2, n_steps + 1, OBS_DIM)
+        actions[sl] = acts.reshape(k, 2, n_steps, ACTION_DIM)
+        env.close()
+        bar.update(k)
+    bar.close()
+    return Split(obs=obs, actions=actions, params=params, terrain=terrain)
+
+
+def generate_dataset(config: DataConfig | None = None, progress: bool = True) -> Dataset:
+    """Generate training and validation data through the vector env (deterministic given the seed)."""
+    cfg = config or DataConfig()
+    train = _generate_split(cfg.n_train, cfg, cfg.seed, "train settings", progress)
+    val = _generate_split(cfg.n_val, cfg, cfg.seed + 7_919, "val settings", progress)
+    meta = {
+        "format_version": FORMAT_VERSION,
+        "package_version": tradyn_env.__version__,
+        **{k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
+    }
+    return Dataset(train=train, val=val, metadata=meta)
+
+
+def save_dataset(dataset: Dataset, path: str | PathLike) -> Path:
+    """Write ``dataset`` as one ``.npz`` file (see the module docstring); returns the path."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    arrays = {"metadata": np.array(json.dumps(dataset.metadata))}
+    for name in SPLITS:
+        split: Split = getattr(dataset, name)
+        for key in ("obs", "actions", "params", "terrain"):
+            arrays[f"{name}_{key}"] = getattr(split, key)
+    tmp = path.with_name(path.name + ".tmp.npz")
+    np.savez(tmp, **arrays)
+    tmp.replace(path)
+    return path
+
+
+def load_dataset(path: str | PathLike) -> Dataset:
+    """Load and validate a dataset written by :func:`save_dataset`."""
+    path = Path(path)
+    if not path.exists():
+        raise FileNotFoundError(f"dataset not found: {path} (create one with `tradyn generate-data`)")
+    try:
+        with np.load(path, allow_pickle=False) as f:
+            contents = {k: f[k] for k in f.files}
+    except Exception as exc:  # zipfile / numpy raise many types for a damaged file
+        raise ValueError(f"{path} is not a readable tradyn dataset (.npz): {exc}") from None
+    if "metadata" not in contents:
+        raise ValueError(f"{path} has no 'metadata' record: not a tradyn dataset")
+    meta = json.loads(str(contents["metadata"]))
+    if meta.get("format_version") != FORMAT_VERSION:
+        raise ValueError(
+            f"{path} has dataset format version {meta.get('format_version')!r}; this tradyn reads {FORMAT_VERSION}"
+        )
+    splits = {}
+    for name in SPLITS:
+        missing = [k for k in ("obs", "actions", "params", "terrain") if f"{name}_{k}" not in contents]
+        if missing:
+            raise ValueError(f"{path} lacks arrays {[f'{name}_{k}' for k in missing]}")
+        obs, actions = contents[f"{name}_obs"], contents[f"{name}_actions"]
+        params, terrain = contents[f"{name}_params"], contents[f"{name}_terrain"]
+        s = obs.shape[0]
+        t = meta["n_steps"]
+        expected = {
+            "obs": (obs, (s, 2, t + 1, OBS_DIM)),
+            "actions": (actions, (s, 2, t, ACTION_DIM)),
+            "params": (params, (s, 3)),
+            "terrain": (terrain, (s,)),
+        }
+        for key, (arr, shape) in expected.items():
+            if arr.shape != shape:
+                raise ValueError(f"{path}: {name}_{key} has shape {arr.shape}, expected {shape}")
+        if not np.all(np.isfinite(obs)) or not np.all(np.isfinite(actions)):
+            raise ValueError(f"{path}: {name} split holds non-finite values")
+        splits[name] = Split(obs=obs, actions=actions, params=params, terrain=terrain)
+    return Dataset(train=splits["train"], val=splits["val"], metadata=meta)
+
+
+@dataclass
+class Batch:
+    """A training batch. Shapes: B items, K context transitions, N window steps."""
+
+    context_obs: np.ndarray  # (B, K, 8)
+    context_actions: np.ndarray  # (B, K, 2)
+    context_next_obs: np.ndarray  # (B, K, 8)
+    context_mask: np.ndarray  # (B, K) bool: False pads items with fewer than K transitions
+    target_obs: np.ndarray  # (B, N + 1, 8)
+    target_actions: np.ndarray  # (B, N, 2)
+
+
+def sample_batch(
+    split: Split,
+    rng: np.random.Generator,
+    batch_size: int,
+    window: int = 50,
+    max_context: int = 50,
+    settings: np.ndarray | None = None,
+) -> Batch:
+    """Draw a batch: a target window of ``window`` steps from one trajectory of each setting and
+    K ~ U{0..max_context} context transitions (with replacement) from the other trajectory."""
+    s_count, _, t_plus_1, _ = split.obs.shape
+    n_steps = t_plus_1 - 1
+    if window > n_steps:
+        raise ValueError(f"window {window} is longer than the trajectories ({n_steps} steps)")
+    idx = rng.integers(s_count, size=batch_size) if settings is None else np.asarray(settings)
+    b = idx.shape[0]
+    target_traj = rng.integers(2, size=b)  # which of the two trajectories is the target
+    context_traj = 1 - target_traj
+    t0 = rng.integers(n_steps - window + 1, size=b)
+    steps = t0[:, None] + np.arange(window + 1)[None, :]
+    target_obs = split.obs[idx[:, None], target_traj[:, None], steps]
+    target_actions = split.actions[idx[:, None], target_traj[:, None], steps[:, :-1]]
+    k = rng.integers(max_context + 1, size=b)
+    ct = rng.integers(n_steps, size=(b, max_context))
+    mask = np.arange(max_context)[None, :] < k[:, None]
+    c_obs = split.obs[idx[:, None], context_traj[:, None], ct]
+    c_next = split.obs[idx[:, None], context_traj[:, None], ct + 1]
+    c_act = split.actions[idx[:, None], context_traj[:, None], ct]
+    return Batch(c_obs, c_act, c_next, mask, target_obs, target_actions)

@@ -1,0 +1,72 @@
+"""Terrain lookup in torch: the convention of ``tradyn_env.terrain.pixel_index`` on a stack of maps.
+
+Maps are stored as a palette of distinct colours plus a per-pixel colour code, so a network that
+embeds colours (the model's ``e_tau``) can embed the palette once and gather rows per query.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+import numpy as np
+import torch
+
+from tradyn_env.terrain import Terrain
+
+
+def _pack(rgb: np.ndarray) -> np.ndarray:
+    c = rgb.reshape(-1, 3).astype(np.int64)
+    return (c[:, 0] << 16) | (c[:, 1] << 8) | c[:, 2]
+
+
+class TerrainTable:
+    """A stack of terrain maps on one device, indexed by map id.
+
+    Args:
+        terrains: the maps (any sizes; smaller ones are padded, with their own size kept).
+        device: torch device for the tables.
+    """
+
+    def __init__(self, terrains: Sequence[Terrain], device: torch.device | str = "cpu") -> None:
+        if len(terrains) == 0:
+            raise ValueError("TerrainTable needs at least one terrain")
+        for t in terrains:
+            if not isinstance(t, Terrain):
+                raise TypeError(f"expected tradyn_env.Terrain objects, got {type(t).__name__}")
+        self.device = torch.device(device)
+        h_max = max(t.shape[0] for t in terrains)
+        w_max = max(t.shape[1] for t in terrains)
+        if all(t.is_8bit for t in terrains):
+            # 8-bit maps: unique over packed 24-bit colours is far faster than unique over rows.
+            packed = np.concatenate([_pack(t.rgb) for t in terrains])
+            keys, inverse = np.unique(packed, return_inverse=True)
+            rgb = np.stack([(keys >> 16) & 255, (keys >> 8) & 255, keys & 255], axis=1).astype(np.uint8)
+            palette = rgb.astype(np.float32) / np.float32(255.0)
+        else:
+            flat = np.concatenate([t.features.reshape(-1, 3) for t in terrains])
+            palette, inverse = np.unique(flat, axis=0, return_inverse=True)
+        codes = np.zeros((len(terrains), h_max, w_max), dtype=np.int64)
+        offset = 0
+        for i, t in enumerate(terrains):
+            h, w = t.shape
+            codes[i, :h, :w] = inverse.reshape(-1)[offset : offset + h * w].reshape(h, w)
+            offset += h * w
+        self.palette = torch.as_tensor(palette, dtype=torch.float32, device=self.device)  # (P, 3)
+        self.codes = torch.as_tensor(codes, device=self.device)  # (M, H, W)
+        self.sizes = torch.as_tensor([t.shape for t in terrains], dtype=torch.int64, device=self.device)  # (M, 2)
+
+    def __len__(self) -> int:
+        return self.codes.shape[0]
+
+    def code_at(self, xy: torch.Tensor, map_id: torch.Tensor) -> torch.Tensor:
+        """Palette index at positions ``xy`` (..., 2) in metres on maps ``map_id`` (...) -> int64 (...)."""
+        xy64 = xy.to(torch.float64)  # same rounding as the float64 numpy lookup
+        hw = self.sizes[map_id]
+        h, w = hw[..., 0], hw[..., 1]
+        col = torch.minimum(torch.clamp(torch.floor(xy64[..., 0] * w), min=0).to(torch.int64), w - 1)
+        row = (h - 1) - torch.minimum(torch.clamp(torch.floor(xy64[..., 1] * h), min=0).to(torch.int64), h - 1)
+        return self.codes[map_id, row, col]
+
+    def feature_at(self, xy: torch.Tensor, map_id: torch.Tensor) -> torch.Tensor:
+        """Features at ``xy`` (..., 2) on maps ``map_id`` (...) -> float32 (..., 3)."""
+        return self.palette[self.code_at(xy, map_id)]

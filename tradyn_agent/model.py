@@ -1,0 +1,383 @@
+"""TRADYN: a context-conditional recurrent dynamics model with terrain lookup.
+
+Notation (paper, "Background" and "Method"): state ``x = [px, py, v, cos phi, sin phi]`` (5),
+terrain feature ``tau = [r, g, b]`` (3), action ``u`` (2), latent context ``beta`` (16).
+
+- ``e_x``: initial state -> GRU hidden state (tanh output); without terrain lookup it also sees
+  the initial terrain feature (the ablation concatenates terrain and robot observation).
+- ``e_u``, ``e_tau``, ``e_beta``: embeddings fed to the GRU at every step.
+- ``d_x``: Gaussian state decoder (mean, and variance ``softplus + 1e-4``).
+- context encoder: transition encoder (18 -> 200 -> 128, ReLU), max aggregation, a mean head and
+  a variance head with non-negative weights, so more context never increases the variance.
+
+States are normalised internally (``(x - offset) / scale``); the public API speaks physical
+units. Observations passed in are the env's first 8 components ``[x, tau]``.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Sequence
+from dataclasses import asdict, dataclass
+from os import PathLike
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from tradyn_agent.lookup import TerrainTable
+from tradyn_env.terrain import Terrain
+
+FORMAT_NAME = "tradyn-model"
+FORMAT_VERSION = 1
+STATE_DIM, TAU_DIM, ACTION_DIM, OBS_DIM = 5, 3, 2, 8
+_OFFSET = (0.5, 0.5, 0.0, 0.0, 0.0)
+_SCALE = (0.5, 0.5, 5.0, 1.0, 1.0)
+
+
+@dataclass(frozen=True)
+class ModelConfig:
+    """Constructor arguments of :class:`TradynModel` (saved as JSON next to the weights)."""
+
+    terrain_lookup: bool = True
+    """Read the terrain map at predicted positions (True) or only at the given state (ablation)."""
+    embed_dim: int = 200
+    hidden_dim: int = 200
+    beta_dim: int = 16
+    code_dim: int = 128
+    var_floor: float = 1e-4
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.terrain_lookup, bool):
+            raise TypeError(f"terrain_lookup must be a bool, got {self.terrain_lookup!r}")
+        for name in ("embed_dim", "hidden_dim", "beta_dim", "code_dim"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        if not (isinstance(self.var_floor, float) and self.var_floor > 0):
+            raise ValueError(f"var_floor must be a positive float, got {self.var_floor!r}")
+
+
+def _mlp(d_in: int, d_hidden: int, d_out: int, out_act: nn.Module | None) -> nn.Sequential:
+    layers: list[nn.Module] = [nn.Linear(d_in, d_hidden), nn.ReLU(), nn.Linear(d_hidden, d_out)]
+    if out_act is not None:
+        layers.append(out_act)
+    return nn.Sequential(*layers)
+
+
+class MonotoneVarianceHead(nn.Module):
+    """``var = softplus(-(W2+ relu(W1+ z + b1) + b2)) + floor`` with non-negative ``W1+``, ``W2+``.
+
+    With ``z >= 0`` growing element-wise as context is added (max aggregation of ReLU codes), the
+    variance can only shrink.
+    """
+
+    def __init__(self, d_in: int, d_hidden: int, d_out: int, floor: float) -> None:
+        super().__init__()
+        self.w1 = nn.Parameter(torch.randn(d_hidden, d_in) * 0.05 - 2.0)
+        self.b1 = nn.Parameter(torch.zeros(d_hidden))
+        self.w2 = nn.Parameter(torch.randn(d_out, d_hidden) * 0.05 - 2.0)
+        self.b2 = nn.Parameter(torch.zeros(d_out))
+        self.floor = floor
+
+    def forward(self, z: torch.Tensor) -> torch.Tensor:
+        h = F.relu(F.linear(z, F.softplus(self.w1), self.b1))
+        return F.softplus(-F.linear(h, F.softplus(self.w2), self.b2)) + self.floor
+
+
+def _as_tensor(x, device, name: str, shape_tail: tuple[int, ...], ndim: int) -> torch.Tensor:
+    t = (
+        torch.as_tensor(x, dtype=torch.float32, device=device)
+        if not isinstance(x, torch.Tensor)
+        else x.to(device, torch.float32)
+    )
+    if t.ndim != ndim or tuple(t.shape[-len(shape_tail) :]) != shape_tail:
+        raise ValueError(
+            f"{name} must have shape {('B',) * (ndim - len(shape_tail)) + shape_tail}, got {tuple(t.shape)}"
+        )
+    if not torch.isfinite(t).all():
+        raise ValueError(f"{name} holds non-finite values")
+    return t
+
+
+class TradynModel(nn.Module):
+    """The TRADYN dynamics model (``terrain_lookup=True``) or its no-lookup ablation.
+
+    Example:
+        >>> model = TradynModel(terrain_lookup=True)
+        >>> mean, var = model.context_belief(np.zeros((2, 0, 8)), np.zeros((2, 0, 2)), np.zeros((2, 0, 8)))
+        >>> tuple(mean.shape)
+        (2, 16)
+    """
+
+    def __init__(self, terrain_lookup: bool = True, **kwargs) -> None:
+        super().__init__()
+        self.config = ModelConfig(terrain_lookup=terrain_lookup, **kwargs)
+        c = self.config
+        x_in = STATE_DIM if c.terrain_lookup else STATE_DIM + TAU_DIM
+        self.e_x = _mlp(x_in, c.embed_dim, c.hidden_dim, nn.Tanh())
+        self.e_u = _mlp(ACTION_DIM, c.embed_dim, c.embed_dim, nn.ReLU())
+        self.e_beta = _mlp(c.beta_dim, c.embed_dim, c.embed_dim, nn.ReLU())
+        self.e_tau = _mlp(TAU_DIM, c.embed_dim, c.embed_dim, nn.ReLU()) if c.terrain_lookup else None
+        n_inputs = 3 if c.terrain_lookup else 2
+        self.gru = nn.GRU(n_inputs * c.embed_dim, c.hidden_dim, batch_first=True)
+        self.d_mean = _mlp(c.hidden_dim, c.embed_dim, STATE_DIM, None)
+        self.d_var = _mlp(c.hidden_dim, c.embed_dim, STATE_DIM, nn.Softplus())
+        transition_dim = 2 * (STATE_DIM + TAU_DIM) + ACTION_DIM
+        self.e_trans = _mlp(transition_dim, c.embed_dim, c.code_dim, nn.ReLU())
+        self.d_beta_mean = _mlp(c.code_dim, c.embed_dim, c.beta_dim, None)
+        self.d_beta_var = MonotoneVarianceHead(c.code_dim, c.embed_dim, c.beta_dim, c.var_floor)
+        self.register_buffer("state_offset", torch.tensor(_OFFSET), persistent=False)
+        self.register_buffer("state_scale", torch.tensor(_SCALE), persistent=False)
+
+    @property
+    def device(self) -> torch.device:
+        return self.state_scale.device
+
+    # -- pieces ---------------------------------------------------------------------------------
+    def normalise(self, state: torch.Tensor) -> torch.Tensor:
+        """Physical state (..., 5) -> normalised."""
+        return (state - self.state_offset) / self.state_scale
+
+    def decode(self, h: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Hidden state (..., H) -> normalised Gaussian (mean, var), each (..., 5)."""
+        return self.d_mean(h), self.d_var(h) + self.config.var_floor
+
+    def encode_state(self, obs: torch.Tensor) -> torch.Tensor:
+        """Observations (..., 8) -> GRU hidden state (..., H)."""
+        x = self.normalise(obs[..., :STATE_DIM])
+        if not self.config.terrain_lookup:
+            x = torch.cat([x, obs[..., STATE_DIM:OBS_DIM]], dim=-1)
+        return self.e_x(x)
+
+    def transition_codes(self, obs: torch.Tensor, actions: torch.Tensor, next_obs: torch.Tensor) -> torch.Tensor:
+        """Per-transition codes (B, K, code) of ``(x, tau, u, x+, tau+)``."""
+        feats = torch.cat(
+            [
+                self.normalise(obs[..., :STATE_DIM]),
+                obs[..., STATE_DIM:],
+                actions,
+                self.normalise(next_obs[..., :STATE_DIM]),
+                next_obs[..., STATE_DIM:],
+            ],
+            dim=-1,
+        )
+        return self.e_trans(feats)
+
+    @staticmethod
+    def aggregate(codes: torch.Tensor, mask: torch.Tensor | None = None) -> torch.Tensor:
+        """Max over transitions of non-negative codes (B, K, D) -> (B, D); empty sets give zeros."""
+        if mask is not None:
+            codes = codes * mask.unsqueeze(-1).to(codes.dtype)
+        if codes.shape[1] == 0:
+            return codes.new_zeros(codes.shape[0], codes.shape[2])
+        return codes.amax(dim=1).clamp(min=0)
+
+    def belief_from_code(self, z: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """Aggregated code (B, D) -> Gaussian belief over beta (mean, var), each (B, beta_dim)."""
+        return self.d_beta_mean(z), self.d_beta_var(z)
+
+    def gru_input_parts(self) -> tuple[torch.Tensor, ...]:
+        """Split ``W_ih`` of the GRU into the blocks acting on (e_tau,) e_u and e_beta."""
+        e = self.config.embed_dim
+        w = self.gru.weight_ih_l0
+        return tuple(w[:, i * e : (i + 1) * e] for i in range(w.shape[1] // e))
+
+    # -- public API -----------------------------------------------------------------------------
+    def context_belief(self, obs, actions, next_obs) -> tuple[torch.Tensor, torch.Tensor]:
+        """Belief over beta from context transitions.
+
+        Args:
+            obs: (B, K, 8) observations ``[px, py, v, cos, sin, r, g, b]``; K may be 0.
+            actions: (B, K, 2).
+            next_obs: (B, K, 8).
+
+        Returns:
+            ``(mean, var)``, each (B, beta_dim) torch tensors.
+        """
+        dev = self.device
+        obs = _as_tensor(obs, dev, "obs", (OBS_DIM,), 3)
+        actions = _as_tensor(actions, dev, "actions", (ACTION_DIM,), 3)
+        next_obs = _as_tensor(next_obs, dev, "next_obs", (OBS_DIM,), 3)
+        if not (obs.shape[:2] == actions.shape[:2] == next_obs.shape[:2]):
+            raise ValueError(
+                f"context shapes disagree: obs {tuple(obs.shape)}, actions {tuple(actions.shape)}, next_obs {tuple(next_obs.shape)}"
+            )
+        return self.belief_from_code(self.aggregate(self.transition_codes(obs, actions, next_obs)))
+
+    def rollout(
+        self,
+        initial_obs,
+        actions,
+        terrain: Terrain | Sequence[Terrain] | TerrainTable,
+        context=None,
+        sample: bool = False,
+        generator: torch.Generator | None = None,
+        map_ids: torch.Tensor | None = None,
+    ) -> tuple[torch.Tensor, torch.Tensor]:
+        """Open-loop prediction.
+
+        Args:
+            initial_obs: (B, 8) first 8 env observation components.
+            actions: (B, T, 2) action sequences.
+            terrain: a ``Terrain`` for all items, a sequence of B of them, or a ``TerrainTable``
+                with ``map_ids`` (B,).
+            context: ``(obs, actions, next_obs)`` as for :meth:`context_belief` (B or 1 leading),
+                or None for the empty context.
+            sample: draw beta from the belief instead of using its mean.
+            generator: torch generator for ``sample``.
+
+        Returns:
+            ``(mean, var)`` of the per-step Gaussians over ``[px, py, v, cos phi, sin phi]``,
+            each (B, T, 5), physical units.
+        """
+        dev = self.device
+        x0 = _as_tensor(initial_obs, dev, "initial_obs", (OBS_DIM,), 2)
+        u = _as_tensor(actions, dev, "actions", (ACTION_DIM,), 3)
+        b = x0.shape[0]
+        if u.shape[0] != b:
+            raise ValueError(f"actions has batch {u.shape[0]} but initial_obs has {b}")
+        table, ids = self.terrain_table(terrain, b, map_ids)
+        if context is None:
+            empty = torch.zeros(b, 0, OBS_DIM, device=dev)
+            context = (empty, torch.zeros(b, 0, ACTION_DIM, device=dev), empty)
+        if not (isinstance(context, (tuple, list)) and len(context) == 3):
+            raise TypeError("context must be a tuple (obs, actions, next_obs) or None")
+        mean_b, var_b = self.context_belief(*context)
+        if mean_b.shape[0] not in (1, b):
+            raise ValueError(f"context has batch {mean_b.shape[0]}; expected 1 or {b}")
+        beta = mean_b
+        if sample:
+            eps = torch.randn(mean_b.shape, generator=generator, device=dev)
+            beta = mean_b + var_b.sqrt() * eps
+        beta = beta.expand(b, -1)
+        mean, var = self.predict(x0, u, beta, table, ids)
+        return mean * self.state_scale + self.state_offset, var * self.state_scale**2
+
+    def terrain_table(
+        self, terrain, batch: int, map_ids: torch.Tensor | None = None
+    ) -> tuple[TerrainTable, torch.Tensor]:
+        """Normalise the ``terrain`` argument of :meth:`rollout` to a table and per-item map ids."""
+        dev = self.device
+        if isinstance(terrain, TerrainTable):
+            if map_ids is None:
+                if len(terrain) != 1:
+                    raise ValueError("map_ids is required with a TerrainTable of several maps")
+                map_ids = torch.zeros(batch, dtype=torch.int64, device=dev)
+            return terrain, torch.as_tensor(map_ids, dtype=torch.int64, device=dev)
+        if isinstance(terrain, Terrain):
+            return TerrainTable([terrain], dev), torch.zeros(batch, dtype=torch.int64, device=dev)
+        terrains = list(terrain)
+        if len(terrains) != batch:
+            raise ValueError(f"terrain must be one Terrain or {batch} of them, got {len(terrains)}")
+        unique: dict[int, int] = {}
+        ids = [unique.setdefault(id(t), len(unique)) for t in terrains]
+        maps = list({id(t): t for t in terrains}.values())
+        return TerrainTable(maps, dev), torch.as_tensor(ids, dtype=torch.int64, device=dev)
+
+    def predict(
+        self,
+        x0: torch.Tensor,
+        u: torch.Tensor,
+        beta: torch.Tensor,
+        table: TerrainTable,
+        map_ids: torch.Tensor,
+        return_var: bool = True,
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Step-by-step open-loop rollout in normalised units (the one prediction loop).
+
+        With terrain lookup, the feature at each predicted mean position is read from ``table``
+        (palette embedded once, rows gathered per step).
+
+        Args:
+            x0: (B, 8) initial observations; u: (B, T, 2); beta: (B, beta_dim).
+
+        Returns:
+            normalised mean (B, T, 5) and variance (B, T, 5) (None unless ``return_var``).
+        """
+        c = self.config
+        parts = self.gru_input_parts()
+        w_hh, b_ih, b_hh = self.gru.weight_hh_l0, self.gru.bias_ih_l0, self.gru.bias_hh_l0
+        # Input-side gate terms that do not change over the rollout.
+        w_beta = parts[-1]
+        const = F.linear(self.e_beta(beta), w_beta, b_ih)  # (B, 3H)
+        w_u = parts[-2]
+        if c.terrain_lookup:
+            palette_gates = F.linear(self.e_tau(table.palette), parts[0])  # (P, 3H)
+            # The first step uses the given observation's feature, the rest the map at predictions.
+            tau_gates = F.linear(self.e_tau(x0[:, STATE_DIM:OBS_DIM]), parts[0])
+        h = self.encode_state(x0)
+        hdim = c.hidden_dim
+        code = None
+        means, variances = [], []
+        scale, offset = self.state_scale, self.state_offset
+        for t in range(u.shape[1]):
+            gx = const + F.linear(self.e_u(u[:, t]), w_u)  # per step: memory stays O(B)
+            if c.terrain_lookup:
+                gx = gx + (tau_gates if code is None else palette_gates[code])
+            gh = F.linear(h, w_hh, b_hh)
+            r = torch.sigmoid(gx[:, :hdim] + gh[:, :hdim])
+            z = torch.sigmoid(gx[:, hdim : 2 * hdim] + gh[:, hdim : 2 * hdim])
+            n = torch.tanh(gx[:, 2 * hdim :] + r * gh[:, 2 * hdim :])
+            h = (1 - z) * n + z * h
+            m = self.d_mean(h)
+            means.append(m)
+            if return_var:
+                variances.append(self.d_var(h) + c.var_floor)
+            if c.terrain_lookup and t + 1 < u.shape[1]:
+                code = table.code_at(m[:, :2].float() * scale[:2] + offset[:2], map_ids)
+        mean = torch.stack(means, dim=1)
+        return mean, (torch.stack(variances, dim=1) if return_var else None)
+
+    # -- persistence ----------------------------------------------------------------------------
+    def save(self, path: str | PathLike) -> Path:
+        """Write weights (safetensors) with the JSON config and format version in its header."""
+        from safetensors.torch import save_file
+
+        path = Path(path)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        meta = {"format": FORMAT_NAME, "format_version": str(FORMAT_VERSION), "config": json.dumps(asdict(self.config))}
+        tensors = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
+        tmp = path.with_name(path.name + ".tmp")
+        save_file(tensors, str(tmp), metadata=meta)
+        tmp.replace(path)
+        return path
+
+    @classmethod
+    def load(cls, path: str | PathLike, device: torch.device | str = "cpu") -> TradynModel:
+        """Rebuild a model written by :meth:`save` (never unpickles anything)."""
+        from safetensors import safe_open
+
+        path = Path(path)
+        if not path.exists():
+            raise FileNotFoundError(f"model file not found: {path}")
+        try:
+            with safe_open(str(path), framework="pt", device="cpu") as f:
+                meta = f.metadata() or {}
+                tensors = {k: f.get_tensor(k) for k in f.keys()}
+        except Exception as exc:  # safetensors raises its own error types for damaged files
+            raise ValueError(f"{path} is not a readable safetensors model file: {exc}") from None
+        if meta.get("format") != FORMAT_NAME:
+            raise ValueError(f"{path} is not a tradyn model (format {meta.get('format')!r})")
+        if meta.get("format_version") != str(FORMAT_VERSION):
+            raise ValueError(
+                f"{path} has model format version {meta.get('format_version')!r}; this tradyn reads {FORMAT_VERSION}"
+            )
+        config = json.loads(meta["config"])
+        model = cls(**config)
+        missing, unexpected = model.load_state_dict(tensors, strict=False)
+        if missing or unexpected:
+            raise ValueError(f"{path}: weights do not match the config (missing {missing}, unexpected {unexpected})")
+        return model.to(device).eval()
+
+
+def gaussian_nll(mean: torch.Tensor, var: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    """Negative log-likelihood of ``target`` under diagonal Gaussians, summed over the last axis."""
+    return 0.5 * (torch.log(2 * np.pi * var) + (target - mean) ** 2 / var).sum(-1)
+
+
+def kl_diag(mean_q, var_q, mean_p, var_p) -> torch.Tensor:
+    """KL(q || p) per dimension for diagonal Gaussians, shape (..., D)."""
+    return 0.5 * (torch.log(var_p / var_q) + (var_q + (mean_q - mean_p) ** 2) / var_p - 1.0)

@@ -1,0 +1,313 @@
+"""ELBO training of :class:`TradynModel` with validation, best/last checkpoints and exact resume.
+
+Loss per item (negative ELBO, reference notes "Model and training"): Gaussian negative
+log-likelihoods of reconstruction (``x_n`` from ``e_x(x_n)``), single-step prediction and
+multi-step open-loop prediction over the 50-step window, summed over steps and state dimensions,
+plus ``kl_weight * sum_d max(KL_d(q(beta|C u D) || q(beta|C)), free_bits)`` and
+``prior_weight * sum_d max(KL_d(q(beta|{}) || N(0, I)), prior_free_bits)``; mean over the batch.
+
+During training the terrain features come from the true states, so the whole window goes
+through one fused ``nn.GRU`` call, and the single-step and reconstruction terms batch over all
+time steps.
+"""
+
+from __future__ import annotations
+
+import copy
+import csv
+import json
+import math
+import time
+from dataclasses import asdict, dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from tradyn_agent.data import Batch, Dataset, load_dataset, sample_batch
+from tradyn_agent.lookup import TerrainTable
+from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
+from tradyn_env.terrain import builtin_terrain
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """Training settings (the CLI's ``tradyn train`` options)."""
+
+    data: str = "data/tradyn-data.npz"
+    """Dataset file from ``tradyn generate-data``."""
+    out: str = "runs/tradyn"
+    """Run folder: checkpoints, ``log.csv``, ``config.json``."""
+    terrain_lookup: bool = True
+    steps: int = 5000
+    batch_size: int = 128
+    lr: float = 1e-3
+    adam_eps: float = 1e-4
+    grad_clip: float = 1000.0
+    window: int = 50
+    max_context: int = 50
+    kl_weight: float = 5.0
+    free_bits: float = 0.1
+    prior_weight: float = 1.0
+    prior_free_bits: float = 0.1
+    bf16: bool = False
+    """Autocast matrix products to bfloat16 (CPU AMX / CUDA)."""
+    val_every: int = 250
+    val_size: int = 512
+    checkpoint_every: int = 100
+    seed: int = 0
+    device: str = "cpu"
+    time_budget_s: float = 0.0
+    """Stop (with a checkpoint) once this much wall time has passed in this invocation; 0 = no limit."""
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "batch_size", "window", "val_every", "val_size", "checkpoint_every"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise ValueError(f"{name} must be a positive integer, got {v!r}")
+        for name in (
+            "lr",
+            "adam_eps",
+            "grad_clip",
+            "kl_weight",
+            "free_bits",
+            "prior_weight",
+            "prior_free_bits",
+            "time_budget_s",
+        ):
+            v = getattr(self, name)
+            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
+                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+
+
+def batch_to_torch(batch: Batch, device: torch.device) -> dict[str, torch.Tensor]:
+    """Numpy batch -> float32 tensors on ``device``."""
+    out = {k: torch.as_tensor(getattr(batch, k), device=device) for k in batch.__dataclass_fields__}
+    out["context_mask"] = out["context_mask"].bool()
+    return out
+
+
+def elbo_loss(
+    model: TradynModel, b: dict[str, torch.Tensor], cfg: TrainConfig, generator: torch.Generator
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """Negative ELBO of a batch (mean over items) and its terms."""
+    obs, u = b["target_obs"], b["target_actions"]
+    n_batch, n_steps = u.shape[0], u.shape[1]
+    s = model.normalise(obs[..., :STATE_DIM])
+    z_c = model.aggregate(
+        model.transition_codes(b["context_obs"], b["context_actions"], b["context_next_obs"]), b["context_mask"]
+    )
+    z_t = model.transition_codes(obs[:, :-1], u, obs[:, 1:]).amax(dim=1)
+    z_post = torch.maximum(z_c, z_t)
+    mean_c, var_c = model.belief_from_code(z_c)
+    mean_p, var_p = model.belief_from_code(z_post)
+    mean_0, var_0 = model.belief_from_code(torch.zeros_like(z_c[:1]))
+    eps = torch.randn(mean_p.shape, generator=generator, device=mean_p.device)
+    beta = mean_p + var_p.sqrt() * eps
+
+    inputs = [model.e_u(u), model.e_beta(beta).unsqueeze(1).expand(-1, n_steps, -1)]
+    if model.config.terrain_lookup:
+        inputs.insert(0, model.e_tau(obs[:, :-1, STATE_DIM:]))
+    gin = torch.cat(inputs, dim=-1)  # (B, N, 3E)
+    h_all = model.encode_state(obs)  # (B, N+1, H)
+    multi, _ = model.gru(gin, h_all[:, 0].unsqueeze(0).contiguous())
+    single, _ = model.gru(
+        gin.reshape(n_batch * n_steps, 1, -1), h_all[:, :-1].reshape(1, n_batch * n_steps, -1).contiguous()
+    )
+    single = single.reshape(n_batch, n_steps, -1)
+
+    target = s.float()
+    # Decoders run in float32 even under bf16 autocast: bf16 outputs would quantise positions.
+    with torch.autocast(device_type=obs.device.type, enabled=False):
+        nll_multi = gaussian_nll(*model.decode(multi.float()), target[:, 1:]).sum(1).mean()
+        nll_single = gaussian_nll(*model.decode(single.float()), target[:, 1:]).sum(1).mean()
+        nll_recon = gaussian_nll(*model.decode(h_all.float()), target).sum(1).mean()
+    kl_ctx = kl_diag(mean_p.float(), var_p.float(), mean_c.float(), var_c.float())
+    kl_prior = kl_diag(mean_0.float(), var_0.float(), torch.zeros_like(mean_0).float(), torch.ones_like(var_0).float())
+    kl_ctx_term = torch.clamp(kl_ctx, min=cfg.free_bits).sum(-1).mean()
+    kl_prior_term = torch.clamp(kl_prior, min=cfg.prior_free_bits).sum(-1).mean()
+    loss = nll_multi + nll_single + nll_recon + cfg.kl_weight * kl_ctx_term + cfg.prior_weight * kl_prior_term
+    terms = {
+        "loss": loss.item(),
+        "nll_multi": nll_multi.item(),
+        "nll_single": nll_single.item(),
+        "nll_recon": nll_recon.item(),
+        "kl_ctx": kl_ctx.sum(-1).mean().item(),
+        "kl_prior": kl_prior.sum(-1).mean().item(),
+    }
+    return loss, terms
+
+
+@torch.no_grad()
+def prediction_errors(
+    model: TradynModel, split, table: TerrainTable, settings: np.ndarray, horizon: int, n_context: int, seed: int
+) -> dict[str, float]:
+    """Mean final-position error (m) of open-loop predictions with terrain lookup, with and without
+    ``n_context`` calibration transitions from the other trajectory of the same setting."""
+    rng = np.random.default_rng(seed)
+    dev = model.device
+    x0 = torch.as_tensor(split.obs[settings, 0, 0], device=dev)
+    u = torch.as_tensor(split.actions[settings, 0, :horizon], device=dev)
+    truth = torch.as_tensor(split.obs[settings, 0, horizon, :2], device=dev)
+    ids = torch.as_tensor(split.terrain[settings], device=dev)
+    ct = rng.integers(split.actions.shape[2], size=(len(settings), n_context))
+    ctx = tuple(
+        torch.as_tensor(a, device=dev)
+        for a in (
+            split.obs[settings[:, None], 1, ct],
+            split.actions[settings[:, None], 1, ct],
+            split.obs[settings[:, None], 1, ct + 1],
+        )
+    )
+    out = {}
+    for name, context in (("calibrated", ctx), ("uncalibrated", None)):
+        mean, _ = model.rollout(x0, u, table, context=context, map_ids=ids)
+        out[f"pos_err_{name}"] = (mean[:, -1, :2] - truth).norm(dim=-1).mean().item()
+    return out
+
+
+class Trainer:
+    """Runs (or resumes) a training run into ``cfg.out``.
+
+    Files: ``last.pt`` (model, optimiser, RNG states, step; loadable with
+    ``torch.load(weights_only=True)``), ``best.safetensors`` / ``last.safetensors`` (model weights
+    via :meth:`TradynModel.save`), ``log.csv``, ``config.json``.
+    """
+
+    def __init__(self, cfg: TrainConfig, dataset: Dataset | None = None) -> None:
+        self.cfg = cfg
+        self.out = Path(cfg.out)
+        self.device = torch.device(cfg.device)
+        self.dataset = dataset if dataset is not None else load_dataset(cfg.data)
+        torch.manual_seed(cfg.seed)  # weight init only; everything later uses explicit generators
+        self.model = TradynModel(terrain_lookup=cfg.terrain_lookup).to(self.device)
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
+        self.rng = np.random.default_rng([cfg.seed, 11])
+        self.gen = torch.Generator(device=self.device).manual_seed(cfg.seed)
+        self.step = 0
+        self.best_val = math.inf
+        val = self.dataset.val
+        vrng = np.random.default_rng([cfg.seed, 13])
+        self.val_batch = batch_to_torch(
+            sample_batch(val, vrng, min(cfg.val_size, len(val)), cfg.window, cfg.max_context), self.device
+        )
+        self.val_settings = vrng.choice(len(val), size=min(cfg.val_size, len(val)), replace=False)
+        terrains = sorted(set(int(t) for t in val.terrain))
+        self.table = TerrainTable([builtin_terrain(t) for t in range(max(terrains) + 1)], self.device)
+
+    @property
+    def ckpt_path(self) -> Path:
+        return self.out / "last.pt"
+
+    def save_checkpoint(self) -> None:
+        state = {
+            "model": self.model.state_dict(),
+            "opt": self.opt.state_dict(),
+            "step": self.step,
+            "best_val": self.best_val,
+            "rng": json.dumps(self.rng.bit_generator.state),
+            "gen": self.gen.get_state(),
+            "config": json.dumps(asdict(self.cfg)),
+        }
+        tmp = self.ckpt_path.with_suffix(".tmp")
+        torch.save(state, tmp)
+        tmp.replace(self.ckpt_path)
+        self.model.save(self.out / "last.safetensors")
+
+    def load_checkpoint(self) -> None:
+        state = torch.load(self.ckpt_path, map_location=self.device, weights_only=True)
+        saved = json.loads(state["config"])
+        mine = asdict(self.cfg)
+        changed = {k for k in ("terrain_lookup", "batch_size", "window", "seed", "data") if saved.get(k) != mine.get(k)}
+        if changed:
+            raise ValueError(f"cannot resume {self.ckpt_path}: settings {sorted(changed)} differ from the run's")
+        self.model.load_state_dict(state["model"])
+        self.opt.load_state_dict(state["opt"])
+        self.step = int(state["step"])
+        self.best_val = float(state["best_val"])
+        self.rng.bit_generator.state = json.loads(state["rng"])
+        self.gen.set_state(state["gen"])
+
+    def validate(self) -> dict[str, float]:
+        self.model.eval()
+        with torch.no_grad(), self._autocast():
+            _, terms = elbo_loss(
+                self.model, self.val_batch, self.cfg, torch.Generator(device=self.device).manual_seed(0)
+            )
+        errs = prediction_errors(
+            self.model, self.dataset.val, self.table, self.val_settings, self.cfg.window, 10, seed=1
+        )
+        self.model.train()
+        return {"val_" + k: v for k, v in terms.items()} | {"val_" + k: v for k, v in errs.items()}
+
+    def _autocast(self):
+        return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.cfg.bf16)
+
+    def run(self, resume: bool = False, progress: bool = True) -> Path:
+        cfg = self.cfg
+        self.out.mkdir(parents=True, exist_ok=True)
+        if resume and self.ckpt_path.exists():
+            self.load_checkpoint()
+        elif self.ckpt_path.exists() and not resume:
+            raise FileExistsError(f"{self.ckpt_path} exists: pass resume=True (--resume) or choose another --out")
+        (self.out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
+        log_path = self.out / "log.csv"
+        fields = ["step", "time_s", "loss", "nll_multi", "nll_single", "nll_recon", "kl_ctx", "kl_prior"]
+        val_fields = ["val_loss", "val_pos_err_calibrated", "val_pos_err_uncalibrated"]
+        kept = []
+        if self.step > 0 and log_path.exists():
+            # Rows written after the checkpoint we resume from are dropped: they will be redone.
+            with open(log_path, newline="") as f:
+                kept = [r for r in csv.DictReader(f) if int(r["step"]) <= self.step]
+        log = open(log_path, "w", newline="")
+        writer = csv.DictWriter(log, fieldnames=fields + val_fields, extrasaction="ignore")
+        writer.writeheader()
+        writer.writerows(kept)
+        bar = tqdm(total=cfg.steps, initial=self.step, desc="train", unit="step", disable=not progress)
+        t_start = time.time()
+        try:
+            while self.step < cfg.steps:
+                if cfg.time_budget_s and time.time() - t_start > cfg.time_budget_s:
+                    self.save_checkpoint()
+                    break
+                batch = batch_to_torch(
+                    sample_batch(self.dataset.train, self.rng, cfg.batch_size, cfg.window, cfg.max_context), self.device
+                )
+                with self._autocast():
+                    loss, terms = elbo_loss(self.model, batch, cfg, self.gen)
+                if not math.isfinite(terms["loss"]):
+                    raise FloatingPointError(
+                        f"non-finite loss at step {self.step}: {terms}; last checkpoint kept in {self.out}"
+                    )
+                self.opt.zero_grad(set_to_none=True)
+                loss.backward()
+                torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
+                self.opt.step()
+                self.step += 1
+                row = {"step": self.step, "time_s": round(time.time() - t_start, 2)} | terms
+                if self.step % cfg.val_every == 0 or self.step == cfg.steps:
+                    row |= self.validate()
+                    if row["val_loss"] < self.best_val:
+                        self.best_val = row["val_loss"]
+                        best = copy.deepcopy(self.model)  # a real copy, never a reference to live weights
+                        best.save(self.out / "best.safetensors")
+                    bar.set_postfix(
+                        loss=f"{terms['loss']:.1f}",
+                        val=f"{row['val_loss']:.1f}",
+                        cal=f"{row['val_pos_err_calibrated']:.3f}",
+                    )
+                writer.writerow(row)
+                if self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps:
+                    log.flush()
+                    self.save_checkpoint()
+                bar.update(1)
+        finally:
+            bar.close()
+            log.close()
+        return self.out
+
+
+def train(cfg: TrainConfig, resume: bool = False, progress: bool = True, dataset: Dataset | None = None) -> Path:
+    """Train (or resume) a model as configured; returns the run folder."""
+    return Trainer(cfg, dataset).run(resume=resume, progress=progress)
