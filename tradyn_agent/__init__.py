@@ -1,1 +1,16 @@
-"""tradyn_agent: the TRADYN dynamics model, its training, and MPC planning."""
+"""tradyn_agent: the TRADYN dynamics model, its training, and MPC planning on TerrainUnicycle-v0."""
+
+from tradyn_agent.model import TradynModel
+from tradyn_agent.planning import PRESETS, PlannerConfig
+from tradyn_agent.policy import MPCPolicy, OraclePolicy, collect_calibration
+from tradyn_agent.pretrained import load_pretrained
+
+__all__ = [
+    "PRESETS",
+    "MPCPolicy",
+    "OraclePolicy",
+    "PlannerConfig",
+    "TradynModel",
+    "collect_calibration",
+    "load_pretrained",
+]

@@ -28,6 +28,15 @@ def _nonneg_float(text: str) -> float:
     return value
 
 
+def _terrain_arg(text: str) -> int | str:
+    if text in ("train", "test"):
+        return text
+    try:
+        return int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected 'train', 'test' or a built-in index 0..99, got {text!r}") from None
+
+
 def _set_threads(n: int | None) -> None:
     if n:
         import torch
@@ -71,10 +80,159 @@ def cmd_train(args: argparse.Namespace) -> None:
         device=args.device,
         free_bits=args.free_bits,
         prior_free_bits=args.prior_free_bits,
+        kl_warmup_steps=args.kl_warmup_steps,
+        kl_warmup_start=args.kl_warmup_start,
+        kl_warmup_begin=args.kl_warmup_begin,
         time_budget_s=args.time_budget_min * 60.0,
     )
     out = train(cfg, resume=args.resume, progress=not args.quiet)
     print(f"run folder: {out} (best weights: {out / 'best.safetensors'})")
+
+
+def _load_models(args: argparse.Namespace) -> dict:
+    from tradyn_agent.model import TradynModel
+    from tradyn_agent.pretrained import load_pretrained
+
+    lookup = [TradynModel.load(p) for p in args.lookup_models] if args.lookup_models else [load_pretrained("tradyn")]
+    no_lookup = (
+        [TradynModel.load(p) for p in args.no_lookup_models]
+        if args.no_lookup_models
+        else [load_pretrained("tradyn-no-lookup")]
+    )
+    for m in lookup:
+        if not m.config.terrain_lookup:
+            raise ValueError("a --lookup-models file holds a model without terrain lookup")
+    for m in no_lookup:
+        if m.config.terrain_lookup:
+            raise ValueError("a --no-lookup-models file holds a model with terrain lookup")
+    return {"lookup": lookup, "no-lookup": no_lookup}
+
+
+def _noise_kwargs(args: argparse.Namespace) -> dict:
+    return {"action_noise": args.action_noise, "observation_noise": args.observation_noise, "map_noise": args.map_noise}
+
+
+def cmd_evaluate_prediction(args: argparse.Namespace) -> None:
+    import json
+
+    from tradyn_agent.evaluation import evaluate_prediction
+
+    _set_threads(args.threads)
+    summary = evaluate_prediction(
+        _load_models(args), args.out, n_tasks=args.tasks, horizon=args.horizon, seed=args.seed, **_noise_kwargs(args)
+    )
+    print(json.dumps(summary, indent=2))
+    print(f"wrote {args.out}/prediction.png, prediction.csv, prediction.json")
+
+
+def cmd_evaluate_planning(args: argparse.Namespace) -> None:
+    import json
+
+    from tradyn_agent.evaluation import evaluate_planning
+
+    _set_threads(args.threads)
+    summary = evaluate_planning(
+        _load_models(args),
+        args.out,
+        n_tasks=args.tasks,
+        seed=args.seed,
+        preset=args.preset,
+        include_oracle=not args.no_oracle,
+        progress=not args.quiet,
+        bf16=args.bf16,
+        **_noise_kwargs(args),
+    )
+    for v, r in summary["variants"].items():
+        f = r["failures"]
+        print(
+            f"{v:7s} failures 10/5/1 cm: {f['10cm']}/{f['5cm']}/{f['1cm']} of {r['runs']}   mean energy {r['mean_energy']:.3f}"
+        )
+    print(f"wrote {args.out}/planning.json, planning.csv and figures")
+    if args.json:
+        print(json.dumps(summary, indent=2))
+
+
+def cmd_evaluate_noise(args: argparse.Namespace) -> None:
+    import json
+
+    from tradyn_agent.evaluation import noise_study
+
+    _set_threads(args.threads)
+    levels = {k: v for k, v in (("action", args.action), ("observation", args.observation), ("map", args.map)) if v}
+    if not levels:
+        raise ValueError("give at least one of --action, --observation, --map (noise levels)")
+    init = args.init_from
+    if init is None:
+        from importlib import resources
+
+        init = str(resources.files("tradyn_agent") / "pretrained" / "tradyn.safetensors")
+    summary = noise_study(
+        levels,
+        args.out,
+        init,
+        finetune_steps=args.finetune_steps,
+        n_train=args.n_train,
+        n_val=args.n_val,
+        n_tasks=args.tasks,
+        seed=args.seed,
+        progress=not args.quiet,
+    )
+    print(json.dumps(summary, indent=2))
+
+
+def cmd_demo(args: argparse.Namespace) -> None:
+    from pathlib import Path
+
+    import gymnasium as gym
+
+    import tradyn_env  # noqa: F401 - registers the env
+    from tradyn_agent.policy import MPCPolicy, collect_calibration
+    from tradyn_env.render import save_gif
+
+    _set_threads(args.threads)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    env = gym.make("TerrainUnicycle-v0", terrain=args.terrain, render_mode="rgb_array")
+    obs, info = env.reset(seed=args.seed)
+    policy = MPCPolicy.from_pretrained(env, name=args.model, online_calibration=False)
+    policy.calibrate(*collect_calibration(env, 10, seed=args.seed))
+    frames = [env.render()]
+    done = False
+    t0 = time.time()
+    while not done:
+        action, _ = policy.predict(obs)
+        obs, _, terminated, truncated, info = env.step(action)
+        frames.append(env.render())
+        done = terminated or truncated
+    save_gif(frames, out / "demo.gif")
+    from PIL import Image
+
+    Image.fromarray(frames[-1]).save(out / "demo.png")
+    print(f"terrain {env.unwrapped.terrain_index}, robot {env.unwrapped.robot}")
+    print(
+        f"throttle energy {info['throttle_energy']:.3f}, final distance {info['distance'] * 100:.2f} cm, success (5 cm): {info['is_success']}"
+    )
+    print(f"planning took {time.time() - t0:.1f} s; wrote {out / 'demo.gif'} and {out / 'demo.png'}")
+
+
+def _add_model_args(p: argparse.ArgumentParser) -> None:
+    p.add_argument(
+        "--lookup-models", nargs="*", default=None, help="model files with terrain lookup (default: shipped 'tradyn')"
+    )
+    p.add_argument(
+        "--no-lookup-models",
+        nargs="*",
+        default=None,
+        help="model files without lookup (default: shipped 'tradyn-no-lookup')",
+    )
+    p.add_argument(
+        "--tasks", type=_positive_int, default=150, help="evaluation tasks on the test terrains (default: %(default)s)"
+    )
+    p.add_argument("--seed", type=int, default=0, help="task seed")
+    p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
+    p.add_argument("--action-noise", type=_nonneg_float, default=0.0)
+    p.add_argument("--observation-noise", type=_nonneg_float, default=0.0)
+    p.add_argument("--map-noise", type=_nonneg_float, default=0.0)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -118,7 +276,62 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
+
+    ev = sub.add_parser("evaluate", help="the paper's evaluation protocols").add_subparsers(
+        dest="protocol", metavar="PROTOCOL", required=True
+    )
+    p = ev.add_parser("prediction", help="prediction error vs horizon for the four variants")
+    _add_model_args(p)
+    p.add_argument("--horizon", type=_positive_int, default=150)
+    p.add_argument("--out", default="results/prediction")
+    p.set_defaults(func=cmd_evaluate_prediction)
+    p = ev.add_parser("planning", help="MPC success and energy for the four variants and the oracle (resumable)")
+    _add_model_args(p)
+    p.add_argument("--preset", default="fast", choices=["fast", "paper"], help="planner preset (default: %(default)s)")
+    p.add_argument("--no-oracle", action="store_true", help="skip the oracle planner")
+    p.add_argument("--bf16", action="store_true", help="bfloat16 matrix products in planning")
+    p.add_argument("--out", default="results/planning")
+    p.add_argument("--json", action="store_true", help="print the whole summary")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_evaluate_planning)
+    p = ev.add_parser("noise", help="fine-tune on noisy data and plan in the noisy env (resumable)")
+    p.add_argument("--action", type=_nonneg_float, nargs="*", default=[], help="action noise levels")
+    p.add_argument("--observation", type=_nonneg_float, nargs="*", default=[], help="physical observation noise levels")
+    p.add_argument("--map", type=_nonneg_float, nargs="*", default=[], help="terrain-map noise levels")
+    p.add_argument("--init-from", default=None, help="model to fine-tune (default: the shipped 'tradyn')")
+    p.add_argument("--finetune-steps", type=_positive_int, default=800)
+    p.add_argument("--n-train", type=_positive_int, default=2000)
+    p.add_argument("--n-val", type=_positive_int, default=500)
+    p.add_argument("--tasks", type=_positive_int, default=50)
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--threads", type=_positive_int, default=None)
+    p.add_argument("--out", default="results/noise")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_evaluate_noise)
+
+    p = sub.add_parser("demo", help="plan with the shipped model on a test terrain; write a GIF and a PNG")
+    p.add_argument("--out", default="demo", help="output folder (default: %(default)s)")
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--terrain", type=_terrain_arg, default="test", help="'test', 'train' or a built-in index")
+    p.add_argument("--model", default="tradyn", choices=["tradyn", "tradyn-no-lookup"])
+    p.add_argument("--threads", type=_positive_int, default=None)
+    p.set_defaults(func=cmd_demo)
+
+    from tradyn_agent.benchmarking import register_cli as register_benchmark
+
+    register_benchmark(sub)
+    try:
+        from tradyn_agent.baselines import register_cli as register_baselines
+    except ImportError as exc:  # stable-baselines3 is the [sb3] extra
+        p = sub.add_parser("baselines", help="SB3 baselines (needs the [sb3] extra)")
+        p.set_defaults(func=lambda _args, exc=exc: _missing_extra(exc))
+    else:
+        register_baselines(sub)
     return parser
+
+
+def _missing_extra(exc: ImportError) -> None:
+    raise ValueError(f"{exc}; install the extra with: pip install 'tradyn[sb3]'")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -128,7 +341,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     func: Callable[[argparse.Namespace], None] = args.func
     try:
         func(args)
-    except (ValueError, TypeError, FileNotFoundError, FileExistsError) as exc:
+    except (ValueError, TypeError, FileNotFoundError, FileExistsError, FloatingPointError) as exc:
         print(f"tradyn {args.command}: error: {exc}", file=sys.stderr)
         return 2
     return 0

@@ -49,6 +49,12 @@ class TrainConfig:
     max_context: int = 50
     kl_weight: float = 5.0
     free_bits: float = 0.1
+    kl_warmup_steps: int = 1500
+    """Steps over which ``kl_weight`` ramps linearly from ``kl_warmup_start * kl_weight`` (0 = off);
+    a low weight early lets the posterior carry information before the decoder ignores beta."""
+    kl_warmup_start: float = 0.1
+    kl_warmup_begin: int = 0
+    """Step at which the ramp starts (lets a resumed run warm up again)."""
     prior_weight: float = 1.0
     prior_free_bits: float = 0.1
     bf16: bool = False
@@ -58,10 +64,18 @@ class TrainConfig:
     checkpoint_every: int = 100
     seed: int = 0
     device: str = "cpu"
+    init_from: str = ""
+    """Start from these weights (a model file) instead of a random initialisation (fine-tuning)."""
     time_budget_s: float = 0.0
     """Stop (with a checkpoint) once this much wall time has passed in this invocation; 0 = no limit."""
 
     def __post_init__(self) -> None:
+        for name in ("kl_warmup_steps", "kl_warmup_begin"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
+                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
+        if not 0.0 <= self.kl_warmup_start <= 1.0:
+            raise ValueError(f"kl_warmup_start must be in [0, 1], got {self.kl_warmup_start!r}")
         for name in ("steps", "batch_size", "window", "val_every", "val_size", "checkpoint_every"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -88,10 +102,19 @@ def batch_to_torch(batch: Batch, device: torch.device) -> dict[str, torch.Tensor
     return out
 
 
+def kl_weight_at(cfg: TrainConfig, step: int | None) -> float:
+    """The KL weight at a training step (None: the final weight), following the warm-up schedule."""
+    if step is None or cfg.kl_warmup_steps == 0:
+        return cfg.kl_weight
+    frac = min(max((step - cfg.kl_warmup_begin) / cfg.kl_warmup_steps, 0.0), 1.0)
+    return cfg.kl_weight * (cfg.kl_warmup_start + (1.0 - cfg.kl_warmup_start) * frac)
+
+
 def elbo_loss(
-    model: TradynModel, b: dict[str, torch.Tensor], cfg: TrainConfig, generator: torch.Generator
+    model: TradynModel, b: dict[str, torch.Tensor], cfg: TrainConfig, generator: torch.Generator, step: int | None = None
 ) -> tuple[torch.Tensor, dict[str, float]]:
-    """Negative ELBO of a batch (mean over items) and its terms."""
+    """Negative ELBO of a batch (mean over items) and its terms; ``step`` sets the KL warm-up."""
+    kl_weight = kl_weight_at(cfg, step)
     obs, u = b["target_obs"], b["target_actions"]
     n_batch, n_steps = u.shape[0], u.shape[1]
     s = model.normalise(obs[..., :STATE_DIM])
@@ -127,7 +150,7 @@ def elbo_loss(
     kl_prior = kl_diag(mean_0.float(), var_0.float(), torch.zeros_like(mean_0).float(), torch.ones_like(var_0).float())
     kl_ctx_term = torch.clamp(kl_ctx, min=cfg.free_bits).sum(-1).mean()
     kl_prior_term = torch.clamp(kl_prior, min=cfg.prior_free_bits).sum(-1).mean()
-    loss = nll_multi + nll_single + nll_recon + cfg.kl_weight * kl_ctx_term + cfg.prior_weight * kl_prior_term
+    loss = nll_multi + nll_single + nll_recon + kl_weight * kl_ctx_term + cfg.prior_weight * kl_prior_term
     terms = {
         "loss": loss.item(),
         "nll_multi": nll_multi.item(),
@@ -182,6 +205,13 @@ class Trainer:
         self.dataset = dataset if dataset is not None else load_dataset(cfg.data)
         torch.manual_seed(cfg.seed)  # weight init only; everything later uses explicit generators
         self.model = TradynModel(terrain_lookup=cfg.terrain_lookup).to(self.device)
+        if cfg.init_from:
+            init = TradynModel.load(cfg.init_from)
+            if init.config != self.model.config:
+                raise ValueError(
+                    f"--init-from {cfg.init_from} has config {init.config}, the run needs {self.model.config}"
+                )
+            self.model.load_state_dict(init.state_dict())
         self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
         self.rng = np.random.default_rng([cfg.seed, 11])
         self.gen = torch.Generator(device=self.device).manual_seed(cfg.seed)
@@ -275,7 +305,7 @@ class Trainer:
                     sample_batch(self.dataset.train, self.rng, cfg.batch_size, cfg.window, cfg.max_context), self.device
                 )
                 with self._autocast():
-                    loss, terms = elbo_loss(self.model, batch, cfg, self.gen)
+                    loss, terms = elbo_loss(self.model, batch, cfg, self.gen, step=self.step)
                 if not math.isfinite(terms["loss"]):
                     raise FloatingPointError(
                         f"non-finite loss at step {self.step}: {terms}; last checkpoint kept in {self.out}"

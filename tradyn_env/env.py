@@ -28,6 +28,12 @@ from tradyn_env.task import (
 from tradyn_env.terrain import Terrain, scalar_pixel_index
 
 
+def goal_distance(achieved, desired) -> np.ndarray:
+    """Euclidean distance over the last axis in float64 (``compute_reward`` and goal-conditioned step rewards)."""
+    diff = np.asarray(achieved, dtype=np.float64) - np.asarray(desired, dtype=np.float64)
+    return np.sqrt(np.sum(diff**2, axis=-1))
+
+
 def reward_terms(distance, throttle, config: EnvConfig):
     """Reward from the post-step distance (m) and the commanded throttle; scalars or arrays."""
     return (
@@ -83,7 +89,9 @@ class TerrainUnicycleEnv(gym.Env):
         r = -distance_weight * d - energy_weight * u**2 + success_bonus * (d < success_radius)
 
     Defaults ``distance_weight=1``, ``energy_weight=0.5``, ``success_bonus=0``: a dense form of the
-    paper's planning objective (terminal distance plus half the summed squared throttle).
+    paper's planning objective (terminal distance plus half the summed squared throttle). With
+    ``goal_conditioned=True``, ``d`` is computed from the float32 positions of the observation's
+    goals, so ``compute_reward`` reproduces the step reward exactly.
 
     ## Starting State
 
@@ -229,6 +237,18 @@ class TerrainUnicycleEnv(gym.Env):
         self._check_reset()
         return self._task.state.copy()
 
+    @property
+    def elapsed_steps(self) -> int:
+        """Steps taken since the last reset."""
+        self._check_reset()
+        return len(self._trail) - 1
+
+    @property
+    def last_obs(self):
+        """The observation returned by the last ``reset`` or ``step``."""
+        self._check_reset()
+        return self._last_obs
+
     def set_noise(
         self, action: float | None = None, observation: float | None = None, map: float | None = None
     ) -> None:
@@ -256,7 +276,8 @@ class TerrainUnicycleEnv(gym.Env):
         self._trail = [(self._s[0], self._s[1])]
         self._needs_reset = False
         d = self._distance()
-        return self._observe(), self._info(d)
+        self._last_obs = self._observe()
+        return self._last_obs, self._info(d)
 
     def step(self, action):
         if self._needs_reset:
@@ -279,11 +300,17 @@ class TerrainUnicycleEnv(gym.Env):
         self._energy += throttle * throttle
         self._trail.append((self._s[0], self._s[1]))
         d = self._distance()
-        reward = float(reward_terms(d, throttle, cfg))
+        if cfg.goal_conditioned:
+            # From the float32 goals of the observation, so that compute_reward reproduces it exactly.
+            d_obs = goal_distance(np.array(self._s[:2], np.float32), np.array((self._gx, self._gy), np.float32))
+            reward = float(reward_terms(d_obs, throttle, cfg))
+        else:
+            reward = float(reward_terms(d, throttle, cfg))
         terminated = bool(cfg.terminate_on_success and d < cfg.success_radius)
         if terminated:
             self._needs_reset = True
-        return self._observe(), reward, terminated, False, self._info(d, throttle)
+        self._last_obs = self._observe()
+        return self._last_obs, reward, terminated, False, self._info(d, throttle)
 
     def render(self):
         if self.render_mode is None:
@@ -298,14 +325,21 @@ class TerrainUnicycleEnv(gym.Env):
             success_radius=self.config.success_radius,
         )
 
-    def compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
-        """Vectorised reward for goal relabelling (HER); shapes (..., 2) -> (...).
+    @property
+    def compute_reward(self):
+        """Vectorised reward for goal relabelling (HER), only with ``goal_conditioned=True``.
 
-        The throttle term is read from ``info["throttle"]`` (a dict or an array of dicts).
+        ``compute_reward(achieved_goal, desired_goal, info)``: shapes (..., 2) -> (...). The throttle
+        term is read from ``info["throttle"]`` (a dict or an array of dicts). Without goal
+        conditioning the attribute does not exist, so tools that detect goal envs by
+        ``hasattr(env, "compute_reward")`` (e.g. Stable-Baselines3) treat the env as a plain one.
         """
-        achieved = np.asarray(achieved_goal, dtype=np.float64)
-        desired = np.asarray(desired_goal, dtype=np.float64)
-        d = np.sqrt(np.sum((achieved - desired) ** 2, axis=-1))
+        if not self.config.goal_conditioned:
+            raise AttributeError("compute_reward is only defined for goal_conditioned=True")
+        return self._compute_reward
+
+    def _compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
+        d = goal_distance(achieved_goal, desired_goal)
         if isinstance(info, dict):
             throttle = np.asarray(info.get("throttle", 0.0), dtype=np.float64)
         else:

@@ -25,7 +25,7 @@ def _to_px(xy: np.ndarray, size: int) -> np.ndarray:
 
 def terrain_image(terrain: Terrain, size: int = 460) -> Image.Image:
     """The terrain's colours as a ``size`` x ``size`` RGB image (nearest-neighbour scaling)."""
-    img = Image.fromarray(np.asarray(terrain.rgb), mode="RGB")
+    img = Image.fromarray(np.ascontiguousarray(terrain.rgb))  # uint8 (H, W, 3): RGB
     return img if img.size == (size, size) else img.resize((size, size), Image.NEAREST)
 
 

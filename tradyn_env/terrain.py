@@ -140,7 +140,7 @@ class Terrain:
 
     def to_png(self, path: str | PathLike) -> None:
         """Write the 8-bit colours as an RGB PNG (lossless: ``from_png`` gives the same terrain)."""
-        Image.fromarray(np.asarray(self.rgb), mode="RGB").save(path, format="PNG")
+        Image.fromarray(np.ascontiguousarray(self.rgb)).save(path, format="PNG")  # uint8 (H, W, 3): RGB
 
     def __repr__(self) -> str:
         h, w = self.shape

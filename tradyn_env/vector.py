@@ -18,7 +18,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from tradyn_env.dynamics import RobotParams, exact_step_arrays, step
-from tradyn_env.env import TerrainUnicycleEnv, reward_terms
+from tradyn_env.env import TerrainUnicycleEnv, goal_distance, reward_terms
 from tradyn_env.render import draw_frame
 from tradyn_env.task import (
     N_TASK_UNIFORMS,
@@ -175,11 +175,16 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         flat = self._locate(self.states[:, :2])
         self._mu = self._true_maps.friction_flat(flat)
         d = self.distance()
-        reward = np.where(stepping, reward_terms(d, throttle, cfg), 0.0)
+        d_reward = d
+        if cfg.goal_conditioned:  # as the single env: from the float32 goals of the observation
+            d_reward = goal_distance(self.states[:, :2].astype(np.float32), self.goals.astype(np.float32))
+        reward = np.where(stepping, reward_terms(d_reward, throttle, cfg), 0.0)
         terminated = stepping & (d < cfg.success_radius) if cfg.terminate_on_success else np.zeros(n, dtype=bool)
         truncated = stepping & (self.steps >= self.max_episode_steps)
         self._autoreset = terminated | truncated
-        obs = self._observe(np.flatnonzero(stepping), flat)
+        # Every sub-env draws observation noise: stepping ones for their new state, autoreset
+        # ones for their reset observation (as the single env's reset() does).
+        obs = self._observe(np.arange(n), flat)
         info = self._info(d)
         if cfg.goal_conditioned:
             info["throttle"] = np.where(stepping, throttle, 0.0)

@@ -1,0 +1,29 @@
+import numpy as np
+import pytest
+import torch
+
+from tradyn_agent.data import DataConfig, generate_dataset
+from tradyn_agent.planning import PlannerConfig
+
+TINY_PLANNER = PlannerConfig(
+    method="icem", horizon=8, population=16, elites=4, iterations=2, warm_start=True, add_mean=True
+)
+
+
+@pytest.fixture(autouse=True)
+def _one_thread():
+    # Tests share the machine with other work; one thread keeps timings predictable.
+    n = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(n)
+
+
+@pytest.fixture(scope="session")
+def tiny_dataset():
+    return generate_dataset(DataConfig(n_train=40, n_val=12, n_steps=60, seed=3), progress=False)
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(0)

@@ -1,0 +1,115 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import tradyn_env
+from tradyn_agent.data import DataConfig, generate_dataset, load_dataset, sample_batch, save_dataset
+
+
+def test_shapes_and_ranges(tiny_dataset):
+    tr = tiny_dataset.train
+    assert tr.obs.shape == (40, 2, 61, 8) and tr.actions.shape == (40, 2, 60, 2)
+    assert tr.params.shape == (40, 3) and tr.terrain.shape == (40,)
+    assert set(tr.terrain.tolist()) <= set(tradyn_env.TRAIN_TERRAINS)
+    lo = np.array([1.0, 500.0, np.pi / 8])
+    hi = np.array([4.0, 1000.0, np.pi / 4])
+    assert np.all(tr.params >= lo) and np.all(tr.params <= hi)
+    assert np.all(np.abs(tr.actions) <= 1)
+    assert np.all(np.abs(tr.obs[..., 2]) <= 5)
+    assert len(tiny_dataset.val) == 12
+
+
+def test_deterministic():
+    cfg = DataConfig(n_train=6, n_val=2, n_steps=10, seed=5)
+    a, b = generate_dataset(cfg, progress=False), generate_dataset(cfg, progress=False)
+    assert np.array_equal(a.train.obs, b.train.obs) and np.array_equal(a.val.actions, b.val.actions)
+    c = generate_dataset(DataConfig(n_train=6, n_val=2, n_steps=10, seed=6), progress=False)
+    assert not np.array_equal(a.train.obs, c.train.obs)
+
+
+def test_trajectory_matches_single_env(tiny_dataset):
+    """A stored trajectory is what the single env produces for the same setting and actions."""
+    tr = tiny_dataset.train
+    k, j = 3, 1
+    env = gym.make("TerrainUnicycle-v0", max_episode_steps=1000)
+    first = tr.obs[k, j, 0]
+    # Recover the float64 start from the float32 observation is not exact; instead check one step
+    # at a time from the env's own state, using the stored actions.
+    obs, _ = env.reset(
+        seed=0,
+        options={
+            "state": [first[0], first[1], first[2], np.arctan2(first[4], first[3])],
+            "robot": tradyn_env.RobotParams(*tr.params[k]),
+            "terrain": int(tr.terrain[k]),
+        },
+    )
+    for t in range(5):
+        obs, *_ = env.step(tr.actions[k, j, t])
+        np.testing.assert_allclose(obs[:8], tr.obs[k, j, t + 1], atol=1e-5)
+
+
+def test_both_trajectories_share_the_setting(tiny_dataset):
+    obs = tiny_dataset.train.obs
+    assert not np.array_equal(obs[:, 0, 0], obs[:, 1, 0])  # independent initial states
+
+
+def test_round_trip(tmp_path, tiny_dataset):
+    path = save_dataset(tiny_dataset, tmp_path / "d.npz")
+    back = load_dataset(path)
+    assert np.array_equal(back.train.obs, tiny_dataset.train.obs)
+    assert back.metadata["seed"] == 3 and back.metadata["format_version"] == 1
+
+
+def test_bad_files(tmp_path, tiny_dataset):
+    with pytest.raises(FileNotFoundError, match="generate-data"):
+        load_dataset(tmp_path / "missing.npz")
+    bad = tmp_path / "bad.npz"
+    bad.write_bytes(b"not a zip")
+    with pytest.raises(ValueError, match="not a readable"):
+        load_dataset(bad)
+    np.savez(tmp_path / "foreign.npz", x=np.zeros(3))
+    with pytest.raises(ValueError, match="metadata"):
+        load_dataset(tmp_path / "foreign.npz")
+    path = save_dataset(tiny_dataset, tmp_path / "d.npz")
+    with np.load(path) as f:
+        arrays = {k: f[k] for k in f.files}
+    arrays["train_obs"] = arrays["train_obs"][:, :, :10]
+    np.savez(tmp_path / "cut.npz", **arrays)
+    with pytest.raises(ValueError, match="train_obs has shape"):
+        load_dataset(tmp_path / "cut.npz")
+
+
+def test_bad_config():
+    with pytest.raises(ValueError, match="n_train"):
+        DataConfig(n_train=0)
+    with pytest.raises(ValueError, match="action_noise"):
+        DataConfig(action_noise=-1.0)
+    with pytest.raises(ValueError, match="terrains"):
+        DataConfig(terrains=(120,))
+
+
+def test_sample_batch(tiny_dataset, rng):
+    b = sample_batch(tiny_dataset.train, rng, 16, window=50, max_context=50)
+    assert b.target_obs.shape == (16, 51, 8) and b.target_actions.shape == (16, 50, 2)
+    assert b.context_obs.shape == (16, 50, 8) and b.context_mask.shape == (16, 50)
+    # the mask is a prefix and K spans 0..50
+    k = b.context_mask.sum(1)
+    assert np.all(b.context_mask == (np.arange(50)[None] < k[:, None]))
+    # windows are consecutive steps of one stored trajectory
+    tr = tiny_dataset.train
+    found = any(
+        np.array_equal(tr.obs[s, j, t : t + 51], b.target_obs[0])
+        for s in range(40)
+        for j in range(2)
+        for t in range(11)
+    )
+    assert found
+    with pytest.raises(ValueError, match="window"):
+        sample_batch(tiny_dataset.train, rng, 4, window=100)
+
+
+def test_noise_options_change_data():
+    base = generate_dataset(DataConfig(n_train=4, n_val=1, n_steps=10), progress=False)
+    noisy = generate_dataset(DataConfig(n_train=4, n_val=1, n_steps=10, observation_noise=0.1), progress=False)
+    assert not np.array_equal(base.train.obs, noisy.train.obs)
+    assert noisy.metadata["observation_noise"] == 0.1

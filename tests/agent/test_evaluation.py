@@ -1,0 +1,49 @@
+import json
+
+import numpy as np
+import pytest
+from conftest import TINY_PLANNER
+
+from tradyn_agent import load_pretrained
+from tradyn_agent.evaluation import compare_energies, evaluate_planning, evaluate_prediction, failure_counts, make_tasks
+
+
+def test_tasks_follow_the_protocol():
+    ts = make_tasks(8, seed=1)
+    for t in ts.tasks:
+        assert 50 <= t.terrain_index < 100
+        assert np.all((t.state[:2] >= 0.1) & (t.state[:2] < 0.9)) and t.state[2] == 0
+        assert np.all((t.goal >= 0.1) & (t.goal < 0.9))
+    o, a, n = ts.calibration
+    assert o.shape == (8, 10, 10) and a.shape == (8, 10, 2)
+    np.testing.assert_allclose(o[:, 0, :2], np.stack([t.state[:2] for t in ts.tasks]), atol=1e-6)
+    again = make_tasks(8, seed=1)
+    assert np.array_equal(again.calibration[0], o)
+
+
+def test_failure_counts_and_comparison():
+    d = np.array([0.001, 0.02, 0.07, 0.2])
+    assert failure_counts(d) == {"10cm": 1, "5cm": 2, "1cm": 3}
+    rng = np.random.default_rng(0)
+    e_a = rng.uniform(1, 2, 40)
+    cmp = compare_energies({"a": e_a, "b": e_a + 0.5}, np.ones(40, bool))
+    assert cmp["a"]["b"]["p_less"] < 0.05 and cmp["b"]["a"]["p_less"] > 0.5
+    assert cmp["a"]["b"]["median"] == pytest.approx(-0.5)
+
+
+def test_planning_protocol_is_resumable(tmp_path):
+    models = {"lookup": [load_pretrained("tradyn")], "no-lookup": [load_pretrained("tradyn-no-lookup")]}
+    s = evaluate_planning(models, tmp_path, n_tasks=2, preset=TINY_PLANNER, progress=False)
+    assert set(s["variants"]) == {"-T-C", "-T+C", "+T-C", "+T+C", "oracle"}
+    assert (tmp_path / "planning.csv").exists() and (tmp_path / "planning_trajectories.png").exists()
+    mtimes = {p.name: p.stat().st_mtime for p in (tmp_path / "runs").iterdir()}
+    s2 = evaluate_planning(models, tmp_path, n_tasks=2, preset=TINY_PLANNER, progress=False)
+    assert {p.name: p.stat().st_mtime for p in (tmp_path / "runs").iterdir()} == mtimes
+    assert s2["variants"] == json.loads((tmp_path / "planning.json").read_text())["variants"]
+
+
+def test_prediction_protocol(tmp_path):
+    models = {"lookup": [load_pretrained("tradyn")], "no-lookup": [load_pretrained("tradyn-no-lookup")]}
+    s = evaluate_prediction(models, tmp_path, n_tasks=4, horizon=12)
+    assert set(s) == {"-T-C", "-T+C", "+T-C", "+T+C"}
+    assert (tmp_path / "prediction.png").exists() and (tmp_path / "prediction.csv").exists()

@@ -1,0 +1,145 @@
+import numpy as np
+import pytest
+import torch
+
+import tradyn_env
+from tradyn_agent import TradynModel, load_pretrained
+from tradyn_agent.lookup import TerrainTable
+from tradyn_agent.model import kl_diag
+
+
+@pytest.fixture(params=[True, False], ids=["lookup", "no-lookup"])
+def model(request):
+    torch.manual_seed(0)
+    return TradynModel(terrain_lookup=request.param).eval()
+
+
+def _obs(rng, b, k=None):
+    shape = (b,) if k is None else (b, k)
+    o = np.zeros(shape + (8,), np.float32)
+    o[..., :2] = rng.uniform(0, 1, shape + (2,))
+    o[..., 2] = rng.uniform(-5, 5, shape)
+    phi = rng.uniform(0, 2 * np.pi, shape)
+    o[..., 3], o[..., 4] = np.cos(phi), np.sin(phi)
+    o[..., 5:] = rng.uniform(0, 1, shape + (3,))
+    return o
+
+
+def test_context_belief_shapes_and_empty(model, rng):
+    mean, var = model.context_belief(_obs(rng, 3, 0), np.zeros((3, 0, 2)), _obs(rng, 3, 0))
+    assert mean.shape == (3, 16) and var.shape == (3, 16)
+    assert torch.allclose(mean, mean[:1].expand(3, -1))  # the empty set gives one belief
+    m5, v5 = model.context_belief(_obs(rng, 3, 5), rng.uniform(-1, 1, (3, 5, 2)), _obs(rng, 3, 5))
+    assert m5.shape == (3, 16) and torch.all(v5 > 0)
+
+
+def test_more_context_never_increases_variance(model, rng):
+    o, a, n = _obs(rng, 4, 20), rng.uniform(-1, 1, (4, 20, 2)), _obs(rng, 4, 20)
+    prev = model.context_belief(o[:, :0], a[:, :0], n[:, :0])[1]
+    for k in (1, 3, 10, 20):
+        var = model.context_belief(o[:, :k], a[:, :k], n[:, :k])[1]
+        assert torch.all(var <= prev + 1e-7)
+        prev = var
+
+
+def test_rollout_shapes_and_units(model, rng):
+    terrain = tradyn_env.builtin_terrain(50)
+    mean, var = model.rollout(_obs(rng, 2), rng.uniform(-1, 1, (2, 7, 2)), terrain)
+    assert mean.shape == (2, 7, 5) and var.shape == (2, 7, 5)
+    assert torch.all(var > 0)
+    ctx = (_obs(rng, 2, 4), rng.uniform(-1, 1, (2, 4, 2)), _obs(rng, 2, 4))
+    mean_c, _ = model.rollout(
+        torch.as_tensor(_obs(rng, 2)), torch.rand(2, 7, 2), [terrain, tradyn_env.builtin_terrain(51)], context=ctx
+    )
+    assert mean_c.shape == (2, 7, 5)
+
+
+def test_rollout_sampling_uses_generator(model, rng):
+    x0, u, t = _obs(rng, 2), rng.uniform(-1, 1, (2, 5, 2)), tradyn_env.builtin_terrain(0)
+    a = model.rollout(x0, u, t, sample=True, generator=torch.Generator().manual_seed(1))[0]
+    b = model.rollout(x0, u, t, sample=True, generator=torch.Generator().manual_seed(1))[0]
+    assert torch.equal(a, b)
+
+
+def test_prediction_loop_matches_fused_gru(rng):
+    """The step-by-step prediction loop computes the same GRU as nn.GRU used in training."""
+    torch.manual_seed(1)
+    m = TradynModel(terrain_lookup=False).eval()
+    x0 = torch.as_tensor(_obs(rng, 3))
+    u = torch.as_tensor(rng.uniform(-1, 1, (3, 6, 2)), dtype=torch.float32)
+    beta = torch.randn(3, 16)
+    table = TerrainTable([tradyn_env.builtin_terrain(0)])
+    with torch.no_grad():
+        mean, var = m.predict(x0, u, beta, table, torch.zeros(3, dtype=torch.int64))
+        gin = torch.cat([m.e_u(u), m.e_beta(beta)[:, None].expand(-1, 6, -1)], -1)
+        out, _ = m.gru(gin, m.encode_state(x0)[None])
+        ref_mean, ref_var = m.decode(out)
+    torch.testing.assert_close(mean, ref_mean, atol=1e-5, rtol=1e-5)
+    torch.testing.assert_close(var, ref_var, atol=1e-5, rtol=1e-5)
+
+
+def test_torch_lookup_equals_numpy(rng):
+    terrains = [tradyn_env.builtin_terrain(i) for i in (0, 7)] + [
+        tradyn_env.Terrain(rng.integers(0, 256, (5, 9, 3), dtype=np.uint8))
+    ]
+    table = TerrainTable(terrains)
+    xy = np.concatenate([rng.uniform(-0.1, 1.1, (500, 2)), np.array([[0, 0], [1, 1], [0.5, 0.5], [1 / 460, 0.999999]])])
+    ids = rng.integers(0, 3, len(xy))
+    got = table.feature_at(torch.as_tensor(xy, dtype=torch.float32), torch.as_tensor(ids)).numpy()
+    want = np.stack([terrains[i].feature_at(np.float32(p).astype(np.float64)) for p, i in zip(xy, ids, strict=True)])
+    assert np.array_equal(got, want)
+    # float64 positions too, and noisy (non 8-bit) maps
+    noisy = tradyn_env.Terrain(np.clip(terrains[0].features + 0.01, 0, 1))
+    t2 = TerrainTable([noisy])
+    got = t2.feature_at(torch.as_tensor(xy, dtype=torch.float64), torch.zeros(len(xy), dtype=torch.int64)).numpy()
+    assert np.array_equal(got, noisy.feature_at(xy))
+
+
+def test_save_load_round_trip(model, tmp_path, rng):
+    path = model.save(tmp_path / "m.safetensors")
+    back = TradynModel.load(path)
+    assert back.config == model.config
+    x0, u = _obs(rng, 2), rng.uniform(-1, 1, (2, 4, 2))
+    t = tradyn_env.builtin_terrain(3)
+    assert torch.equal(model.rollout(x0, u, t)[0], back.rollout(x0, u, t)[0])
+
+
+def test_load_errors(tmp_path):
+    with pytest.raises(FileNotFoundError):
+        TradynModel.load(tmp_path / "nope.safetensors")
+    bad = tmp_path / "bad.safetensors"
+    bad.write_bytes(b"\x00" * 64)
+    with pytest.raises(ValueError, match="not a readable"):
+        TradynModel.load(bad)
+    from safetensors.torch import save_file
+
+    save_file({"x": torch.zeros(2)}, str(tmp_path / "foreign.safetensors"), metadata={"format": "other"})
+    with pytest.raises(ValueError, match="not a tradyn model"):
+        TradynModel.load(tmp_path / "foreign.safetensors")
+
+
+def test_bad_inputs(model, rng):
+    t = tradyn_env.builtin_terrain(0)
+    with pytest.raises(ValueError, match="initial_obs"):
+        model.rollout(np.zeros((2, 5)), np.zeros((2, 3, 2)), t)
+    with pytest.raises(ValueError, match="non-finite"):
+        model.rollout(np.full((2, 8), np.nan), np.zeros((2, 3, 2)), t)
+    with pytest.raises(ValueError, match="terrain must be one Terrain or 2"):
+        model.rollout(_obs(rng, 2), np.zeros((2, 3, 2)), [t])
+    with pytest.raises(ValueError, match="context shapes"):
+        model.context_belief(np.zeros((2, 3, 8)), np.zeros((2, 4, 2)), np.zeros((2, 3, 8)))
+    with pytest.raises(TypeError, match="terrain_lookup"):
+        TradynModel(terrain_lookup="yes")
+
+
+def test_pretrained_models_load():
+    a, b = load_pretrained("tradyn"), load_pretrained("tradyn-no-lookup")
+    assert a.config.terrain_lookup and not b.config.terrain_lookup
+    with pytest.raises(ValueError, match="unknown pretrained"):
+        load_pretrained("nope")
+
+
+def test_kl_is_zero_for_equal_gaussians():
+    m, v = torch.randn(4, 3), torch.rand(4, 3) + 0.1
+    assert torch.allclose(kl_diag(m, v, m, v), torch.zeros(4, 3), atol=1e-6)
+    assert torch.all(kl_diag(m, v, m + 1, v) > 0)

@@ -1,0 +1,120 @@
+import gymnasium as gym
+import numpy as np
+import pytest
+from conftest import TINY_PLANNER
+
+import tradyn_env
+from tradyn_agent import MPCPolicy, OraclePolicy, collect_calibration, load_pretrained
+
+
+@pytest.fixture
+def env():
+    return gym.make("TerrainUnicycle-v0", terrain="test")
+
+
+def test_predict_single_and_batched(env):
+    policy = MPCPolicy.from_pretrained(env, preset=TINY_PLANNER)
+    obs, _ = env.reset(seed=0)
+    action, state = policy.predict(obs)
+    assert action.shape == (2,) and action.dtype == np.float32 and state is None
+    assert env.action_space.contains(action)
+    model = load_pretrained("tradyn")
+    batched = MPCPolicy(model, tradyn_env.builtin_terrain(50), preset=TINY_PLANNER)
+    acts, _ = batched.predict(np.stack([obs, obs, obs]), episode_start=np.ones(3, bool))
+    assert acts.shape == (3, 2)
+
+
+def test_bad_observations(env):
+    policy = MPCPolicy.from_pretrained(env, preset=TINY_PLANNER)
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        policy.predict(np.zeros(7))
+    with pytest.raises(ValueError, match="non-finite"):
+        policy.predict(np.full(10, np.nan))
+    with pytest.raises(ValueError, match="episode_start"):
+        policy.predict(np.zeros((2, 10), np.float32), episode_start=[True])
+    with pytest.raises(TypeError, match="TradynModel"):
+        MPCPolicy("model", tradyn_env.builtin_terrain(0))
+
+
+def test_collect_calibration_restores_the_task(env):
+    obs, _ = env.reset(seed=4)
+    base = env.unwrapped
+    start, goal, robot, terrain = base.state, base.goal, base.robot, base.terrain_index
+    o, a, n = collect_calibration(env, 10, seed=1)
+    assert o.shape == (10, 10) and a.shape == (10, 2) and n.shape == (10, 10)
+    assert np.array_equal(o[1:], n[:-1]) and np.allclose(o[0], obs)
+    assert np.array_equal(base.state, start) and np.array_equal(base.goal, goal)
+    assert base.robot == robot and base.terrain_index == terrain and base.elapsed_steps == 0
+    env.step([0.1, 0.0])
+    with pytest.raises(ValueError, match="right after reset"):
+        collect_calibration(env, 3)
+
+
+def test_calibration_changes_the_belief_and_is_kept(env):
+    policy = MPCPolicy.from_pretrained(env, preset=TINY_PLANNER, online_calibration=False)
+    env.reset(seed=2)
+    empty = policy.belief(np.array([0])) if policy._n else None
+    policy.predict(env.unwrapped.last_obs)
+    empty = policy.belief(np.array([0]))
+    policy.calibrate(*collect_calibration(env, 10, seed=0))
+    calibrated = policy.belief(np.array([0]))
+    assert not np.allclose(empty.numpy(), calibrated.numpy())
+    policy.predict(env.unwrapped.last_obs, episode_start=[True])
+    assert np.allclose(policy.belief(np.array([0])).numpy(), calibrated.numpy())
+    with pytest.raises(ValueError, match="calibration arrays"):
+        policy.calibrate(np.zeros((3, 8)), np.zeros((4, 2)), np.zeros((3, 8)))
+
+
+def test_online_calibration_collects_transitions(env):
+    policy = MPCPolicy.from_pretrained(env, preset=TINY_PLANNER)
+    obs, _ = env.reset(seed=1)
+    for _ in range(3):
+        a, _ = policy.predict(obs)
+        obs, *_ = env.step(a)
+    policy.predict(obs)
+    assert len(policy._online[0]) == 3
+    env.reset(seed=2)
+    policy.predict(env.unwrapped.last_obs)  # the env clock says a new episode began
+    assert len(policy._online[0]) == 0
+
+
+def test_uncalibrated_ignores_context(env):
+    policy = MPCPolicy.from_pretrained(env, calibrate=False, preset=TINY_PLANNER)
+    env.reset(seed=0)
+    policy.calibrate(*collect_calibration(env, 5))
+    policy.predict(env.unwrapped.last_obs)
+    m = policy.model
+    empty = m.context_belief(np.zeros((1, 0, 8)), np.zeros((1, 0, 2)), np.zeros((1, 0, 8)))[0]
+    assert np.allclose(policy.belief(np.array([0])).numpy(), empty.detach().numpy())
+
+
+def test_oracle_reaches_the_goal():
+    env = gym.make("TerrainUnicycle-v0", terrain="test")
+    oracle = OraclePolicy.from_env(env)
+    for seed in (0, 1):
+        obs, _ = env.reset(seed=seed)
+        done = False
+        while not done:
+            a, _ = oracle.predict(obs)
+            obs, _, term, trunc, info = env.step(a)
+            done = term or trunc
+        assert info["distance"] < 0.05
+
+
+def test_oracle_on_vector_env():
+    venv = gym.make_vec("TerrainUnicycle-v0", num_envs=3, terrain="test")
+    oracle = OraclePolicy.from_env(venv, preset=TINY_PLANNER)
+    obs, _ = venv.reset(seed=0)
+    acts, _ = oracle.predict(obs)
+    assert acts.shape == (3, 2)
+
+
+def test_sb3_evaluate_policy(env):
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    policy = MPCPolicy.from_pretrained(env, preset=TINY_PLANNER)
+    from stable_baselines3.common.monitor import Monitor
+
+    mean, std = evaluate_policy(policy, Monitor(env), n_eval_episodes=1)
+    assert np.isfinite(mean) and np.isfinite(std)

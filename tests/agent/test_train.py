@@ -1,0 +1,89 @@
+import csv
+
+import numpy as np
+import pytest
+import torch
+
+from tradyn_agent.data import sample_batch
+from tradyn_agent.model import TradynModel
+from tradyn_agent.train import TrainConfig, Trainer, batch_to_torch, elbo_loss, train
+
+
+def _cfg(tmp_path, **kw):
+    base = dict(
+        out=str(tmp_path / "run"),
+        steps=6,
+        batch_size=8,
+        val_every=3,
+        val_size=8,
+        checkpoint_every=2,
+        window=20,
+        max_context=10,
+    )
+    return TrainConfig(**(base | kw))
+
+
+def test_loss_is_finite_and_has_all_terms(tiny_dataset, rng):
+    model = TradynModel()
+    b = batch_to_torch(sample_batch(tiny_dataset.train, rng, 4, 20, 10), torch.device("cpu"))
+    loss, terms = elbo_loss(model, b, TrainConfig(), torch.Generator().manual_seed(0))
+    assert torch.isfinite(loss)
+    assert set(terms) == {"loss", "nll_multi", "nll_single", "nll_recon", "kl_ctx", "kl_prior"}
+    loss.backward()
+    assert all(p.grad is not None for p in model.e_trans.parameters())
+
+
+def test_training_reduces_loss(tiny_dataset, tmp_path):
+    out = train(_cfg(tmp_path, steps=40, val_every=40, lr=3e-3), progress=False, dataset=tiny_dataset)
+    rows = list(csv.DictReader(open(out / "log.csv")))
+    first = np.mean([float(r["loss"]) for r in rows[:5]])
+    last = np.mean([float(r["loss"]) for r in rows[-5:]])
+    assert last < first
+    assert (out / "best.safetensors").exists() and (out / "last.safetensors").exists()
+    assert rows[-1]["val_pos_err_calibrated"] != ""
+
+
+def test_resume_is_exact(tiny_dataset, tmp_path):
+    straight = train(_cfg(tmp_path / "a", steps=6), progress=False, dataset=tiny_dataset)
+    # an interrupted run: stop after 4 steps (a checkpoint at step 4), then resume to 6
+    train(_cfg(tmp_path / "b", steps=4), progress=False, dataset=tiny_dataset)
+    resumed = train(_cfg(tmp_path / "b", steps=6), resume=True, progress=False, dataset=tiny_dataset)
+    a = TradynModel.load(straight / "last.safetensors").state_dict()
+    b = TradynModel.load(resumed / "last.safetensors").state_dict()
+    assert all(torch.equal(a[k], b[k]) for k in a)
+    steps = [int(r["step"]) for r in csv.DictReader(open(resumed / "log.csv"))]
+    assert steps == list(range(1, 7))
+
+
+def test_existing_run_needs_resume(tiny_dataset, tmp_path):
+    train(_cfg(tmp_path, steps=2), progress=False, dataset=tiny_dataset)
+    with pytest.raises(FileExistsError, match="resume"):
+        train(_cfg(tmp_path, steps=2), progress=False, dataset=tiny_dataset)
+    with pytest.raises(ValueError, match="batch_size"):
+        train(_cfg(tmp_path, steps=4, batch_size=4), resume=True, progress=False, dataset=tiny_dataset)
+
+
+def test_best_checkpoint_is_a_copy(tiny_dataset, tmp_path):
+    out = train(_cfg(tmp_path, steps=9, val_every=3, lr=0.05), progress=False, dataset=tiny_dataset)
+    rows = [r for r in csv.DictReader(open(out / "log.csv")) if r["val_loss"]]
+    best_step = min(rows, key=lambda r: float(r["val_loss"]))["step"]
+    best = TradynModel.load(out / "best.safetensors").state_dict()
+    last = TradynModel.load(out / "last.safetensors").state_dict()
+    same = all(torch.equal(best[k], last[k]) for k in best)
+    assert same == (best_step == "9")
+
+
+def test_init_from(tiny_dataset, tmp_path):
+    src = TradynModel().save(tmp_path / "init.safetensors")
+    t = Trainer(_cfg(tmp_path, init_from=str(src)), tiny_dataset)
+    ref = TradynModel.load(src).state_dict()
+    assert all(torch.equal(t.model.state_dict()[k], ref[k]) for k in ref)
+    with pytest.raises(ValueError, match="init-from"):
+        Trainer(_cfg(tmp_path, init_from=str(src), terrain_lookup=False), tiny_dataset)
+
+
+def test_bad_config():
+    with pytest.raises(ValueError, match="steps"):
+        TrainConfig(steps=0)
+    with pytest.raises(ValueError, match="lr"):
+        TrainConfig(lr=float("nan"))

@@ -1,0 +1,717 @@
+"""Model-free RL baselines (Stable-Baselines3) against TRADYN's MPC on ``TerrainUnicycle-v0``.
+
+- :data:`HYPERPARAMS`: SAC, PPO, TD3 and SAC+HER settings, adapted from rl-zoo3's tuned presets.
+- :func:`train_baseline`: resumable training on the training terrains (random robot per episode).
+- :func:`evaluate_agents`: one evaluation loop over the same test tasks for every agent (SB3
+  models, MPC with and without calibration, the oracle planner, :class:`RandomPolicy`).
+- :func:`write_report`: a markdown table in ``docs/benchmarks.md`` and a bar plot in ``docs/img/``.
+- :func:`register_cli`: the ``tradyn baselines train|evaluate`` subcommands.
+
+Stable-Baselines3 (extra ``tradyn[sb3]``) and matplotlib (``tradyn[plot]``) are imported only
+where needed, so importing this module (and registering the CLI) works without them.
+
+The same presets ship in rl-zoo3's format in ``tradyn_agent/zoo_hyperparams/`` (``sac.yml``,
+``sac_her.yml``, ``td3.yml``, ``ppo.yml``) for ``python -m rl_zoo3.train ... -conf FILE``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import copy
+import json
+import math
+import os
+import re
+import time
+import warnings
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any, Protocol
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0
+
+if TYPE_CHECKING:
+    from stable_baselines3.common.base_class import BaseAlgorithm
+    from stable_baselines3.common.vec_env import VecEnv
+
+    from tradyn_agent.planning import PlannerConfig
+
+ENV_ID = "TerrainUnicycle-v0"
+EPISODE_STEPS = 50
+"""Steps per evaluation episode (the env's time limit; no early termination)."""
+CALIBRATION_TRANSITIONS = 10
+"""Calibration transitions per episode for the calibrated MPC agent (paper protocol)."""
+CALIBRATION_SEED_OFFSET = 1_000_003
+"""Calibration noise of episode seed ``s`` uses seed ``s + offset``: numpy's ``default_rng(s)`` would
+otherwise replay the very stream gymnasium drew the task from."""
+
+# Starting points (rl-zoo3 2.9.2, hyperparams/*.yml): SAC Pendulum-v1 / FetchReach-v1, TD3
+# Pendulum-v1, PPO Pendulum-v1, HER parking-v0 (tqc.yml) / FetchReach-v1 (sac.yml). Common changes
+# for this task: gamma 0.98 (1 / (1 - gamma) = 50 = the episode length, as in parking-v0 and TD3
+# Pendulum-v1), no VecNormalize (observations are already O(1): positions and goals in [0, 1] m,
+# colours in [0, 1], v in [-5, 5] m/s; and saved models stay self-contained), learning_starts
+# of about 20 episodes (presets with 10k random steps would spend most small budgets exploring),
+# and replay buffers of 2e5 (TD3 Pendulum-v1) so that resumable checkpoints stay ~20 MB.
+HYPERPARAMS: dict[str, dict[str, Any]] = {
+    "sac": {
+        "policy": "MlpPolicy",
+        "learning_rate": 1e-3,  # sac.yml Pendulum-v1 (the only change there from SB3's 3e-4)
+        "buffer_size": 200_000,  # td3.yml Pendulum-v1 (SB3 default 1e6); 4000 episodes
+        "learning_starts": 1000,  # sac.yml FetchReach-v1; 20 random episodes (SB3 default 100)
+        "batch_size": 256,  # SB3 default = sac.yml LunarLanderContinuous-v3, FetchReach-v1
+        "tau": 0.005,  # SB3 default
+        "gamma": 0.98,  # parking-v0 / td3 Pendulum-v1: horizon of one 50-step episode
+        "train_freq": 1,  # SB3 default: one gradient step per env step
+        "gradient_steps": 1,
+        "ent_coef": "auto",  # SB3 default (learned temperature)
+        "policy_kwargs": {"net_arch": [256, 256]},  # SB3 default (sac.yml Pendulum-v1 keeps it)
+    },
+    "ppo": {
+        "policy": "MlpPolicy",
+        "n_envs": 4,  # ppo.yml Pendulum-v1
+        "n_steps": 512,  # Pendulum-v1 uses 1024 x 4 envs for 200-step episodes; 512 x 4 = SB3's 2048 per rollout
+        "batch_size": 64,  # SB3 default (Pendulum-v1 keeps it)
+        "n_epochs": 10,  # ppo.yml Pendulum-v1
+        "learning_rate": 1e-3,  # ppo.yml Pendulum-v1
+        "gamma": 0.98,  # Pendulum-v1 uses 0.9; 0.98 spans the 50-step episode like the other baselines
+        "gae_lambda": 0.95,  # ppo.yml Pendulum-v1
+        "clip_range": 0.2,  # ppo.yml Pendulum-v1
+        "ent_coef": 0.0,  # ppo.yml Pendulum-v1
+        "use_sde": True,  # ppo.yml Pendulum-v1: state-dependent exploration noise
+        "sde_sample_freq": 4,  # ppo.yml Pendulum-v1
+    },
+    "td3": {
+        "policy": "MlpPolicy",
+        "learning_rate": 1e-3,  # td3.yml Pendulum-v1
+        "buffer_size": 200_000,  # td3.yml Pendulum-v1
+        "learning_starts": 1000,  # td3.yml Pendulum-v1 uses 10000; 20 episodes as for SAC
+        "batch_size": 256,  # SB3 default
+        "gamma": 0.98,  # td3.yml Pendulum-v1
+        "train_freq": 1,  # td3.yml Pendulum-v1
+        "gradient_steps": 1,  # td3.yml Pendulum-v1
+        "noise_type": "normal",  # td3.yml Pendulum-v1: Gaussian action noise ...
+        "noise_std": 0.1,  # ... of std 0.1 (actions in [-1, 1])
+        "policy_kwargs": {"net_arch": [400, 300]},  # td3.yml Pendulum-v1
+    },
+    "sac-her": {
+        "policy": "MultiInputPolicy",  # dict observations (goal_conditioned=True)
+        "learning_rate": 1.5e-3,  # tqc.yml parking-v0
+        "buffer_size": 200_000,  # parking-v0 uses 1e6; as for SAC
+        "learning_starts": 500,  # tqc.yml parking-v0
+        "batch_size": 512,  # tqc.yml parking-v0
+        "tau": 0.005,  # tqc.yml parking-v0
+        "gamma": 0.98,  # tqc.yml parking-v0
+        "train_freq": 1,  # SB3 default
+        "gradient_steps": 1,
+        "ent_coef": "auto",  # sac.yml FetchReach-v1
+        "replay_buffer_class": "HerReplayBuffer",
+        # sac.yml FetchReach-v1 and SB3's default ("future"; parking-v0 uses "episode"): 4 relabelled goals per real one
+        "replay_buffer_kwargs": {"goal_selection_strategy": "future", "n_sampled_goal": 4},
+        "policy_kwargs": {"net_arch": [256, 256]},  # as the SAC baseline, so HER is the only difference
+    },
+}
+"""Hyperparameters per algorithm, in rl-zoo3's vocabulary (``n_envs``, ``noise_type``, ``noise_std``
+and ``replay_buffer_class`` by name; everything else goes to the SB3 constructor)."""
+
+ALGOS = tuple(HYPERPARAMS)
+_GOAL_CONDITIONED = {"sac-her"}
+
+
+class PolicyLike(Protocol):
+    """Anything with Stable-Baselines3's ``predict`` contract."""
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True) -> tuple[Any, Any]: ...
+
+
+# ---------------------------------------------------------------------------------------------
+# Training
+# ---------------------------------------------------------------------------------------------
+
+
+def _sb3():
+    """The Stable-Baselines3 module, with an install hint when it is missing."""
+    try:
+        import stable_baselines3
+    except ImportError as exc:
+        raise ImportError("the baselines need Stable-Baselines3: pip install 'tradyn[sb3]'") from exc
+    return stable_baselines3
+
+
+def _algo_class(algo: str) -> type[BaseAlgorithm]:
+    sb3 = _sb3()
+    return {"sac": sb3.SAC, "ppo": sb3.PPO, "td3": sb3.TD3, "sac-her": sb3.SAC}[algo]
+
+
+def _check_algo(algo: str) -> None:
+    if algo not in HYPERPARAMS:
+        raise ValueError(f"unknown algorithm {algo!r}; choose one of {list(ALGOS)}")
+
+
+def _check_positive_int(name: str, value: Any) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
+        raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    return int(value)
+
+
+def _constructor_kwargs(params: dict[str, Any], action_space: spaces.Box) -> dict[str, Any]:
+    """SB3 constructor kwargs from rl-zoo3-style ``params`` (noise and buffer class by name)."""
+    from stable_baselines3 import HerReplayBuffer
+    from stable_baselines3.common.noise import NormalActionNoise
+
+    # A deep copy: SB3 adds entries to policy_kwargs, which would change the recorded hyperparameters.
+    kwargs = copy.deepcopy(
+        {k: v for k, v in params.items() if k not in ("policy", "n_envs", "noise_type", "noise_std")}
+    )
+    noise_type = params.get("noise_type")
+    if noise_type == "normal":
+        n = action_space.shape[0]
+        kwargs["action_noise"] = NormalActionNoise(np.zeros(n), np.full(n, float(params["noise_std"])))
+    elif noise_type is not None:
+        raise ValueError(f"noise_type must be 'normal' or absent, got {noise_type!r}")
+    buffer = params.get("replay_buffer_class")
+    if buffer == "HerReplayBuffer":
+        kwargs["replay_buffer_class"] = HerReplayBuffer
+    elif buffer is not None:
+        raise ValueError(f"replay_buffer_class must be 'HerReplayBuffer' or absent, got {buffer!r}")
+    return kwargs
+
+
+def _train_env(algo: str, n_envs: int, out: Path, prefix: str, append: bool) -> VecEnv:
+    """``n_envs`` training envs (train terrains, random robots), each in a Monitor writing to ``out``."""
+    from stable_baselines3.common.monitor import Monitor
+    from stable_baselines3.common.vec_env import DummyVecEnv
+
+    def factory(rank: int) -> Callable[[], gym.Env]:
+        def make() -> gym.Env:
+            env = gym.make(ENV_ID, terrain="train", goal_conditioned=algo in _GOAL_CONDITIONED)
+            return Monitor(
+                env, str(out / f"{prefix}_env{rank}"), info_keywords=("is_success",), override_existing=not append
+            )
+
+        return make
+
+    return DummyVecEnv([factory(r) for r in range(n_envs)])
+
+
+def _read_record(path: Path) -> dict[str, Any] | None:
+    return json.loads(path.read_text()) if path.is_file() else None
+
+
+def _latest_checkpoint(out: Path, prefix: str) -> tuple[int, Path, Path] | None:
+    """``(env steps, model zip, replay-buffer pkl)`` of the newest checkpoint or finished model in ``out``."""
+    found = []  # (steps, is_final, zip, pkl): the finished model wins a tie with its last checkpoint
+    for path in out.glob(f"{prefix}_*_steps.zip"):
+        match = re.fullmatch(rf"{re.escape(prefix)}_(\d+)_steps\.zip", path.name)
+        if match:
+            found.append((int(match[1]), False, path, out / f"{prefix}_replay_buffer_{match[1]}_steps.pkl"))
+    record = _read_record(out / f"{prefix}.json")
+    if record is not None and record.get("status") == "done" and (out / f"{prefix}.zip").is_file():
+        found.append((int(record["env_steps"]), True, out / f"{prefix}.zip", out / f"{prefix}_replay_buffer.pkl"))
+    if not found:
+        return None
+    steps, _, model, buffer = max(found, key=lambda item: item[:2])
+    return steps, model, buffer
+
+
+def _prune_replay_buffers(out: Path, prefix: str, keep: Path) -> None:
+    """Delete the checkpoint replay buffers of run ``prefix`` other than ``keep`` (each is ~20 MB)."""
+    for path in out.glob(f"{prefix}_replay_buffer_*_steps.pkl"):
+        if path != keep:
+            path.unlink()
+
+
+def train_baseline(
+    algo: str,
+    total_timesteps: int,
+    seed: int,
+    out: str | Path,
+    progress: bool = True,
+    checkpoint_every: int | None = None,
+    *,
+    hyperparams: Mapping[str, Any] | None = None,
+    device: str = "cpu",
+) -> Path:
+    """Train ``algo`` on the training terrains for ``total_timesteps`` env steps in all; resumable.
+
+    Writes to ``out``: ``<algo>_seed<seed>.zip`` (the model), ``<algo>_seed<seed>.json`` (env steps,
+    wall time in s, hyperparameters, updated at every checkpoint), checkpoints
+    ``<algo>_seed<seed>_<steps>_steps.zip`` (+ the newest replay buffer) and Monitor CSVs.
+
+    If ``out`` holds a checkpoint or finished model of this run, training continues from the newest
+    one (with its replay buffer) up to ``total_timesteps``; the run's hyperparameters must match.
+
+    Args:
+        algo: one of :data:`ALGOS` (``"sac"``, ``"ppo"``, ``"td3"``, ``"sac-her"``).
+        total_timesteps: env steps in all (PPO rounds up to whole rollouts of ``n_steps * n_envs``).
+        seed: seeds Python, numpy, torch, the envs and the action space.
+        out: output folder (created).
+        progress: show a progress bar (needs tqdm and rich; skipped with a warning otherwise).
+        checkpoint_every: env steps between checkpoints; None: a tenth of the budget, at least 1000.
+        hyperparams: entries replacing those of ``HYPERPARAMS[algo]`` (JSON-serialisable values).
+        device: torch device for the networks.
+
+    Returns:
+        The path of the saved model.
+    """
+    _check_algo(algo)
+    total_timesteps = _check_positive_int("total_timesteps", total_timesteps)
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+    seed = int(seed)
+    if checkpoint_every is None:
+        checkpoint_every = max(total_timesteps // 10, 1000)
+    checkpoint_every = _check_positive_int("checkpoint_every", checkpoint_every)
+    params = {**HYPERPARAMS[algo], **(hyperparams or {})}
+    try:
+        params = json.loads(json.dumps(params))
+    except TypeError as exc:
+        raise TypeError(f"hyperparams must be JSON-serialisable (they are recorded): {exc}") from None
+
+    _sb3()
+    from stable_baselines3.common.callbacks import CheckpointCallback, ProgressBarCallback
+    from stable_baselines3.common.utils import set_random_seed
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    prefix = f"{algo}_seed{seed}"
+    record_path = out / f"{prefix}.json"
+    previous = _read_record(record_path)
+    latest = _latest_checkpoint(out, prefix)
+    if latest is not None and previous is not None and previous["hyperparameters"] != params:
+        changed = sorted(
+            k
+            for k in set(params) | set(previous["hyperparameters"])
+            if params.get(k) != previous["hyperparameters"].get(k)
+        )
+        raise ValueError(f"{out} holds a run of {prefix} with other hyperparameters ({changed}); use another --out")
+    start_steps = 0 if latest is None else latest[0]
+    if start_steps >= total_timesteps:  # nothing left to train
+        return _finish_from(latest, out, prefix)
+
+    n_envs = int(params.get("n_envs", 1))
+    run_seed = seed + start_steps  # a resumed run draws new tasks instead of replaying the first ones
+    set_random_seed(run_seed)
+    env = _train_env(algo, n_envs, out, prefix, append=latest is not None)
+    cls = _algo_class(algo)
+    if latest is None:
+        model = cls(
+            params["policy"], env, seed=seed, device=device, verbose=0, **_constructor_kwargs(params, env.action_space)
+        )
+    else:
+        model = cls.load(latest[1], env=env, device=device)
+        model.set_random_seed(run_seed)
+        if latest[2].is_file() and hasattr(model, "replay_buffer"):
+            model.load_replay_buffer(latest[2])
+    prior_wall = float(previous["wall_time_s"]) if latest is not None and previous is not None else 0.0
+    t0 = time.perf_counter()
+
+    def record(status: str) -> None:
+        info = {
+            "algo": algo,
+            "seed": seed,
+            "env_id": ENV_ID,
+            "env_kwargs": {"terrain": "train", "goal_conditioned": algo in _GOAL_CONDITIONED},
+            "status": status,
+            "env_steps": int(model.num_timesteps),
+            "total_timesteps": total_timesteps,
+            "wall_time_s": prior_wall + time.perf_counter() - t0,
+            "hyperparameters": params,
+            "stable_baselines3": _sb3().__version__,
+        }
+        record_path.write_text(json.dumps(info, indent=2) + "\n")
+
+    class Checkpoints(CheckpointCallback):
+        """Checkpoints that keep only the newest replay buffer and refresh the JSON record."""
+
+        def _on_step(self) -> bool:
+            saving = self.n_calls % self.save_freq == 0
+            super()._on_step()
+            if saving:
+                _prune_replay_buffers(out, prefix, out / f"{prefix}_replay_buffer_{self.num_timesteps}_steps.pkl")
+                record("running")
+            return True
+
+    callbacks = [Checkpoints(max(checkpoint_every // n_envs, 1), str(out), name_prefix=prefix, save_replay_buffer=True)]
+    if progress:
+        try:
+            callbacks.append(ProgressBarCallback())
+        except ImportError:
+            warnings.warn("no progress bar: it needs tqdm and rich (pip install rich)", stacklevel=2)
+    record("running")
+    model.learn(total_timesteps - start_steps, callback=callbacks, reset_num_timesteps=latest is None)
+    model.save(out / f"{prefix}.zip")
+    if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
+        model.save_replay_buffer(out / f"{prefix}_replay_buffer.pkl")
+        _prune_replay_buffers(out, prefix, out / f"{prefix}_replay_buffer.pkl")
+    record("done")
+    env.close()
+    return out / f"{prefix}.zip"
+
+
+def _finish_from(latest: tuple[int, Path, Path], out: Path, prefix: str) -> Path:
+    """The final model of a run whose newest checkpoint already reached the budget (copied if needed)."""
+    steps, model, buffer = latest
+    final = out / f"{prefix}.zip"
+    if model != final:
+        final.write_bytes(model.read_bytes())
+        if buffer.is_file():
+            buffer.replace(out / f"{prefix}_replay_buffer.pkl")
+        record = _read_record(out / f"{prefix}.json")
+        if record is not None:
+            record.update(status="done", env_steps=steps)
+            (out / f"{prefix}.json").write_text(json.dumps(record, indent=2) + "\n")
+    return final
+
+
+# ---------------------------------------------------------------------------------------------
+# Agents
+# ---------------------------------------------------------------------------------------------
+
+
+class RandomPolicy:
+    """Uniform random actions in a ``Box`` action space, with SB3's ``predict`` contract.
+
+    ``predict`` returns one action of the space's shape for a single observation (1-D array, or a
+    dict of 1-D arrays) and ``(n, *shape)`` actions for ``n`` stacked observations.
+    """
+
+    def __init__(self, action_space: spaces.Box, seed: int = 0) -> None:
+        if not isinstance(action_space, spaces.Box):
+            raise TypeError(f"action_space must be a gymnasium Box, got {type(action_space).__name__}")
+        if not (np.all(np.isfinite(action_space.low)) and np.all(np.isfinite(action_space.high))):
+            raise ValueError(f"action_space must be bounded, got {action_space}")
+        self.action_space = action_space
+        self.rng = np.random.default_rng(seed)
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """``(actions, state)``: uniform actions, ``state`` returned unchanged."""
+        if isinstance(observation, Mapping):
+            observation = (
+                observation["observation"] if "observation" in observation else next(iter(observation.values()))
+            )
+        obs = np.asarray(observation)
+        shape = self.action_space.shape if obs.ndim <= 1 else (obs.shape[0], *self.action_space.shape)
+        low, high = self.action_space.low, self.action_space.high
+        return self.rng.uniform(low, high, size=shape).astype(self.action_space.dtype), state
+
+
+@dataclass
+class Agent:
+    """An entry of :func:`evaluate_agents` whose policy is built on the evaluation env.
+
+    Attributes:
+        make: builds the policy from the evaluation env (MPC and the oracle read the env's map).
+        on_reset: optional hook ``(policy, env, episode_seed)`` run right after each reset; it may
+            step and reset the env (the loop re-reads ``env.unwrapped.last_obs``).
+        goal_conditioned: evaluate on ``goal_conditioned=True`` (dict observations), same tasks.
+        train_env_steps, train_wall_time_s: training cost for the report (None: not applicable).
+    """
+
+    make: Callable[[gym.Env], PolicyLike]
+    on_reset: Callable[[Any, gym.Env, int], None] | None = None
+    goal_conditioned: bool = False
+    train_env_steps: int | None = None
+    train_wall_time_s: float | None = None
+
+
+def calibrate_on_reset(policy, env: gym.Env, episode_seed: int) -> None:
+    """Paper protocol: calibrate an MPC policy with 10 colored-noise transitions from the start state."""
+    from tradyn_agent.policy import collect_calibration
+
+    policy.calibrate(*collect_calibration(env, CALIBRATION_TRANSITIONS, seed=episode_seed + CALIBRATION_SEED_OFFSET))
+
+
+def mpc_agent(calibrate: bool, preset: str | PlannerConfig = "fast", name: str = "tradyn") -> Agent:
+    """MPC with a shipped TRADYN model; with ``calibrate``, calibrated per episode (no online updates)."""
+    from tradyn_agent.policy import MPCPolicy
+
+    def make(env: gym.Env) -> PolicyLike:
+        return MPCPolicy.from_pretrained(env, name=name, calibrate=calibrate, preset=preset, online_calibration=False)
+
+    return Agent(make=make, on_reset=calibrate_on_reset if calibrate else None)
+
+
+def oracle_agent(preset: str | PlannerConfig = "fast") -> Agent:
+    """The planner on the true simulator, robot and friction (an upper bound for MPC)."""
+    from tradyn_agent.policy import OraclePolicy
+
+    return Agent(make=lambda env: OraclePolicy.from_env(env, preset=preset))
+
+
+_MODEL_FILE = re.compile(rf"({'|'.join(re.escape(a) for a in ALGOS)})_seed(-?\d+)\.zip")
+
+
+def load_sb3_agents(folder: str | Path, device: str = "cpu") -> dict[str, Agent]:
+    """The final models ``<algo>_seed<seed>.zip`` of :func:`train_baseline` in ``folder``, keyed by stem.
+
+    Checkpoints (``*_steps.zip``) are skipped; training steps and wall time come from the JSON record.
+    """
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise ValueError(f"agents folder {str(folder)!r} does not exist")
+    agents = {}
+    for path in sorted(folder.glob("*.zip")):
+        match = _MODEL_FILE.fullmatch(path.name)
+        if match is None:
+            continue
+        algo = match[1]
+        record = _read_record(path.with_suffix(".json")) or {}
+        agents[path.stem] = Agent(
+            make=_sb3_loader(algo, path, device),
+            goal_conditioned=algo in _GOAL_CONDITIONED,
+            train_env_steps=record.get("env_steps"),
+            train_wall_time_s=record.get("wall_time_s"),
+        )
+    return agents
+
+
+def _sb3_loader(algo: str, path: Path, device: str) -> Callable[[gym.Env], PolicyLike]:
+    def make(env: gym.Env) -> PolicyLike:
+        # HerReplayBuffer needs an env at load time; a separate one keeps the evaluation env untouched.
+        load_env = gym.make(ENV_ID, goal_conditioned=True) if algo in _GOAL_CONDITIONED else None
+        return _algo_class(algo).load(path, env=load_env, device=device)
+
+    return make
+
+
+# ---------------------------------------------------------------------------------------------
+# Evaluation
+# ---------------------------------------------------------------------------------------------
+
+
+def _as_agent(name: str, agent: Agent | PolicyLike) -> Agent:
+    if isinstance(agent, Agent):
+        return agent
+    if not callable(getattr(agent, "predict", None)):
+        raise TypeError(f"agent {name!r} must be an Agent or have a predict() method, got {type(agent).__name__}")
+    goal_conditioned = isinstance(getattr(agent, "observation_space", None), spaces.Dict)
+    return Agent(make=lambda env: agent, goal_conditioned=goal_conditioned)
+
+
+def _run_agent(agent: Agent, n_episodes: int, seed: int) -> dict[str, Any]:
+    env = gym.make(ENV_ID, terrain="test", goal_conditioned=agent.goal_conditioned)
+    policy = agent.make(env)
+    success, energy, distance, seconds = [], [], [], []
+    steps = 0
+    for k in range(n_episodes):
+        obs, info = env.reset(seed=seed + k)
+        if agent.on_reset is not None:
+            agent.on_reset(policy, env, seed + k)
+            obs = env.unwrapped.last_obs
+        start, done = True, False
+        while not done:
+            t0 = time.perf_counter()
+            action, _ = policy.predict(obs, state=None, episode_start=np.array([start]), deterministic=True)
+            seconds.append(time.perf_counter() - t0)
+            obs, _, terminated, truncated, info = env.step(action)
+            start, done = False, terminated or truncated
+            steps += 1
+        success.append(bool(info["is_success"]))
+        energy.append(float(info["throttle_energy"]))
+        distance.append(float(info["distance"]))
+    env.close()
+    return {
+        "episodes": n_episodes,
+        "seed": seed,
+        "success_rate": float(np.mean(success)),
+        "energy": float(np.mean(energy)),
+        "final_distance": float(np.mean(distance)),
+        "decision_time_s": float(np.mean(seconds)),
+        "env_steps": steps,
+        "train_env_steps": agent.train_env_steps,
+        "train_wall_time_s": agent.train_wall_time_s,
+        "per_episode": {"success": success, "energy": energy, "final_distance": distance},
+    }
+
+
+def evaluate_agents(agents: Mapping[str, Agent | PolicyLike], n_episodes: int, seed: int) -> dict[str, dict[str, Any]]:
+    """Run every agent on the same test tasks: episode ``k`` is ``reset(seed=seed + k)``, 50 steps.
+
+    Args:
+        agents: name -> a policy-like object (SB3 model, :class:`RandomPolicy`; SB3 models with a
+            dict observation space get the goal-conditioned env) or an :class:`Agent` (see
+            :func:`mpc_agent`, :func:`oracle_agent`, :func:`load_sb3_agents`).
+        n_episodes: episodes per agent.
+        seed: seed of the first task.
+
+    Returns:
+        name -> ``success_rate`` (final distance < 5 cm), ``energy`` (mean final sum of squared
+        throttle), ``final_distance`` (mean, m), ``decision_time_s`` (mean ``predict`` time per
+        step), ``train_env_steps``, ``train_wall_time_s``, and the ``per_episode`` lists.
+    """
+    if not isinstance(agents, Mapping) or not agents:
+        raise ValueError(f"agents must be a non-empty mapping of name -> agent, got {agents!r}")
+    n_episodes = _check_positive_int("n_episodes", n_episodes)
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
+        raise ValueError(f"seed must be an integer, got {seed!r}")
+    specs = {str(name): _as_agent(str(name), agent) for name, agent in agents.items()}
+    return {name: _run_agent(spec, n_episodes, int(seed)) for name, spec in specs.items()}
+
+
+# ---------------------------------------------------------------------------------------------
+# Report
+# ---------------------------------------------------------------------------------------------
+
+MARKER_START = "<!-- baselines:start -->"
+MARKER_END = "<!-- baselines:end -->"
+_REPORT_KEYS = ("success_rate", "energy", "final_distance", "decision_time_s")
+
+
+def _fmt_steps(steps: int | None) -> str:
+    return "-" if steps is None else f"{steps:,}"
+
+
+def _fmt_wall(seconds: float | None) -> str:
+    if seconds is None:
+        return "-"
+    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.1f} min"
+
+
+def _plot(results: Mapping[str, Mapping[str, Any]], path: Path) -> None:
+    from matplotlib.figure import Figure
+
+    names = list(results)
+    panels = (
+        ("success_rate", "success @ 5 cm", 100.0, "%"),
+        ("energy", "throttle energy", 1.0, "sum u^2"),
+        ("final_distance", "final distance", 100.0, "cm"),
+    )
+    fig = Figure(figsize=(4 + 1.1 * len(names), 3.6), layout="constrained")
+    for ax, (key, title, scale, unit) in zip(fig.subplots(1, len(panels)), panels, strict=True):
+        ax.bar(range(len(names)), [results[n][key] * scale for n in names], color="tab:blue")
+        ax.set_xticks(range(len(names)), names, rotation=45, ha="right", fontsize=8)
+        ax.set_title(title)
+        ax.set_ylabel(unit)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+
+
+def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> tuple[Path, Path]:
+    """Write the results table between the baselines markers of ``path`` and a bar plot in ``img/``.
+
+    ``results`` is the output of :func:`evaluate_agents`. The file is created if missing; an
+    existing block between ``<!-- baselines:start -->`` and ``<!-- baselines:end -->`` is replaced
+    (else the block is appended). Returns ``(markdown path, png path)``.
+    """
+    if not isinstance(results, Mapping) or not results:
+        raise ValueError("results must be a non-empty mapping of agent name -> metrics (from evaluate_agents)")
+    for name, metrics in results.items():
+        missing = [k for k in _REPORT_KEYS if k not in metrics]
+        if missing:
+            raise ValueError(f"results[{name!r}] lacks {missing}")
+    md = Path(path)
+    png = md.parent / "img" / f"{md.stem}-baselines.png"
+    _plot(results, png)
+    first = next(iter(results.values()))
+    lines = [
+        MARKER_START,
+        f"Test terrains, {first.get('episodes', '?')} tasks per agent (seeds {first.get('seed', '?')}.., the same for "
+        f"every agent), {EPISODE_STEPS} steps, no early termination. Energy: sum of squared throttle per episode.",
+        "",
+        "| agent | success@5cm | energy | final distance | training env steps | training wall time | decision time/step |",
+        "|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for name, m in results.items():
+        lines.append(
+            f"| {name} | {100 * m['success_rate']:.1f} % | {m['energy']:.2f} | {100 * m['final_distance']:.1f} cm | "
+            f"{_fmt_steps(m.get('train_env_steps'))} | {_fmt_wall(m.get('train_wall_time_s'))} | "
+            f"{1000 * m['decision_time_s']:.2f} ms |"
+        )
+    rel = Path(os.path.relpath(png, md.parent)).as_posix()
+    lines += ["", f"![baselines vs MPC]({rel})", MARKER_END]
+    block = "\n".join(lines)
+    text = md.read_text() if md.is_file() else "# Benchmarks\n"
+    has_start, has_end = MARKER_START in text, MARKER_END in text
+    if has_start != has_end or (has_start and text.index(MARKER_START) > text.index(MARKER_END)):
+        raise ValueError(f"{md} has a broken pair of markers {MARKER_START} / {MARKER_END}")
+    if has_start:
+        head, rest = text.split(MARKER_START, 1)
+        text = head + block + rest.split(MARKER_END, 1)[1]
+    else:
+        text = text.rstrip("\n") + "\n\n" + block + "\n"
+    md.parent.mkdir(parents=True, exist_ok=True)
+    md.write_text(text)
+    return md, png
+
+
+# ---------------------------------------------------------------------------------------------
+# CLI
+# ---------------------------------------------------------------------------------------------
+
+
+def _positive(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
+    return value
+
+
+def _cmd_train(args: argparse.Namespace) -> None:
+    path = train_baseline(
+        args.algo, args.timesteps, args.seed, args.out, progress=not args.quiet, checkpoint_every=args.checkpoint_every
+    )
+    record = _read_record(path.with_suffix(".json")) or {}
+    print(f"wrote {path}: {record.get('env_steps')} env steps, {record.get('wall_time_s', math.nan):.1f} s in all")
+
+
+def _cmd_evaluate(args: argparse.Namespace) -> None:
+    if args.threads:
+        import torch
+
+        torch.set_num_threads(args.threads)
+    agents: dict[str, Agent | PolicyLike] = dict(load_sb3_agents(args.agents_dir))
+    if not args.no_mpc:
+        agents["mpc (calibrated)"] = mpc_agent(calibrate=True, preset=args.preset)
+        agents["mpc (uncalibrated)"] = mpc_agent(calibrate=False, preset=args.preset)
+        agents["oracle"] = oracle_agent(preset=args.preset)
+    agents["random"] = RandomPolicy(gym.make(ENV_ID).action_space, seed=args.seed)
+    results = evaluate_agents(agents, args.episodes, args.seed)
+    md, png = write_report(results, args.out_md)
+    if args.out_json:
+        Path(args.out_json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.out_json).write_text(json.dumps(results, indent=2) + "\n")
+    for name, m in results.items():
+        print(
+            f"{name:>22}: success {100 * m['success_rate']:5.1f} %, energy {m['energy']:.2f}, "
+            f"distance {100 * m['final_distance']:.1f} cm, {1000 * m['decision_time_s']:.2f} ms/step"
+        )
+    print(f"wrote {md} and {png}")
+
+
+def register_cli(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``baselines train`` and ``baselines evaluate`` to an argparse ``add_subparsers()`` object.
+
+    Each leaf parser sets ``func`` to a callable taking the parsed Namespace.
+    """
+    p = subparsers.add_parser("baselines", help="train and evaluate SB3 baselines against MPC")
+    sub = p.add_subparsers(dest="baselines_command", metavar="ACTION", required=True)
+
+    t = sub.add_parser("train", help="train one SB3 baseline on the training terrains (resumable)")
+    t.add_argument("--algo", choices=ALGOS, required=True)
+    t.add_argument("--timesteps", type=_positive, default=100_000, help="env steps in all (default: %(default)s)")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--out", default="runs/baselines", help="output folder (default: %(default)s)")
+    t.add_argument("--checkpoint-every", type=_positive, default=None, help="env steps between checkpoints")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=_cmd_train)
+
+    e = sub.add_parser("evaluate", help="evaluate trained baselines, MPC, the oracle and a random policy")
+    e.add_argument(
+        "--agents-dir", default="runs/baselines", help="folder of <algo>_seed<seed>.zip (default: %(default)s)"
+    )
+    e.add_argument("--episodes", type=_positive, default=50, help="test tasks per agent (default: %(default)s)")
+    e.add_argument("--seed", type=int, default=0, help="seed of the first task")
+    e.add_argument("--out-md", default="docs/benchmarks.md", help="markdown report (default: %(default)s)")
+    e.add_argument("--out-json", default=None, help="also write the raw results to this JSON file")
+    e.add_argument("--no-mpc", action="store_true", help="skip the MPC agents (calibrated, uncalibrated, oracle)")
+    e.add_argument("--preset", choices=("fast", "paper"), default="fast", help="planner preset for the MPC agents")
+    e.add_argument("--threads", type=_positive, default=None, help="torch CPU threads")
+    e.set_defaults(func=_cmd_evaluate)

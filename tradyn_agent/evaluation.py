@@ -1,0 +1,430 @@
+"""The paper's evaluation protocols: prediction error curves, planning success and energy, statistics.
+
+Tasks (paper protocol): test terrains, robot parameters from the paper's ranges, start and goal
+uniform in [0.1, 0.9)^2, ``v0 = 0``, heading uniform. Calibration: 10 colored-noise transitions
+from the task's start state (other actions than the evaluated ones). Everything is batched over
+tasks through the vector env, and seeded.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.stats import wilcoxon
+from tqdm.auto import tqdm
+
+from tradyn_agent.model import OBS_DIM, TradynModel
+from tradyn_agent.planning import PlannerConfig
+from tradyn_agent.policy import MPCPolicy, OraclePolicy
+from tradyn_env.noise import colored_noise_actions
+from tradyn_env.task import Task
+from tradyn_env.vector import TerrainUnicycleVectorEnv
+
+THRESHOLDS_M = (0.10, 0.05, 0.01)
+VARIANTS = ("-T-C", "-T+C", "+T-C", "+T+C")
+"""Model variants: with/without terrain lookup (T) and calibration (C)."""
+
+
+@dataclass
+class TaskSet:
+    """Evaluation tasks and their calibration transitions, all arrays with a leading task axis."""
+
+    tasks: list[Task]
+    calibration: tuple[np.ndarray, np.ndarray, np.ndarray]  # (n, K, 10), (n, K, 2), (n, K, 10)
+
+    def options(self) -> dict:
+        """Reset options that put a vector env of ``len(tasks)`` sub-envs into these tasks."""
+        return task_options(self.tasks)
+
+
+def task_options(tasks: Sequence[Task]) -> dict:
+    """Vector-env reset options that reproduce ``tasks`` (one per sub-env)."""
+    return {
+        "state": np.stack([t.state for t in tasks]),
+        "goal": np.stack([t.goal for t in tasks]),
+        "robot": [t.robot for t in tasks],
+        "terrain": [t.terrain if t.terrain_index is None else t.terrain_index for t in tasks],
+    }
+
+
+def make_env(n: int, **env_kwargs) -> TerrainUnicycleVectorEnv:
+    """A vector env of ``n`` test-terrain tasks (extra kwargs: noise levels)."""
+    return TerrainUnicycleVectorEnv(num_envs=n, terrain="test", **env_kwargs)
+
+
+def make_tasks(n_tasks: int = 150, seed: int = 0, n_calibration: int = 10, **env_kwargs) -> TaskSet:
+    """Draw ``n_tasks`` evaluation tasks and record their calibration transitions."""
+    env = make_env(n_tasks, **env_kwargs)
+    env.reset(seed=seed)
+    tasks = env.tasks
+    obs, _ = env.reset(options=task_options(tasks))
+    actions = colored_noise_actions(np.random.default_rng([seed, 5]), n_calibration, (n_tasks,)).astype(np.float32)
+    o_list, n_list = [], []
+    for k in range(n_calibration):
+        nxt, *_ = env.step(actions[:, k])
+        o_list.append(obs)
+        n_list.append(nxt)
+        obs = nxt
+    return TaskSet(tasks=tasks, calibration=(np.stack(o_list, 1), actions, np.stack(n_list, 1)))
+
+
+# ---------------------------------------------------------------------------------------------
+# Planning
+# ---------------------------------------------------------------------------------------------
+
+
+def run_planning(
+    policy_factory: Callable[[TerrainUnicycleVectorEnv], MPCPolicy | OraclePolicy],
+    taskset: TaskSet,
+    calibrate: bool,
+    episode_steps: int = 50,
+    progress: bool = True,
+    desc: str = "plan",
+    **env_kwargs,
+) -> dict[str, np.ndarray]:
+    """Run every task for ``episode_steps`` steps (no early stop) with one batched policy.
+
+    Returns arrays over tasks: ``final_distance`` (m), ``energy`` (sum of throttle^2),
+    ``positions`` (n, steps + 1, 2), ``seconds`` (wall time), ``evaluations`` per control step.
+    """
+    n = len(taskset.tasks)
+    env = make_env(n, max_episode_steps=episode_steps, **env_kwargs)
+    obs, _ = env.reset(seed=0, options=taskset.options())
+    policy = policy_factory(env)
+    if calibrate and isinstance(policy, MPCPolicy):
+        policy.calibrate(*taskset.calibration)
+    positions = [env.states[:, :2].copy()]
+    start = np.ones(n, dtype=bool)
+    t0 = time.time()
+    for _ in tqdm(range(episode_steps), desc=desc, unit="step", disable=not progress, leave=False):
+        actions, _ = policy.predict(obs, episode_start=start)
+        start[:] = False
+        obs, _, _, _, info = env.step(actions)
+        positions.append(env.states[:, :2].copy())
+    return {
+        "final_distance": info["distance"].copy(),
+        "energy": info["throttle_energy"].copy(),
+        "positions": np.stack(positions, 1),
+        "seconds": np.array(time.time() - t0),
+        "evaluations_per_step": np.array(policy.evaluations / (n * episode_steps)),
+    }
+
+
+def failure_counts(final_distance: np.ndarray, thresholds: Sequence[float] = THRESHOLDS_M) -> dict[str, int]:
+    """Tasks whose final distance exceeds each threshold, keyed like ``"10cm"``."""
+    return {f"{round(t * 100)}cm": int(np.sum(final_distance > t)) for t in thresholds}
+
+
+def compare_energies(energies: dict[str, np.ndarray], solved: np.ndarray) -> dict[str, dict[str, dict[str, float]]]:
+    """Pairwise comparison on tasks every variant solved (paper's figure).
+
+    For each ordered pair (a, b): 20 % / median / 80 % quantiles of ``E_a - E_b`` and the p-value
+    of a one-sided Wilcoxon signed-rank test of ``E_a < E_b``.
+    """
+    out: dict[str, dict[str, dict[str, float]]] = {}
+    for a, ea in energies.items():
+        out[a] = {}
+        for b, eb in energies.items():
+            if a == b:
+                continue
+            diff = ea[solved] - eb[solved]
+            if diff.size == 0:
+                out[a][b] = {"q20": math.nan, "median": math.nan, "q80": math.nan, "p_less": math.nan, "n": 0}
+                continue
+            p = float(wilcoxon(ea[solved], eb[solved], alternative="less").pvalue) if np.any(diff != 0) else 1.0
+            q20, med, q80 = np.quantile(diff, [0.2, 0.5, 0.8])
+            out[a][b] = {"q20": float(q20), "median": float(med), "q80": float(q80), "p_less": p, "n": int(diff.size)}
+    return out
+
+
+def model_policy_factory(
+    model: TradynModel, calibrate: bool, preset: str | PlannerConfig, seed: int, bf16: bool = False
+):
+    """A factory for :func:`run_planning` that plans with ``model`` on each sub-env's agent map."""
+
+    def factory(env: TerrainUnicycleVectorEnv) -> MPCPolicy:
+        policy = MPCPolicy(model, lambda: env.agent_terrains, preset=preset, seed=seed, calibrate=calibrate, bf16=bf16)
+        return policy
+
+    return factory
+
+
+def oracle_factory(preset: str | PlannerConfig, seed: int):
+    """A factory for :func:`run_planning` with the oracle planner."""
+    return lambda env: OraclePolicy.from_env(env, preset=preset, seed=seed)
+
+
+def evaluate_planning(
+    models: dict[str, Sequence[TradynModel]],
+    out: str | Path,
+    n_tasks: int = 150,
+    seed: int = 0,
+    preset: str | PlannerConfig = "fast",
+    include_oracle: bool = True,
+    progress: bool = True,
+    bf16: bool = False,
+    **env_kwargs,
+) -> dict:
+    """The planning protocol for the four variants (+ oracle); resumable per (variant, model seed).
+
+    Args:
+        models: ``{"lookup": [models...], "no-lookup": [models...]}`` (one per model seed).
+        out: folder for ``runs/*.npz``, ``planning.csv``, ``planning.json`` and figures.
+
+    Returns:
+        The summary written to ``planning.json``.
+    """
+    out = Path(out)
+    (out / "runs").mkdir(parents=True, exist_ok=True)
+    taskset = make_tasks(n_tasks, seed, **env_kwargs)
+    jobs: list[tuple[str, int, Callable]] = []
+    for key, tag in (("no-lookup", "-T"), ("lookup", "+T")):
+        for i, model in enumerate(models.get(key, [])):
+            for cal in (False, True):
+                jobs.append(
+                    (f"{tag}{'+' if cal else '-'}C", i, (model_policy_factory(model, cal, preset, seed + i, bf16), cal))
+                )
+    if include_oracle:
+        jobs.append(("oracle", 0, (oracle_factory(preset, seed), False)))
+    results: dict[tuple[str, int], dict[str, np.ndarray]] = {}
+    for variant, i, (factory, cal) in jobs:
+        path = out / "runs" / f"{variant}_seed{i}.npz"
+        if path.exists():
+            with np.load(path) as f:
+                results[(variant, i)] = {k: f[k] for k in f.files}
+            continue
+        res = run_planning(factory, taskset, cal, progress=progress, desc=f"{variant} seed {i}", **env_kwargs)
+        np.savez(path, **res)
+        results[(variant, i)] = res
+    return summarize_planning(results, out, taskset)
+
+
+def summarize_planning(results: dict[tuple[str, int], dict[str, np.ndarray]], out: Path, taskset: TaskSet) -> dict:
+    """Write ``planning.csv`` (per task), ``planning.json`` (summary) and figures; returns the summary."""
+    import csv
+
+    variants = sorted(
+        {v for v, _ in results}, key=lambda v: (VARIANTS + ("oracle",)).index(v) if v in VARIANTS + ("oracle",) else 99
+    )
+    with open(out / "planning.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["variant", "model_seed", "task", "final_distance_m", "throttle_energy"])
+        for (v, i), r in sorted(results.items()):
+            for k, (d, e) in enumerate(zip(r["final_distance"], r["energy"], strict=True)):
+                w.writerow([v, i, k, f"{d:.6f}", f"{e:.6f}"])
+    summary: dict = {"n_tasks": len(taskset.tasks), "variants": {}}
+    energies, distances = {}, {}
+    for v in variants:
+        runs = [r for (vv, _), r in sorted(results.items()) if vv == v]
+        d = np.concatenate([r["final_distance"] for r in runs])
+        e = np.concatenate([r["energy"] for r in runs])
+        energies[v], distances[v] = e, d
+        summary["variants"][v] = {
+            "runs": len(d),
+            "failures": failure_counts(d),
+            "mean_energy": float(e.mean()),
+            "median_final_distance_m": float(np.median(d)),
+            "mean_final_distance_m": float(d.mean()),
+            "seconds_per_run": float(np.mean([float(r["seconds"]) for r in runs])),
+            "evaluations_per_control_step": float(np.mean([float(r["evaluations_per_step"]) for r in runs])),
+        }
+    model_variants = [v for v in variants if v != "oracle"]
+    lengths = {len(energies[v]) for v in model_variants}
+    if model_variants and len(lengths) == 1:
+        solved = np.all([distances[v] <= 0.05 for v in model_variants], axis=0)
+        summary["solved_by_all"] = int(solved.sum())
+        summary["comparison"] = compare_energies({v: energies[v] for v in model_variants}, solved)
+        if "oracle" in energies and len(energies["oracle"]) == len(solved) and "+T+C" in energies:
+            both = solved & (distances["oracle"] <= 0.05)
+            if both.any():
+                summary["energy_vs_oracle_+T+C"] = float(
+                    energies["+T+C"][both].mean() / energies["oracle"][both].mean()
+                )
+    (out / "planning.json").write_text(json.dumps(summary, indent=2))
+    try:
+        from tradyn_agent.plots import plot_comparison, plot_trajectories
+
+        plot_trajectories(results, taskset, out / "planning_trajectories.png")
+        if "comparison" in summary:
+            plot_comparison(summary["comparison"], out / "planning_comparison.png")
+    except ImportError:  # matplotlib is optional (the [plot] extra)
+        pass
+    return summary
+
+
+# ---------------------------------------------------------------------------------------------
+# Prediction
+# ---------------------------------------------------------------------------------------------
+
+
+def prediction_trajectories(
+    n_tasks: int = 150, horizon: int = 150, seed: int = 0, **env_kwargs
+) -> tuple[TaskSet, np.ndarray, np.ndarray]:
+    """Test trajectories: tasks (with calibration), observations (n, T + 1, 10) and actions (n, T, 2)."""
+    taskset = make_tasks(n_tasks, seed, **env_kwargs)
+    env = make_env(n_tasks, max_episode_steps=horizon + 1, **env_kwargs)
+    obs, _ = env.reset(seed=seed + 1, options=taskset.options())
+    actions = colored_noise_actions(np.random.default_rng([seed, 7]), horizon, (n_tasks,)).astype(np.float32)
+    traj = [obs]
+    for t in range(horizon):
+        obs, *_ = env.step(actions[:, t])
+        traj.append(obs)
+    return taskset, np.stack(traj, 1), actions
+
+
+@torch.no_grad()
+def prediction_errors_per_step(
+    model: TradynModel, taskset: TaskSet, obs: np.ndarray, actions: np.ndarray, calibrate: bool
+) -> dict[str, np.ndarray]:
+    """Per task and step: position error (m), |velocity error| (m/s), wrapped angle error (deg)."""
+    terrains = [t.terrain for t in taskset.tasks]
+    ctx = tuple(c[..., :OBS_DIM] if c.shape[-1] == 10 else c for c in taskset.calibration) if calibrate else None
+    mean, _ = model.rollout(obs[:, 0, :OBS_DIM], actions, terrains, context=ctx)
+    mean = mean.cpu().numpy()
+    true = obs[:, 1:, :5]
+    pos = np.linalg.norm(mean[..., :2] - true[..., :2], axis=-1)
+    vel = np.abs(mean[..., 2] - true[..., 2])
+    ang_pred = np.arctan2(mean[..., 4], mean[..., 3])
+    ang_true = np.arctan2(true[..., 4], true[..., 3])
+    ang = np.degrees(np.abs((ang_pred - ang_true + np.pi) % (2 * np.pi) - np.pi))
+    return {"position_m": pos, "velocity_mps": vel, "angle_deg": ang}
+
+
+def evaluate_prediction(
+    models: dict[str, Sequence[TradynModel]],
+    out: str | Path,
+    n_tasks: int = 150,
+    horizon: int = 150,
+    seed: int = 0,
+    **env_kwargs,
+) -> dict:
+    """The prediction protocol for the four variants; writes ``prediction.csv``/``.json``/``.png``."""
+    import csv
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    taskset, obs, actions = prediction_trajectories(n_tasks, horizon, seed, **env_kwargs)
+    curves: dict[str, dict[str, np.ndarray]] = {}
+    for key, tag in (("no-lookup", "-T"), ("lookup", "+T")):
+        for cal in (False, True):
+            errs = [prediction_errors_per_step(m, taskset, obs, actions, cal) for m in models.get(key, [])]
+            if errs:
+                curves[f"{tag}{'+' if cal else '-'}C"] = {k: np.concatenate([e[k] for e in errs]) for k in errs[0]}
+    with open(out / "prediction.csv", "w", newline="") as f:
+        w = csv.writer(f)
+        w.writerow(["variant", "metric", "step", "mean", "q20", "q80"])
+        for v, c in curves.items():
+            for metric, arr in c.items():
+                for t in range(arr.shape[1]):
+                    q20, q80 = np.quantile(arr[:, t], [0.2, 0.8])
+                    w.writerow([v, metric, t + 1, f"{arr[:, t].mean():.6f}", f"{q20:.6f}", f"{q80:.6f}"])
+    summary = {
+        v: {
+            f"{metric}_at_{h}": float(arr[:, h - 1].mean())
+            for metric, arr in c.items()
+            for h in (50, 100, horizon)
+            if h <= horizon
+        }
+        for v, c in curves.items()
+    }
+    (out / "prediction.json").write_text(json.dumps(summary, indent=2))
+    try:
+        from tradyn_agent.plots import plot_prediction
+
+        plot_prediction(curves, out / "prediction.png")
+    except ImportError:
+        pass
+    return summary
+
+
+# ---------------------------------------------------------------------------------------------
+# Noise study
+# ---------------------------------------------------------------------------------------------
+
+NOISE_KINDS = {"action": "action_noise", "observation": "observation_noise", "map": "map_noise"}
+
+
+def noise_study(
+    levels: dict[str, Sequence[float]],
+    out: str | Path,
+    init_from: str | Path,
+    finetune_steps: int = 800,
+    n_train: int = 2000,
+    n_val: int = 500,
+    n_tasks: int = 50,
+    seed: int = 0,
+    preset: str | PlannerConfig = "fast",
+    progress: bool = True,
+) -> dict:
+    """Train lookup models on noisy data and plan in the equally noisy env, with and without calibration.
+
+    For each noise kind (``"action"``, ``"observation"``, ``"map"``) and level, a dataset is
+    generated at that noise level and a model is fine-tuned from ``init_from`` for
+    ``finetune_steps`` steps (a smaller budget than the shipped models'; resumable), then
+    evaluated with the planning protocol on ``n_tasks`` tasks. Writes ``noise.json`` and
+    ``noise.png``; returns the summary ``{kind: {level: {"+T+C": success, "+T-C": success}}}``.
+    """
+    from tradyn_agent.data import DataConfig, generate_dataset
+    from tradyn_agent.train import TrainConfig, train
+
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    summary: dict = {}
+    for kind, values in levels.items():
+        if kind not in NOISE_KINDS:
+            raise ValueError(f"unknown noise kind {kind!r}; choose from {sorted(NOISE_KINDS)}")
+        for level in values:
+            tag = f"{kind}-{level:g}"
+            env_kwargs = {NOISE_KINDS[kind]: float(level)}
+            run = out / tag / "train"
+            if _unfinished(run, finetune_steps):
+                data = generate_dataset(
+                    DataConfig(n_train=n_train, n_val=n_val, seed=seed, **env_kwargs), progress=progress
+                )
+                cfg = TrainConfig(
+                    out=str(run),
+                    init_from=str(init_from),
+                    steps=finetune_steps,
+                    bf16=True,
+                    seed=seed,
+                    val_every=max(1, finetune_steps // 4),
+                    val_size=256,
+                )
+                train(cfg, resume=(run / "last.pt").exists(), progress=progress, dataset=data)
+            model = TradynModel.load(run / "best.safetensors")
+            result = evaluate_planning(
+                {"lookup": [model]},
+                out / tag,
+                n_tasks=n_tasks,
+                seed=seed,
+                preset=preset,
+                include_oracle=False,
+                progress=progress,
+                **env_kwargs,
+            )
+            summary.setdefault(kind, {})[f"{level:g}"] = {
+                v: 1.0 - r["failures"]["5cm"] / r["runs"] for v, r in result["variants"].items()
+            } | {"mean_energy_+T+C": result["variants"]["+T+C"]["mean_energy"]}
+    (out / "noise.json").write_text(json.dumps(summary, indent=2))
+    try:
+        from tradyn_agent.plots import plot_noise
+
+        plot_noise(summary, out / "noise.png")
+    except ImportError:
+        pass
+    return summary
+
+
+def _unfinished(run: Path, steps: int) -> bool:
+    """Whether the training run in ``run`` has not yet reached ``steps``."""
+    if not (run / "last.pt").exists() or not (run / "best.safetensors").exists():
+        return True
+    state = torch.load(run / "last.pt", map_location="cpu", weights_only=True)
+    return int(state["step"]) < steps

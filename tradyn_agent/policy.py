@@ -1,0 +1,477 @@
+"""Model-predictive control with Stable-Baselines3's ``predict()`` contract.
+
+- :class:`MPCPolicy` plans with a :class:`TradynModel` (calibrated or not) on the agent's map.
+- :class:`OraclePolicy` plans with the true simulator, robot parameters and friction: the upper
+  bound any learned model can reach.
+- :func:`collect_calibration` records calibration transitions from a task's start state and puts
+  the env back into the same task (paper protocol).
+
+Both policies replan every step with a receding horizon shrunk to the steps left in the episode
+(50 by default), keep per-environment state for batched observations, and reset it where
+``episode_start`` is True.
+"""
+
+from __future__ import annotations
+
+import abc
+from collections.abc import Callable, Sequence
+
+import gymnasium as gym
+import numpy as np
+import torch
+
+from tradyn_agent.lookup import TerrainTable
+from tradyn_agent.model import OBS_DIM, TradynModel
+from tradyn_agent.planning import PlannerConfig, get_preset, optimize, planning_cost, shift_warm_start
+from tradyn_env.dynamics import exact_step_arrays
+from tradyn_env.env import TerrainUnicycleEnv
+from tradyn_env.noise import colored_noise_actions
+from tradyn_env.terrain import Terrain, TerrainStack
+from tradyn_env.vector import TerrainUnicycleVectorEnv
+
+TerrainSource = Terrain | Sequence[Terrain] | Callable[[], Terrain | Sequence[Terrain]]
+MAX_ROWS = 1 << 16
+"""Candidate rollouts evaluated at once; larger batches are chunked to bound memory (~0.5 GB)."""
+
+
+def _env_views(env: gym.Env) -> tuple[Callable[[], Terrain | list[Terrain]], Callable[[], int | np.ndarray]]:
+    """The agent's map(s) and the steps-since-reset clock of a single or vector TerrainUnicycle env."""
+    base = env.unwrapped
+    if isinstance(base, TerrainUnicycleVectorEnv):
+        return (lambda: base.agent_terrains), (lambda: base.steps)
+    if isinstance(base, TerrainUnicycleEnv):
+        return (lambda: base.agent_terrain), (lambda: base.elapsed_steps)
+    raise TypeError(f"env must be a TerrainUnicycle env, got {type(base).__name__}")
+
+
+def _split_observation(observation) -> tuple[np.ndarray, np.ndarray, bool]:
+    """(obs8 (n, 8), goal (n, 2), was_single) from a flat (10,)/(n, 10) or a goal-conditioned dict."""
+    if isinstance(observation, dict):
+        if not {"observation", "desired_goal"} <= set(observation):
+            raise ValueError(f"dict observations need 'observation' and 'desired_goal', got keys {sorted(observation)}")
+        obs = np.asarray(observation["observation"], dtype=np.float32)
+        goal = np.asarray(observation["desired_goal"], dtype=np.float32)
+        single = obs.ndim == 1
+        obs, goal = np.atleast_2d(obs), np.atleast_2d(goal)
+    else:
+        arr = np.asarray(observation, dtype=np.float32)
+        single = arr.ndim == 1
+        arr = np.atleast_2d(arr)
+        if arr.ndim != 2 or arr.shape[1] != 10:
+            raise ValueError(
+                f"observation must have shape (10,) or (n, 10) (TerrainUnicycle-v0 observations), got {np.shape(observation)}"
+            )
+        obs, goal = arr[:, :OBS_DIM], arr[:, OBS_DIM:]
+    if obs.shape[1] != OBS_DIM or goal.shape[1] != 2 or obs.shape[0] != goal.shape[0]:
+        raise ValueError(f"observation parts have shapes {obs.shape} and {goal.shape}; expected (n, 8) and (n, 2)")
+    if not (np.all(np.isfinite(obs)) and np.all(np.isfinite(goal))):
+        raise ValueError("observation holds non-finite values")
+    return obs, goal, single
+
+
+class _RecedingHorizonPolicy(abc.ABC):
+    """Shared replanning logic: per-env step counters, warm starts and the SB3 ``predict`` API.
+
+    ``clock``, when given, returns the env's steps since reset (an int or (n,) array); it then
+    decides the steps left and detects new episodes, so plain loops need no ``episode_start``.
+    """
+
+    clock: Callable[[], int | np.ndarray] | None = None
+
+    def __init__(self, preset: str | PlannerConfig, episode_length: int, seed: int, device: str | torch.device) -> None:
+        self.planner = get_preset(preset)
+        if isinstance(episode_length, bool) or not isinstance(episode_length, int) or episode_length < 1:
+            raise ValueError(f"episode_length must be a positive integer, got {episode_length!r}")
+        self.episode_length = episode_length
+        self.device = torch.device(device)
+        self.rng = np.random.default_rng(seed)
+        self.evaluations = 0
+        """Candidate rollouts evaluated so far (summed over tasks)."""
+        self._n = 0
+
+    # -- to implement -----------------------------------------------------------------------------
+    @abc.abstractmethod
+    def _start(self, rows: np.ndarray) -> None:
+        """Hook: new episodes begin in envs ``rows``."""
+
+    @abc.abstractmethod
+    def _observe(self, obs: np.ndarray) -> None:
+        """Hook: the current observations (before planning) of all envs."""
+
+    @abc.abstractmethod
+    def _objective(
+        self, rows: np.ndarray, obs: np.ndarray, goal: np.ndarray, horizon: int
+    ) -> Callable[[torch.Tensor], torch.Tensor]:
+        """The planning objective for envs ``rows`` at their current observations."""
+
+    # -- SB3 contract -----------------------------------------------------------------------------
+    def reset(self, n_envs: int | None = None) -> None:
+        """Forget all per-episode state (online transitions, warm starts, step counters)."""
+        n = self._n if n_envs is None else n_envs
+        self._n = n
+        self._t = np.zeros(n, dtype=np.int64)
+        self._plans: list[torch.Tensor | None] = [None] * n
+        self._start(np.arange(n))
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """Plan and return ``(actions, state)`` (SB3's contract; ``state`` is returned unchanged).
+
+        Args:
+            observation: (10,) or (n, 10) env observations, or a goal-conditioned dict.
+            state: ignored (kept for SB3 compatibility); ``state=None`` with ``episode_start``
+                None on a new batch size starts new episodes.
+            episode_start: (n,) bools; True clears that env's online transitions and warm start
+                (the calibration set by ``calibrate`` is kept).
+            deterministic: accepted for compatibility; planning is seeded either way.
+
+        Returns:
+            actions (2,) or (n, 2) float32 in [-1, 1], and ``state``.
+        """
+        obs, goal, single = _split_observation(observation)
+        n = obs.shape[0]
+        if n != self._n:
+            self.reset(n)
+        starts = np.zeros(n, dtype=bool)
+        if episode_start is not None:
+            starts = np.asarray(episode_start, dtype=bool).reshape(-1)
+            if starts.shape[0] != n:
+                raise ValueError(f"episode_start has {starts.shape[0]} entries for {n} observations")
+        if self.clock is not None:
+            t_env = np.broadcast_to(np.asarray(self.clock(), dtype=np.int64), (n,))
+            starts = starts | (t_env == 0)
+            self._t = t_env.copy()
+        rows = np.flatnonzero(starts)
+        if rows.size:
+            self._t[rows] = 0
+            for r in rows:
+                self._plans[r] = None
+            self._start(rows)
+        self._observe(obs)
+        left = np.maximum(self.episode_length - self._t, 1)
+        horizons = np.minimum(self.planner.horizon, left)
+        actions = np.zeros((n, 2), dtype=np.float32)
+        for h in np.unique(horizons):
+            rows = np.flatnonzero(horizons == h)
+            actions[rows] = self._plan(rows, obs[rows], goal[rows], int(h))
+        self._t += 1
+        self._last_actions = actions.copy()
+        return (actions[0] if single else actions), state
+
+    def _plan(self, rows: np.ndarray, obs: np.ndarray, goal: np.ndarray, horizon: int) -> np.ndarray:
+        cfg = self.planner
+        init = None
+        if cfg.warm_start and all(self._plans[r] is not None for r in rows):
+            init = shift_warm_start(torch.stack([self._plans[r] for r in rows]), horizon)
+        objective = self._objective(rows, obs, goal, horizon)
+        with torch.inference_mode():
+            result = optimize(objective, len(rows), horizon, cfg, self.rng, init_mean=init, device=self.device)
+        self.evaluations += result.evaluations * len(rows)
+        for i, r in enumerate(rows):
+            self._plans[r] = result.mean[i]
+        return result.actions[:, 0].clamp(-1, 1).cpu().numpy()
+
+
+class MPCPolicy(_RecedingHorizonPolicy):
+    """MPC with a TRADYN model (``predict`` follows Stable-Baselines3).
+
+    Args:
+        model: a trained :class:`TradynModel`.
+        terrain: the agent's map: a ``Terrain`` for all envs, one per env, or a callable returning
+            either (re-read at every episode start, e.g. ``lambda: env.unwrapped.agent_terrain``).
+        preset: ``"fast"`` (iCEM, default), ``"paper"`` (the authors' CEM) or a ``PlannerConfig``.
+        device: torch device for planning.
+        seed: seeds the candidate noise.
+        calibrate: use context at all; False is the uncalibrated variant (empty context).
+        online_calibration: add the transitions observed during an episode to the context.
+        episode_length: steps per episode (the horizon shrinks to the steps left).
+        bf16: plan with bfloat16 matrix products (faster on CPUs with AMX; slightly less exact).
+
+    Example:
+        >>> import gymnasium as gym, tradyn_env
+        >>> from tradyn_agent import MPCPolicy
+        >>> env = gym.make("TerrainUnicycle-v0", terrain="test")
+        >>> policy = MPCPolicy.from_pretrained(env)
+        >>> obs, info = env.reset(seed=0)
+        >>> action, _ = policy.predict(obs, episode_start=[True])
+        >>> action.shape
+        (2,)
+    """
+
+    def __init__(
+        self,
+        model: TradynModel,
+        terrain: TerrainSource,
+        preset: str | PlannerConfig = "fast",
+        device: str | torch.device = "cpu",
+        seed: int = 0,
+        calibrate: bool = True,
+        online_calibration: bool = False,
+        episode_length: int = 50,
+        bf16: bool = False,
+    ) -> None:
+        if not isinstance(model, TradynModel):
+            raise TypeError(f"model must be a TradynModel, got {type(model).__name__}")
+        super().__init__(preset, episode_length, seed, device)
+        self.model = model.to(self.device).eval()
+        self.terrain_source = terrain
+        self.use_context = bool(calibrate)
+        self.online_calibration = bool(online_calibration) and self.use_context
+        self.bf16 = bool(bf16)
+        self._calibration: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
+        self._maps: list[Terrain] = []
+        self._table: TerrainTable | None = None
+        self._table_key: tuple[int, ...] = ()
+
+    @classmethod
+    def from_pretrained(
+        cls,
+        env: gym.Env,
+        name: str = "tradyn",
+        calibrate: bool = True,
+        preset: str | PlannerConfig = "fast",
+        **kwargs,
+    ) -> MPCPolicy:
+        """A policy with a shipped model that reads the agent's (possibly noisy) map from ``env``.
+
+        With ``calibrate=True`` the policy also calibrates online from its own transitions
+        (call :meth:`calibrate` with :func:`collect_calibration` for the paper's protocol).
+        """
+        from tradyn_agent.pretrained import load_pretrained
+
+        source, clock = _env_views(env)
+        kwargs.setdefault("online_calibration", calibrate)
+        policy = cls(load_pretrained(name), source, preset=preset, calibrate=calibrate, **kwargs)
+        policy.clock = clock
+        return policy
+
+    # -- calibration ------------------------------------------------------------------------------
+    def calibrate(self, obs, actions, next_obs) -> None:
+        """Set the calibration context, kept across episodes.
+
+        Args:
+            obs: (K, 8|10) or (n, K, 8|10) observations (the goal part is dropped).
+            actions: (K, 2) or (n, K, 2).
+            next_obs: like ``obs``.
+        """
+        o = np.asarray(obs, dtype=np.float32)
+        a = np.asarray(actions, dtype=np.float32)
+        no = np.asarray(next_obs, dtype=np.float32)
+        if o.ndim == 2:
+            o, a, no = o[None], a[None], no[None]
+        if o.ndim != 3 or o.shape[-1] not in (8, 10) or no.shape != o.shape or a.shape != o.shape[:2] + (2,):
+            raise ValueError(
+                f"calibration arrays must be (K, 8|10), (K, 2), (K, 8|10) (or with a leading n), got {o.shape}, {a.shape}, {no.shape}"
+            )
+        if not (np.isfinite(o).all() and np.isfinite(a).all() and np.isfinite(no).all()):
+            raise ValueError("calibration transitions hold non-finite values")
+        self._calibration = (o[..., :OBS_DIM], a, no[..., :OBS_DIM])
+
+    def clear_calibration(self) -> None:
+        """Drop the calibration set (online transitions are cleared at episode starts)."""
+        self._calibration = None
+
+    # -- hooks ------------------------------------------------------------------------------------
+    def reset(self, n_envs: int | None = None) -> None:
+        n = self._n if n_envs is None else n_envs
+        self._online: list[list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = [[] for _ in range(n)]
+        self._prev_obs: np.ndarray | None = None
+        super().reset(n_envs)
+
+    def _start(self, rows: np.ndarray) -> None:
+        for r in rows:
+            self._online[r] = []
+        if self._prev_obs is not None:
+            self._prev_obs[rows] = np.nan  # no transition across an episode boundary
+        self._refresh_maps()
+
+    def _refresh_maps(self) -> None:
+        src = self.terrain_source() if callable(self.terrain_source) else self.terrain_source
+        maps = [src] * self._n if isinstance(src, Terrain) else list(src)
+        if len(maps) != self._n:
+            raise ValueError(f"terrain gives {len(maps)} maps for {self._n} environments")
+        key = tuple(id(m) for m in maps)
+        if key != self._table_key:
+            stack = TerrainStack(maps)
+            self._maps = maps
+            self._map_ids = np.array([stack.add(m) for m in maps])
+            self._table = TerrainTable([stack[i] for i in range(len(stack))], self.device)
+            self._table_key = key
+
+    def _observe(self, obs: np.ndarray) -> None:
+        if callable(self.terrain_source):
+            self._refresh_maps()  # cheap unless the env switched maps without an episode_start
+        if self.online_calibration and self._prev_obs is not None:
+            for r in range(self._n):
+                if np.isfinite(self._prev_obs[r, 0]):
+                    self._online[r].append((self._prev_obs[r], self._last_actions[r], obs[r]))
+        self._prev_obs = obs.copy()
+
+    @torch.inference_mode()
+    def belief(self, rows: np.ndarray) -> torch.Tensor:
+        """Posterior mean of beta for envs ``rows`` from calibration + online transitions, (len(rows), beta)."""
+        m = self.model
+        dev = self.device
+        if not self.use_context:
+            empty = torch.zeros(len(rows), 0, OBS_DIM, device=dev)
+            return m.context_belief(empty, torch.zeros(len(rows), 0, 2, device=dev), empty)[0]
+        sets = []
+        for r in rows:
+            parts = []
+            if self._calibration is not None:
+                c = self._calibration
+                k = 0 if c[0].shape[0] == 1 else r
+                parts.append(tuple(x[k] for x in c))
+            if self._online[r]:
+                on = self._online[r]
+                parts.append(tuple(np.stack([t[j] for t in on]) for j in range(3)))
+            if parts:
+                sets.append(tuple(np.concatenate([p[j] for p in parts]) for j in range(3)))
+            else:
+                sets.append(
+                    (
+                        np.zeros((0, OBS_DIM), np.float32),
+                        np.zeros((0, 2), np.float32),
+                        np.zeros((0, OBS_DIM), np.float32),
+                    )
+                )
+        k_max = max(s[0].shape[0] for s in sets)
+        pad = lambda x, d: np.concatenate([x, np.zeros((k_max - x.shape[0], d), np.float32)])  # noqa: E731
+        o = torch.as_tensor(np.stack([pad(s[0], OBS_DIM) for s in sets]), device=dev)
+        a = torch.as_tensor(np.stack([pad(s[1], 2) for s in sets]), device=dev)
+        no = torch.as_tensor(np.stack([pad(s[2], OBS_DIM) for s in sets]), device=dev)
+        mask = torch.as_tensor(np.stack([np.arange(k_max) < s[0].shape[0] for s in sets]), device=dev)
+        return m.belief_from_code(m.aggregate(m.transition_codes(o, a, no), mask))[0]
+
+    def _objective(self, rows, obs, goal, horizon):
+        m = self.model
+        dev = self.device
+        beta = self.belief(rows)
+        x0 = torch.as_tensor(obs, device=dev)
+        g = torch.as_tensor(goal, device=dev)
+        ids = torch.as_tensor(self._map_ids[rows], device=dev)
+        table = self._table
+        scale, offset = m.state_scale[:2], m.state_offset[:2]
+
+        def objective(cand: torch.Tensor) -> torch.Tensor:
+            t, c, h, _ = cand.shape
+            flat = cand.reshape(t * c, h, 2)
+            rows_x0 = x0[:, None].expand(t, c, OBS_DIM).reshape(t * c, OBS_DIM)
+            rows_beta = beta[:, None].expand(t, c, beta.shape[-1]).reshape(t * c, -1)
+            rows_ids = ids[:, None].expand(t, c).reshape(-1)
+            finals = []
+            for s in range(0, t * c, MAX_ROWS):
+                sl = slice(s, s + MAX_ROWS)
+                with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=self.bf16):
+                    mean, _ = m.predict(rows_x0[sl], flat[sl], rows_beta[sl], table, rows_ids[sl], return_var=False)
+                finals.append(mean[:, -1, :2].float())
+            final = torch.cat(finals) * scale + offset
+            return planning_cost(cand, final.reshape(t, c, 2), g)
+
+        return objective
+
+
+class OraclePolicy(_RecedingHorizonPolicy):
+    """The same planner on the true simulator with the true robot parameters and friction.
+
+    Args:
+        tasks: a callable returning, per env, ``(state (4,), robot params (3,), true terrain)``
+            for the current true state (read at every step); see :meth:`from_env`.
+    """
+
+    def __init__(
+        self,
+        tasks: Callable[[], list[tuple[np.ndarray, np.ndarray, Terrain]]],
+        preset: str | PlannerConfig = "fast",
+        seed: int = 0,
+        episode_length: int = 50,
+    ) -> None:
+        super().__init__(preset, episode_length, seed, "cpu")
+        self.tasks = tasks
+
+    @classmethod
+    def from_env(
+        cls, env: gym.Env, preset: str | PlannerConfig = "fast", seed: int = 0, episode_length: int = 50
+    ) -> OraclePolicy:
+        """An oracle reading the true state, robot and terrain of ``env`` (single or vector env)."""
+        base = env.unwrapped
+        if not isinstance(base, (TerrainUnicycleEnv, TerrainUnicycleVectorEnv)):
+            raise TypeError(f"env must be a TerrainUnicycle env, got {type(base).__name__}")
+
+        def source() -> list[tuple[np.ndarray, np.ndarray, Terrain]]:
+            if isinstance(base, TerrainUnicycleVectorEnv):
+                return [(base.states[i].copy(), t.robot.as_array(), t.terrain) for i, t in enumerate(base.tasks)]
+            return [(base.state, base.robot.as_array(), base.terrain)]
+
+        policy = cls(source, preset=preset, seed=seed, episode_length=episode_length)
+        policy.clock = _env_views(env)[1]
+        return policy
+
+    def _start(self, rows: np.ndarray) -> None:
+        return None  # the oracle keeps nothing per episode besides the warm starts
+
+    def _observe(self, obs: np.ndarray) -> None:
+        return None  # it reads the true state from the env instead of observations
+
+    def _objective(self, rows, obs, goal, horizon):
+        truth = self.tasks()
+        if len(truth) != self._n:
+            raise ValueError(f"the oracle's env has {len(truth)} sub-envs but predict got {self._n} observations")
+        stack = TerrainStack()
+        states = np.stack([truth[r][0] for r in rows])
+        params = np.stack([truth[r][1] for r in rows])
+        ids = np.array([stack.add(truth[r][2]) for r in rows])
+        g = torch.as_tensor(goal)
+
+        def objective(cand: torch.Tensor) -> torch.Tensor:
+            t, c, h, _ = cand.shape
+            u = cand.double().numpy().reshape(t * c, h, 2)
+            s = np.repeat(states, c, axis=0)
+            p = np.repeat(params, c, axis=0)
+            mid = np.repeat(ids, c)
+            for k in range(h):
+                s = exact_step_arrays(s, u[:, k], p, stack.friction_at(s[:, :2], mid))
+            final = torch.as_tensor(s[:, :2], dtype=torch.float32).reshape(t, c, 2)
+            return planning_cost(cand, final, g)
+
+        return objective
+
+
+def collect_calibration(
+    env: gym.Env, n: int = 10, seed: int | None = None
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Record ``n`` colored-noise transitions from the current task's start state, then put the env
+    back into the same task (same start, goal, robot and terrain).
+
+    Call it right after ``env.reset``. Returns ``(obs (n, 10), actions (n, 2), next_obs (n, 10))``,
+    which :meth:`MPCPolicy.calibrate` accepts. ``env`` must be a single ``TerrainUnicycle-v0``.
+    """
+    base = env.unwrapped
+    if not isinstance(base, TerrainUnicycleEnv):
+        raise TypeError(f"collect_calibration needs a single TerrainUnicycle env, got {type(base).__name__}")
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"n must be a positive integer, got {n!r}")
+    task = {
+        "state": base.start,
+        "goal": base.goal,
+        "robot": base.robot,
+        "terrain": base.terrain_index if base.terrain_index is not None else base.terrain,
+    }
+    if base.elapsed_steps != 0:
+        raise ValueError("collect_calibration must be called right after reset (the robot has moved)")
+    actions = colored_noise_actions(np.random.default_rng(seed), n).astype(np.float32)
+    obs_list, next_list = [], []
+    obs = _flat(base.last_obs)
+    for k in range(n):
+        next_obs = _flat(base.step(actions[k])[0])
+        obs_list.append(obs)
+        next_list.append(next_obs)
+        obs = next_obs
+    env.reset(options=task)
+    return np.stack(obs_list), actions, np.stack(next_list)
+
+
+def _flat(obs) -> np.ndarray:
+    """A (10,) float32 observation from a flat or goal-conditioned one."""
+    if isinstance(obs, dict):
+        return np.concatenate([obs["observation"], obs["desired_goal"]]).astype(np.float32)
+    return np.asarray(obs, dtype=np.float32)

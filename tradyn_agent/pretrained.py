@@ -1,0 +1,28 @@
+"""The models shipped inside the package (see ``docs/training.md`` for how they were trained)."""
+
+from __future__ import annotations
+
+from importlib import resources
+
+import torch
+
+from tradyn_agent.model import TradynModel
+
+PRETRAINED: dict[str, str] = {
+    "tradyn": "tradyn.safetensors",
+    "tradyn-no-lookup": "tradyn-no-lookup.safetensors",
+}
+"""Shipped model names and their files in ``tradyn_agent/pretrained/``."""
+
+
+def load_pretrained(name: str = "tradyn", device: torch.device | str = "cpu") -> TradynModel:
+    """Load a shipped model: ``"tradyn"`` (terrain lookup) or ``"tradyn-no-lookup"`` (ablation)."""
+    if name not in PRETRAINED:
+        raise ValueError(f"unknown pretrained model {name!r}; available: {sorted(PRETRAINED)}")
+    path = resources.files("tradyn_agent") / "pretrained" / PRETRAINED[name]
+    if not path.is_file():
+        raise FileNotFoundError(
+            f"the shipped model file {PRETRAINED[name]} is missing from the installed package ({path})"
+        )
+    with resources.as_file(path) as p:
+        return TradynModel.load(p, device=device)
