@@ -267,6 +267,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--prior-free-bits", type=_nonneg_float, default=0.1, help="per-dimension floor of KL(q(b|{})||N(0,I))"
     )
+    p.add_argument("--kl-warmup-steps", type=int, default=1500, help="linear KL-weight warm-up steps (0: off; default %(default)s)")
+    p.add_argument("--kl-warmup-start", type=_nonneg_float, default=0.1, help="warm-up starts at this fraction of the KL weight")
+    p.add_argument("--kl-warmup-begin", type=int, default=0, help="step at which the warm-up starts (for resumed runs)")
     p.add_argument(
         "--time-budget-min", type=_nonneg_float, default=0.0, help="stop after this many minutes (0: no limit)"
     )

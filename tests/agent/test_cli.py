@@ -1,0 +1,59 @@
+import subprocess
+import sys
+
+import pytest
+
+from tradyn_agent.cli import main
+
+COMMANDS = [
+    [],
+    ["generate-data"],
+    ["train"],
+    ["evaluate"],
+    ["evaluate", "prediction"],
+    ["evaluate", "planning"],
+    ["evaluate", "noise"],
+    ["demo"],
+    ["benchmark"],
+    ["baselines"],
+]
+
+
+@pytest.mark.parametrize("cmd", COMMANDS, ids=lambda c: " ".join(c) or "tradyn")
+def test_help_everywhere(cmd, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main([*cmd, "--help"])
+    assert exc.value.code == 0
+    assert "usage: tradyn" in capsys.readouterr().out
+
+
+def test_generate_and_train_and_resume(tmp_path, capsys):
+    data = tmp_path / "d.npz"
+    assert main(["generate-data", "--out", str(data), "--n-train", "12", "--n-val", "4", "--n-steps", "60", "--quiet"]) == 0
+    run = tmp_path / "run"
+    args = ["train", "--data", str(data), "--out", str(run), "--steps", "3", "--batch-size", "4", "--val-every", "3", "--quiet"]
+    assert main(args) == 0
+    assert (run / "best.safetensors").exists()
+    # rerunning without --resume is a one-line error that names the fix
+    assert main(args) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert main([*args[:-3], "--steps", "4", "--val-every", "2", "--quiet", "--resume"]) == 0
+
+
+def test_errors_are_one_line(tmp_path):
+    res = subprocess.run(
+        [sys.executable, "-m", "tradyn_agent.cli", "train", "--data", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "r")],
+        capture_output=True,
+        text=True,
+    )
+    assert res.returncode == 2
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 1 and "generate-data" in lines[0]
+
+
+def test_bad_arguments_are_rejected(capsys):
+    with pytest.raises(SystemExit):
+        main(["generate-data", "--n-train", "-3"])
+    assert "positive integer" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        main(["demo", "--terrain", "mars"])

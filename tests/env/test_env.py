@@ -1,0 +1,454 @@
+"""TerrainUnicycle-v0: API conformance, determinism, options, argument checks, info and rewards."""
+
+from __future__ import annotations
+
+import importlib
+import json
+import math
+import subprocess
+import sys
+import warnings
+
+import gymnasium as gym
+import numpy as np
+import pytest
+from gymnasium.error import ResetNeeded
+from gymnasium.utils.env_checker import check_env
+
+import tradyn_env
+from tradyn_env import ENV_ID, MAX_EPISODE_STEPS, TEST_TERRAINS, TRAIN_TERRAINS, RobotParams, Terrain
+from tradyn_env.env import TerrainUnicycleEnv
+from tradyn_env.terrain import builtin_terrain
+
+CONFIGS = {
+    "default": {},
+    "goal_conditioned": {"goal_conditioned": True},
+    "noisy": {"action_noise": 0.1, "observation_noise": 0.05, "map_noise": 0.1, "terrain": 4},
+}
+
+
+def rollout(env, seed, actions, options=None):
+    """Run ``actions`` through ``env`` (resetting without a seed after an episode ends)."""
+    obs, info = env.reset(seed=seed, options=options)
+    out = [(obs, None, None, None, info)]
+    for a in actions:
+        obs, r, term, trunc, info = env.step(a)
+        out.append((obs, r, term, trunc, info))
+        if term or trunc:
+            obs, info = env.reset()
+            out.append((obs, None, None, None, info))
+    return out
+
+
+def assert_same_rollouts(a, b):
+    assert len(a) == len(b)
+    for (o1, r1, te1, tr1, i1), (o2, r2, te2, tr2, i2) in zip(a, b, strict=True):
+        if isinstance(o1, dict):
+            assert o1.keys() == o2.keys()
+            for k in o1:
+                np.testing.assert_array_equal(o1[k], o2[k])
+        else:
+            np.testing.assert_array_equal(o1, o2)
+        assert (r1, te1, tr1) == (r2, te2, tr2)
+        assert i1 == i2
+
+
+# -- API conformance ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("name", sorted(CONFIGS))
+def test_gymnasium_env_checker_without_warnings(name):
+    env = gym.make(ENV_ID, **CONFIGS[name])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        check_env(env.unwrapped)
+
+
+@pytest.mark.parametrize("name", ["default", "goal_conditioned"])
+def test_stable_baselines3_env_checker(name):
+    sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        sb3_checker.check_env(TerrainUnicycleEnv(**CONFIGS[name]), warn=True)
+
+
+def test_compute_reward_exists_only_when_goal_conditioned():
+    # tools such as SB3 detect goal envs by hasattr(env, "compute_reward")
+    assert not hasattr(TerrainUnicycleEnv(), "compute_reward")
+    with pytest.raises(AttributeError, match="goal_conditioned"):
+        TerrainUnicycleEnv().compute_reward  # noqa: B018
+    assert callable(TerrainUnicycleEnv(goal_conditioned=True).compute_reward)
+
+
+def test_make_in_fresh_subprocess_without_prior_import():
+    code = (
+        "import json, sys\n"
+        "import gymnasium as gym\n"
+        "before = 'tradyn_env' in sys.modules\n"
+        "env = gym.make('tradyn_env:TerrainUnicycle-v0')\n"
+        "obs, info = env.reset(seed=0)\n"
+        "obs, r, term, trunc, info = env.step(env.action_space.sample())\n"
+        "print(json.dumps({'before': before, 'cls': type(env.unwrapped).__name__, 'shape': list(obs.shape),\n"
+        "                  'max_steps': env.spec.max_episode_steps, 'reward': type(r).__name__}))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
+    result = json.loads(out.stdout.strip().splitlines()[-1])
+    assert result == {"before": False, "cls": "TerrainUnicycleEnv", "shape": [10], "max_steps": 50, "reward": "float"}
+
+
+def test_registration_and_reimport():
+    assert ENV_ID == "TerrainUnicycle-v0" and MAX_EPISODE_STEPS == 50
+    spec = gym.spec(ENV_ID)
+    assert spec.max_episode_steps == 50
+    assert spec.vector_entry_point == "tradyn_env.vector:TerrainUnicycleVectorEnv"
+    importlib.reload(tradyn_env)  # registering twice is safe
+    assert gym.spec(ENV_ID).entry_point == "tradyn_env.env:TerrainUnicycleEnv"
+
+
+def test_spaces():
+    env = TerrainUnicycleEnv()
+    assert env.action_space == gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
+    assert env.observation_space.shape == (10,) and env.observation_space.dtype == np.float32
+    np.testing.assert_array_equal(env.observation_space.low, [0, 0, -5, -1, -1, 0, 0, 0, 0, 0])
+    np.testing.assert_array_equal(env.observation_space.high, [1, 1, 5, 1, 1, 1, 1, 1, 1, 1])
+    gc = TerrainUnicycleEnv(goal_conditioned=True)
+    assert set(gc.observation_space.spaces) == {"observation", "achieved_goal", "desired_goal"}
+    assert gc.observation_space["observation"].shape == (8,)
+
+
+# -- episodes and determinism ---------------------------------------------------------------------
+
+
+def test_truncation_after_50_steps():
+    env = gym.make(ENV_ID, terrain=2)
+    env.reset(seed=0)
+    for t in range(1, 51):
+        _, _, term, trunc, _ = env.step(np.array([0.2, 0.1], dtype=np.float32))
+        assert term is False
+        assert trunc is (t == 50)
+
+
+def test_seeded_determinism():
+    actions = np.random.default_rng(0).uniform(-1.2, 1.2, size=(120, 2))
+    a = rollout(gym.make(ENV_ID), 11, actions)
+    b = rollout(gym.make(ENV_ID), 11, actions)
+    assert_same_rollouts(a, b)
+    c = rollout(gym.make(ENV_ID), 12, actions)
+    assert not np.array_equal(a[0][0], c[0][0])
+    # the same env re-seeded reproduces itself
+    env = gym.make(ENV_ID)
+    assert_same_rollouts(rollout(env, 11, actions), a)
+    assert_same_rollouts(rollout(env, 11, actions), a)
+
+
+def test_unseeded_resets_differ_and_start_distribution():
+    env = TerrainUnicycleEnv(terrain=3)
+    env.reset(seed=0)
+    starts, goals, robots = [], [], []
+    for _ in range(200):
+        env.reset()
+        starts.append(env.start)
+        goals.append(env.goal)
+        robots.append(env.robot.as_array())
+    starts, goals, robots = np.array(starts), np.array(goals), np.array(robots)
+    assert len({tuple(s) for s in starts}) == 200
+    assert np.all(starts[:, :2] >= 0.1) and np.all(starts[:, :2] < 0.9)
+    assert np.all(starts[:, 2] == 0.0)
+    assert np.all(starts[:, 3] >= 0) and np.all(starts[:, 3] < 2 * math.pi)
+    assert np.all(goals >= 0.1) and np.all(goals < 0.9)
+    assert robots[:, 0].min() >= 1 and robots[:, 0].max() <= 4
+    assert robots[:, 1].min() >= 500 and robots[:, 1].max() <= 1000
+    assert robots[:, 2].min() >= math.pi / 8 and robots[:, 2].max() <= math.pi / 4
+    assert env.terrain_index == 3
+
+
+@pytest.mark.parametrize(("split", "indices"), [("train", TRAIN_TERRAINS), ("test", TEST_TERRAINS)])
+def test_terrain_split_draws_layouts_from_the_split(split, indices):
+    env = TerrainUnicycleEnv(terrain=split)
+    env.reset(seed=1)
+    seen = set()
+    for _ in range(40):
+        env.reset()
+        assert env.terrain_index in indices
+        assert env.terrain is builtin_terrain(env.terrain_index)
+        seen.add(env.terrain_index)
+    assert len(seen) > 18
+
+
+def test_fixed_robot_and_custom_terrain():
+    robot = RobotParams(2.0, 700.0, 0.5)
+    custom = Terrain(np.full((4, 4, 3), 200, dtype=np.uint8), name="flat")
+    env = TerrainUnicycleEnv(robot=robot, terrain=custom)
+    for seed in range(3):
+        env.reset(seed=seed)
+        assert env.robot == robot
+        assert env.terrain is custom and env.terrain_index is None
+        _, _, _, _, info = env.step([1.0, 0.0])
+        assert info["friction"] == custom.friction[0, 0]
+
+
+# -- reset options --------------------------------------------------------------------------------
+
+
+def test_reset_options_are_honoured():
+    env = gym.make(ENV_ID)
+    robot = RobotParams(3.0, 555.0, 0.6)
+    custom = Terrain(np.full((5, 5, 3), 30, dtype=np.uint8))
+    state = np.array([0.25, 0.75, 1.5, 2.0])
+    obs, info = env.reset(seed=0, options={"state": state, "goal": [0.9, 0.1], "robot": robot, "terrain": 17})
+    base = env.unwrapped
+    np.testing.assert_array_equal(base.state, state)
+    np.testing.assert_array_equal(base.start, state)
+    np.testing.assert_array_equal(base.goal, [0.9, 0.1])
+    assert base.robot == robot
+    assert base.terrain is builtin_terrain(17) and base.terrain_index == 17
+    np.testing.assert_array_equal(obs[8:], np.float32([0.9, 0.1]))
+    assert obs[2] == np.float32(1.5)
+    assert info["distance"] == pytest.approx(math.hypot(0.25 - 0.9, 0.75 - 0.1), abs=1e-15)
+    assert info["friction"] == builtin_terrain(17).friction_at(state[:2])
+    env.reset(options={"terrain": custom})
+    assert base.terrain is custom and base.terrain_index is None
+
+
+def test_reset_options_do_not_change_the_random_stream():
+    env = TerrainUnicycleEnv()
+    env.reset(seed=5)
+    start, goal, robot, index = env.start, env.goal, env.robot, env.terrain_index
+    env.reset(seed=5, options={"goal": [0.5, 0.5]})
+    np.testing.assert_array_equal(env.start, start)
+    assert env.robot == robot and env.terrain_index == index
+    np.testing.assert_array_equal(env.goal, [0.5, 0.5])
+    env.reset(seed=5, options={"state": [0.5, 0.5, 0.0, 0.0], "robot": RobotParams(1, 600, 0.5)})
+    np.testing.assert_array_equal(env.goal, goal)
+
+
+@pytest.mark.parametrize(
+    ("options", "exc", "match"),
+    [
+        ({"stat": [0.5, 0.5, 0, 0]}, ValueError, "unknown reset option"),
+        ({"seed": 3}, ValueError, "unknown reset option"),
+        ({"state": [0.5, 0.5, 0]}, ValueError, "state"),
+        ({"state": [0.5, 0.5, 0, math.nan]}, ValueError, "state"),
+        ({"state": [1.5, 0.5, 0, 0]}, ValueError, "state"),
+        ({"state": [0.5, 0.5, 6.0, 0]}, ValueError, "state"),
+        ({"goal": [0.5]}, ValueError, "goal"),
+        ({"goal": [0.5, -0.1]}, ValueError, "goal"),
+        ({"goal": [0.5, math.inf]}, ValueError, "goal"),
+        ({"robot": (1.0, 600.0, 0.5)}, TypeError, "robot"),
+        ({"terrain": 100}, ValueError, "terrain"),
+        ({"terrain": "train"}, ValueError, "terrain"),
+        ({"terrain": 2.0}, TypeError, "terrain"),
+    ],
+)
+def test_bad_reset_options_raise(options, exc, match):
+    env = TerrainUnicycleEnv()
+    with pytest.raises(exc, match=match):
+        env.reset(seed=0, options=options)
+    with pytest.raises(TypeError, match="options"):
+        env.reset(options=[("goal", [0.5, 0.5])])
+
+
+# -- constructor arguments ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("kwargs", "exc", "match"),
+    [
+        ({"integrator": "euler"}, ValueError, "integrator"),
+        ({"terrain": "valid"}, ValueError, "terrain"),
+        ({"terrain": 100}, ValueError, "terrain"),
+        ({"terrain": -1}, ValueError, "terrain"),
+        ({"terrain": 1.5}, TypeError, "terrain"),
+        ({"terrain": True}, TypeError, "terrain"),
+        ({"success_radius": -0.1}, ValueError, "success_radius"),
+        ({"success_radius": 0.0}, ValueError, "success_radius"),
+        ({"success_radius": math.nan}, ValueError, "success_radius"),
+        ({"render_mode": "human"}, ValueError, "render_mode"),
+        ({"render_mode": "ansi"}, ValueError, "render_mode"),
+        ({"robot": (1.0, 600.0, 0.5)}, TypeError, "robot"),
+        ({"goal_conditioned": 1}, TypeError, "goal_conditioned"),
+        ({"terminate_on_success": "yes"}, TypeError, "terminate_on_success"),
+        ({"energy_weight": -1.0}, ValueError, "energy_weight"),
+        ({"distance_weight": math.inf}, ValueError, "distance_weight"),
+        ({"success_bonus": "1"}, TypeError, "success_bonus"),
+        ({"action_noise": -0.1}, ValueError, "action_noise"),
+        ({"observation_noise": math.nan}, ValueError, "observation_noise"),
+        ({"map_noise": -1}, ValueError, "map_noise"),
+    ],
+)
+def test_bad_constructor_arguments_raise(kwargs, exc, match):
+    with pytest.raises(exc, match=match):
+        TerrainUnicycleEnv(**kwargs)
+
+
+# -- step -----------------------------------------------------------------------------------------
+
+
+def test_step_before_reset_raises():
+    env = TerrainUnicycleEnv()
+    with pytest.raises(ResetNeeded):
+        env.step([0.0, 0.0])
+    for attr in ("state", "goal", "robot", "terrain", "terrain_index", "agent_terrain", "start"):
+        with pytest.raises(ResetNeeded):
+            getattr(env, attr)
+    with pytest.raises(ResetNeeded):
+        gym.make(ENV_ID).step(np.zeros(2, dtype=np.float32))
+
+
+@pytest.mark.parametrize(
+    "action",
+    [[math.nan, 0.0], [0.0, math.inf], [-math.inf, 0.0], [0.0, 0.0, 0.0], [[0.0, 0.0]], 0.5, [], np.zeros((2, 1))],
+)
+def test_bad_actions_raise(action):
+    env = TerrainUnicycleEnv()
+    env.reset(seed=0)
+    with pytest.raises(ValueError, match="action"):
+        env.step(action)
+
+
+def test_accepted_action_types():
+    env = TerrainUnicycleEnv(terrain=1)
+    env.reset(seed=0)
+    for action in ([0.1, 0.2], (0.1, -0.2), np.array([0.3, 0.0], dtype=np.float32), np.array([5, -7]), [1e300, 0]):
+        obs, reward, *_ = env.step(action)
+        assert env.observation_space.contains(obs) and math.isfinite(reward)
+
+
+def test_step_return_types():
+    env = gym.make(ENV_ID)
+    env.reset(seed=0)
+    obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+    assert type(reward) is float and type(terminated) is bool and type(truncated) is bool
+    assert obs.dtype == np.float32 and obs.shape == (10,)
+    assert sorted(info) == ["distance", "friction", "is_success", "throttle_energy"]
+    assert type(info["distance"]) is float and type(info["throttle_energy"]) is float
+    assert type(info["is_success"]) is bool and type(info["friction"]) is float
+
+
+def test_info_and_reward_values():
+    env = gym.make(ENV_ID, terrain=8)
+    obs, info = env.reset(seed=3)
+    base = env.unwrapped
+    assert info["throttle_energy"] == 0.0
+    rng = np.random.default_rng(1)
+    energy = 0.0
+    for t in range(50):
+        action = rng.uniform(-1.5, 1.5, size=2)  # also outside the action bounds
+        obs, reward, term, trunc, info = env.step(action)
+        state = base.state
+        u = float(np.clip(action[0], -1, 1))
+        energy += u * u
+        d = math.hypot(state[0] - base.goal[0], state[1] - base.goal[1])
+        assert info["distance"] == pytest.approx(d, rel=1e-15, abs=1e-15)
+        assert info["throttle_energy"] == pytest.approx(energy, rel=1e-12)
+        assert info["is_success"] == (d < 0.05)
+        assert info["friction"] == base.terrain.friction_at(state[:2])
+        assert reward == pytest.approx(-d - 0.5 * u * u, rel=1e-12, abs=1e-15)
+        assert trunc is (t == 49) and term is False
+    assert energy > 10  # clipped throttles contributed
+
+
+def test_observation_layout():
+    env = gym.make(ENV_ID, terrain="test")
+    rng = np.random.default_rng(2)
+    obs, _ = env.reset(seed=4)
+    base = env.unwrapped
+    for _ in range(60):
+        px, py, v, phi = base.state
+        feat = base.agent_terrain.feature_at(np.array([px, py]))
+        expected = np.array([px, py, v, np.cos(phi), np.sin(phi), *feat, *base.goal], dtype=np.float32)
+        np.testing.assert_array_equal(obs, expected)
+        assert env.observation_space.contains(obs)
+        obs, _, term, trunc, _ = env.step(rng.uniform(-1, 1, size=2))
+        if term or trunc:
+            obs, _ = env.reset()
+
+
+def test_reward_weights_and_success_bonus():
+    opts = {"state": [0.5, 0.5, 0.0, 0.0], "goal": [0.52, 0.5]}
+    env = TerrainUnicycleEnv(terrain=0, distance_weight=2.0, energy_weight=0.25, success_bonus=3.0)
+    env.reset(seed=0, options=opts)
+    _, reward, term, _, info = env.step([0.0, 0.0])  # at rest, no throttle: stays put
+    assert info["distance"] == pytest.approx(0.02)
+    assert info["is_success"] and term is False
+    assert reward == pytest.approx(-2.0 * 0.02 + 3.0)
+    env.reset(seed=0, options={**opts, "goal": [0.9, 0.5]})
+    _, reward, _, _, info = env.step([0.5, 0.0])
+    assert reward == pytest.approx(-2.0 * info["distance"] - 0.25 * 0.25)
+
+
+def test_terminate_on_success():
+    opts = {"state": [0.5, 0.5, 0.0, 0.0], "goal": [0.51, 0.5]}
+    env = TerrainUnicycleEnv(terminate_on_success=True)
+    env.reset(seed=0, options=opts)
+    _, _, term, trunc, info = env.step([0.0, 0.0])
+    assert term is True and trunc is False and info["is_success"] is True
+    with pytest.raises(ResetNeeded):
+        env.step([0.0, 0.0])
+    env.reset(seed=0, options={**opts, "goal": [0.9, 0.9]})
+    _, _, term, _, info = env.step([0.0, 0.0])
+    assert term is False and info["is_success"] is False
+    # not terminated by default, even at the goal
+    env = TerrainUnicycleEnv()
+    env.reset(seed=0, options=opts)
+    assert env.step([0.0, 0.0])[2] is False
+
+
+# -- goal-conditioned -----------------------------------------------------------------------------
+
+
+def test_goal_conditioned_observation_and_compute_reward():
+    env = gym.make(ENV_ID, goal_conditioned=True, terrain=6)
+    flat_env = gym.make(ENV_ID, terrain=6)
+    obs, info = env.reset(seed=9)
+    flat, _ = flat_env.reset(seed=9)
+    base = env.unwrapped
+    rng = np.random.default_rng(3)
+    achieved, desired, infos, rewards = [], [], [], []
+    for _ in range(30):
+        np.testing.assert_array_equal(obs["observation"], flat[:8])
+        np.testing.assert_array_equal(obs["achieved_goal"], flat[:2])
+        np.testing.assert_array_equal(obs["desired_goal"], flat[8:])
+        a = rng.uniform(-1.3, 1.3, size=2)
+        obs, reward, _, _, info = env.step(a)
+        flat, flat_reward, _, _, _ = flat_env.step(a)
+        assert info["throttle"] == float(np.clip(a[0], -1, 1))
+        # the step reward is what HER recomputes from the stored observation
+        assert base.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == reward
+        assert reward == pytest.approx(flat_reward, abs=1e-6)  # float32 goals only
+        achieved.append(obs["achieved_goal"])
+        desired.append(obs["desired_goal"])
+        infos.append(info)
+        rewards.append(reward)
+    achieved, desired = np.array(achieved), np.array(desired)
+    batch = base.compute_reward(achieved, desired, np.array(infos))
+    assert batch.shape == (30,)
+    np.testing.assert_array_equal(batch, rewards)
+    # relabelled goals, nested batch shape, dict info
+    relabel = base.compute_reward(achieved.reshape(5, 6, 2), achieved[::-1].reshape(5, 6, 2), {"throttle": 0.0})
+    assert relabel.shape == (5, 6)
+    a64 = achieved.astype(np.float64)
+    d = np.linalg.norm(a64.reshape(5, 6, 2) - a64[::-1].reshape(5, 6, 2), axis=-1)
+    np.testing.assert_allclose(relabel, -d, rtol=1e-12, atol=1e-15)
+    assert base.compute_reward(desired[0], desired[0], {})[()] == 0.0
+
+
+def test_rk45_integrator_env_is_close_to_exact():
+    opts = {"state": [0.5, 0.5, 2.0, 0.0], "robot": RobotParams(2.0, 700.0, 0.5), "goal": [0.8, 0.8]}
+    exact, rk = TerrainUnicycleEnv(terrain=5), TerrainUnicycleEnv(terrain=5, integrator="rk45")
+    o1, _ = exact.reset(seed=0, options=opts)
+    o2, _ = rk.reset(seed=0, options=opts)
+    np.testing.assert_array_equal(o1, o2)
+    for a in ([0.5, 0.1], [0.8, -0.2], [1.0, 0.0]):  # accelerating: no velocity sign change
+        o1, r1, *_ = exact.step(a)
+        o2, r2, *_ = rk.step(a)
+        np.testing.assert_allclose(o2[:5], o1[:5], atol=1e-3)
+        assert r2 == pytest.approx(r1, abs=1e-3)
+
+
+def test_doctest_example_values():
+    # mirrors the class docstring (also run by pytest --doctest-modules on tradyn_env)
+    env = gym.make("TerrainUnicycle-v0", terrain=3)
+    obs, _ = env.reset(seed=0)
+    _, _, _, _, info = env.step([0.1, 0.0])
+    assert round(info["throttle_energy"], 6) == 0.01
