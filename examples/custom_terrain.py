@@ -1,6 +1,6 @@
 """Draw your own terrain (or load a PNG), pick a robot, and plan on it with the model and the oracle.
 
-    python examples/custom_terrain.py --png my_map.png
+python examples/custom_terrain.py --png my_map.png
 """
 
 import argparse

@@ -1,6 +1,6 @@
 """Plan with the shipped TRADYN model (MPC) in a plain Gymnasium loop.
 
-    python examples/plan_with_pretrained.py --episodes 3
+python examples/plan_with_pretrained.py --episodes 3
 """
 
 import argparse
@@ -29,7 +29,9 @@ def main() -> None:
             action, _ = policy.predict(obs)
             obs, reward, terminated, truncated, info = env.step(action)
             done = terminated or truncated
-        print(f"episode {episode}: distance {100 * info['distance']:.1f} cm, energy {info['throttle_energy']:.2f}, success {info['is_success']}")
+        print(
+            f"episode {episode}: distance {100 * info['distance']:.1f} cm, energy {info['throttle_energy']:.2f}, success {info['is_success']}"
+        )
 
 
 if __name__ == "__main__":

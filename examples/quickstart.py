@@ -1,6 +1,6 @@
 """Make the env, drive it with random actions, and render the episode as a GIF.
 
-    python examples/quickstart.py --out quickstart.gif
+python examples/quickstart.py --out quickstart.gif
 """
 
 import argparse
@@ -30,7 +30,9 @@ def main() -> None:
         total_reward += reward
         done = terminated or truncated
     save_gif(frames, args.out)
-    print(f"return {total_reward:.2f}, final distance {info['distance']:.3f} m, energy {info['throttle_energy']:.2f}; wrote {args.out}")
+    print(
+        f"return {total_reward:.2f}, final distance {info['distance']:.3f} m, energy {info['throttle_energy']:.2f}; wrote {args.out}"
+    )
 
 
 if __name__ == "__main__":

@@ -1,6 +1,6 @@
 """Collect colored-noise transitions with the natively batched vector env.
 
-    python examples/vector_env.py --num-envs 1024 --steps 100
+python examples/vector_env.py --num-envs 1024 --steps 100
 """
 
 import argparse
@@ -30,7 +30,9 @@ def main() -> None:
     seconds = time.time() - t0
     data = np.stack(observations, axis=1)  # (num_envs, steps + 1, 10)
     print(f"collected {data.shape} in {seconds:.2f} s ({args.num_envs * args.steps / seconds:,.0f} env-steps/s)")
-    print(f"terrains used: {sorted({t.terrain_index for t in envs.unwrapped.tasks})[:10]}... of {tradyn_env.TRAIN_TERRAINS[-1] + 1}")
+    print(
+        f"terrains used: {sorted({t.terrain_index for t in envs.unwrapped.tasks})[:10]}... of {tradyn_env.TRAIN_TERRAINS[-1] + 1}"
+    )
 
 
 if __name__ == "__main__":

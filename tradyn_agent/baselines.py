@@ -288,7 +288,9 @@ def train_baseline(
             for k in set(params) | set(previous["hyperparameters"])
             if params.get(k) != previous["hyperparameters"].get(k)
         )
-        raise ValueError(f"{out} holds a run of {prefix} with other hyperparameters ({changed}); use another --out")
+        raise ValueError(
+            f"{out} holds a run of {prefix} with other hyperparameters ({changed}); pass the same ones or another out folder"
+        )
     start_steps = 0 if latest is None else latest[0]
     if start_steps >= total_timesteps:  # nothing left to train
         return _finish_from(latest, out, prefix)
@@ -623,7 +625,14 @@ def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
             f"{1000 * m['decision_time_s']:.2f} ms |"
         )
     rel = Path(os.path.relpath(png, md.parent)).as_posix()
-    lines += ["", f"![baselines vs MPC]({rel})", MARKER_END]
+    lines += [
+        "",
+        "Training columns: SB3 baselines on the training terrains (random robot per episode); '-' for agents",
+        "without online training (MPC plans with a dynamics model trained offline, see docs/training.md).",
+        "",
+        f"![baselines vs MPC]({rel})",
+        MARKER_END,
+    ]
     block = "\n".join(lines)
     text = md.read_text() if md.is_file() else "# Benchmarks\n"
     has_start, has_end = MARKER_START in text, MARKER_END in text

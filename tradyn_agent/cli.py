@@ -267,8 +267,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--prior-free-bits", type=_nonneg_float, default=0.1, help="per-dimension floor of KL(q(b|{})||N(0,I))"
     )
-    p.add_argument("--kl-warmup-steps", type=int, default=1500, help="linear KL-weight warm-up steps (0: off; default %(default)s)")
-    p.add_argument("--kl-warmup-start", type=_nonneg_float, default=0.1, help="warm-up starts at this fraction of the KL weight")
+    p.add_argument(
+        "--kl-warmup-steps", type=int, default=1500, help="linear KL-weight warm-up steps (0: off; default %(default)s)"
+    )
+    p.add_argument(
+        "--kl-warmup-start", type=_nonneg_float, default=0.1, help="warm-up starts at this fraction of the KL weight"
+    )
     p.add_argument("--kl-warmup-begin", type=int, default=0, help="step at which the warm-up starts (for resumed runs)")
     p.add_argument(
         "--time-budget-min", type=_nonneg_float, default=0.0, help="stop after this many minutes (0: no limit)"
@@ -320,21 +324,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--threads", type=_positive_int, default=None)
     p.set_defaults(func=cmd_demo)
 
+    from tradyn_agent.baselines import register_cli as register_baselines
     from tradyn_agent.benchmarking import register_cli as register_benchmark
 
     register_benchmark(sub)
-    try:
-        from tradyn_agent.baselines import register_cli as register_baselines
-    except ImportError as exc:  # stable-baselines3 is the [sb3] extra
-        p = sub.add_parser("baselines", help="SB3 baselines (needs the [sb3] extra)")
-        p.set_defaults(func=lambda _args, exc=exc: _missing_extra(exc))
-    else:
-        register_baselines(sub)
+    register_baselines(sub)
     return parser
-
-
-def _missing_extra(exc: ImportError) -> None:
-    raise ValueError(f"{exc}; install the extra with: pip install 'tradyn[sb3]'")
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -346,6 +341,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         func(args)
     except (ValueError, TypeError, FileNotFoundError, FileExistsError, FloatingPointError) as exc:
         print(f"tradyn {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except ImportError as exc:  # optional extras: stable-baselines3 ([sb3]), matplotlib ([plot])
+        print(
+            f"tradyn {args.command}: error: {exc}; install the extras with: pip install 'tradyn[sb3,plot]'",
+            file=sys.stderr,
+        )
         return 2
     return 0
 

@@ -48,6 +48,11 @@ class ModelConfig:
     beta_dim: int = 16
     code_dim: int = 128
     var_floor: float = 1e-4
+    """Floor of the state decoder's variance (normalised units)."""
+    beta_var_floor: float = 1e-2
+    """Floor of the context belief's variance. With a tiny floor both beliefs in
+    KL(q(beta|C u D) || q(beta|C)) shrink to it, any difference of their means then costs a lot,
+    and training settles on a constant, unused beta; 1e-2 keeps the KL soft enough to learn."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.terrain_lookup, bool):
@@ -56,8 +61,10 @@ class ModelConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
-        if not (isinstance(self.var_floor, float) and self.var_floor > 0):
-            raise ValueError(f"var_floor must be a positive float, got {self.var_floor!r}")
+        for name in ("var_floor", "beta_var_floor"):
+            v = getattr(self, name)
+            if not (isinstance(v, float) and v > 0):
+                raise ValueError(f"{name} must be a positive float, got {v!r}")
 
 
 def _mlp(d_in: int, d_hidden: int, d_out: int, out_act: nn.Module | None) -> nn.Sequential:
@@ -128,7 +135,7 @@ class TradynModel(nn.Module):
         transition_dim = 2 * (STATE_DIM + TAU_DIM) + ACTION_DIM
         self.e_trans = _mlp(transition_dim, c.embed_dim, c.code_dim, nn.ReLU())
         self.d_beta_mean = _mlp(c.code_dim, c.embed_dim, c.beta_dim, None)
-        self.d_beta_var = MonotoneVarianceHead(c.code_dim, c.embed_dim, c.beta_dim, c.var_floor)
+        self.d_beta_var = MonotoneVarianceHead(c.code_dim, c.embed_dim, c.beta_dim, c.beta_var_floor)
         self.register_buffer("state_offset", torch.tensor(_OFFSET), persistent=False)
         self.register_buffer("state_scale", torch.tensor(_SCALE), persistent=False)
 

@@ -53,6 +53,8 @@ class TrainConfig:
     """Steps over which ``kl_weight`` ramps linearly from ``kl_warmup_start * kl_weight`` (0 = off);
     a low weight early lets the posterior carry information before the decoder ignores beta."""
     kl_warmup_start: float = 0.1
+    beta_noise_warmup: bool = True
+    """Ramp the reparameterisation noise of beta from 0 to 1 over the warm-up as well."""
     kl_warmup_begin: int = 0
     """Step at which the ramp starts (lets a resumed run warm up again)."""
     prior_weight: float = 1.0
@@ -102,34 +104,51 @@ def batch_to_torch(batch: Batch, device: torch.device) -> dict[str, torch.Tensor
     return out
 
 
+def warmup_fraction(cfg: TrainConfig, step: int | None) -> float:
+    """Progress of the warm-up in [0, 1] at a training step (None or no warm-up: 1)."""
+    if step is None or cfg.kl_warmup_steps == 0:
+        return 1.0
+    return min(max((step - cfg.kl_warmup_begin) / cfg.kl_warmup_steps, 0.0), 1.0)
+
+
 def kl_weight_at(cfg: TrainConfig, step: int | None) -> float:
     """The KL weight at a training step (None: the final weight), following the warm-up schedule."""
-    if step is None or cfg.kl_warmup_steps == 0:
-        return cfg.kl_weight
-    frac = min(max((step - cfg.kl_warmup_begin) / cfg.kl_warmup_steps, 0.0), 1.0)
+    frac = warmup_fraction(cfg, step)
     return cfg.kl_weight * (cfg.kl_warmup_start + (1.0 - cfg.kl_warmup_start) * frac)
 
 
 def elbo_loss(
-    model: TradynModel, b: dict[str, torch.Tensor], cfg: TrainConfig, generator: torch.Generator, step: int | None = None
+    model: TradynModel,
+    b: dict[str, torch.Tensor],
+    cfg: TrainConfig,
+    generator: torch.Generator,
+    step: int | None = None,
 ) -> tuple[torch.Tensor, dict[str, float]]:
     """Negative ELBO of a batch (mean over items) and its terms; ``step`` sets the KL warm-up."""
     kl_weight = kl_weight_at(cfg, step)
     obs, u = b["target_obs"], b["target_actions"]
     n_batch, n_steps = u.shape[0], u.shape[1]
     s = model.normalise(obs[..., :STATE_DIM])
-    z_c = model.aggregate(
-        model.transition_codes(b["context_obs"], b["context_actions"], b["context_next_obs"]), b["context_mask"]
-    )
-    z_t = model.transition_codes(obs[:, :-1], u, obs[:, 1:]).amax(dim=1)
-    z_post = torch.maximum(z_c, z_t)
-    mean_c, var_c = model.belief_from_code(z_c)
-    mean_p, var_p = model.belief_from_code(z_post)
-    mean_0, var_0 = model.belief_from_code(torch.zeros_like(z_c[:1]))
-    eps = torch.randn(mean_p.shape, generator=generator, device=mean_p.device)
-    beta = mean_p + var_p.sqrt() * eps
+    # The context path runs in float32 even under bf16 autocast: bf16 rounding of the belief means
+    # (resolution ~0.4 %) would hide the small differences between robots the encoder must learn.
+    with torch.autocast(device_type=obs.device.type, enabled=False):
+        z_c = model.aggregate(
+            model.transition_codes(b["context_obs"], b["context_actions"], b["context_next_obs"]), b["context_mask"]
+        )
+        z_t = model.transition_codes(obs[:, :-1], u, obs[:, 1:]).amax(dim=1)
+        z_post = torch.maximum(z_c, z_t)
+        mean_c, var_c = model.belief_from_code(z_c)
+        mean_p, var_p = model.belief_from_code(z_post)
+        mean_0, var_0 = model.belief_from_code(torch.zeros_like(z_c[:1]))
+        # During the warm-up the sampling noise of beta ramps up from zero: with noisy beta from the
+        # start, the decoder learns to ignore beta before the encoder makes it informative (observed:
+        # belief means constant across robots, calibration useless).
+        noise_scale = warmup_fraction(cfg, step) if cfg.beta_noise_warmup else 1.0
+        eps = torch.randn(mean_p.shape, generator=generator, device=mean_p.device)
+        beta = mean_p + noise_scale * var_p.sqrt() * eps
+        e_beta = model.e_beta(beta)
 
-    inputs = [model.e_u(u), model.e_beta(beta).unsqueeze(1).expand(-1, n_steps, -1)]
+    inputs = [model.e_u(u), e_beta.unsqueeze(1).expand(-1, n_steps, -1)]
     if model.config.terrain_lookup:
         inputs.insert(0, model.e_tau(obs[:, :-1, STATE_DIM:]))
     gin = torch.cat(inputs, dim=-1)  # (B, N, 3E)

@@ -29,9 +29,25 @@ def test_help_everywhere(cmd, capsys):
 
 def test_generate_and_train_and_resume(tmp_path, capsys):
     data = tmp_path / "d.npz"
-    assert main(["generate-data", "--out", str(data), "--n-train", "12", "--n-val", "4", "--n-steps", "60", "--quiet"]) == 0
+    assert (
+        main(["generate-data", "--out", str(data), "--n-train", "12", "--n-val", "4", "--n-steps", "60", "--quiet"])
+        == 0
+    )
     run = tmp_path / "run"
-    args = ["train", "--data", str(data), "--out", str(run), "--steps", "3", "--batch-size", "4", "--val-every", "3", "--quiet"]
+    args = [
+        "train",
+        "--data",
+        str(data),
+        "--out",
+        str(run),
+        "--steps",
+        "3",
+        "--batch-size",
+        "4",
+        "--val-every",
+        "3",
+        "--quiet",
+    ]
     assert main(args) == 0
     assert (run / "best.safetensors").exists()
     # rerunning without --resume is a one-line error that names the fix
@@ -42,7 +58,16 @@ def test_generate_and_train_and_resume(tmp_path, capsys):
 
 def test_errors_are_one_line(tmp_path):
     res = subprocess.run(
-        [sys.executable, "-m", "tradyn_agent.cli", "train", "--data", str(tmp_path / "missing.npz"), "--out", str(tmp_path / "r")],
+        [
+            sys.executable,
+            "-m",
+            "tradyn_agent.cli",
+            "train",
+            "--data",
+            str(tmp_path / "missing.npz"),
+            "--out",
+            str(tmp_path / "r"),
+        ],
         capture_output=True,
         text=True,
     )

@@ -1,0 +1,66 @@
+"""The `fast` (iCEM) against the `paper` (CEM) planner preset with the shipped model, +T+C, same tasks.
+
+    python benchmarks/bench_presets.py --tasks 10
+
+Writes the section `bench-presets` of docs/performance.md.
+"""
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from tradyn_agent import load_pretrained
+from tradyn_agent.benchmarking import write_section
+from tradyn_agent.evaluation import failure_counts, make_tasks, model_policy_factory, run_planning
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", type=int, default=10)
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--bf16", action="store_true")
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args()
+    model = load_pretrained("tradyn")
+    tasks = make_tasks(args.tasks, args.seed)
+    rows = {}
+    for preset in ("fast", "paper"):
+        t = time.time()
+        res = run_planning(
+            model_policy_factory(model, True, preset, args.seed, bf16=args.bf16), tasks, calibrate=True, desc=preset
+        )
+        rows[preset] = {
+            "evaluations_per_control_step": float(res["evaluations_per_step"]),
+            "failures_5cm": failure_counts(res["final_distance"])["5cm"],
+            "failures_1cm": failure_counts(res["final_distance"])["1cm"],
+            "mean_energy": float(np.mean(res["energy"])),
+            "seconds": time.time() - t,
+        }
+        print(preset, json.dumps(rows[preset]))
+    ratio = rows["paper"]["evaluations_per_control_step"] / rows["fast"]["evaluations_per_control_step"]
+    energy = rows["fast"]["mean_energy"] / rows["paper"]["mean_energy"]
+    body = [
+        f"Measured {time.strftime('%Y-%m-%d')} with `python benchmarks/bench_presets.py --tasks {args.tasks}`"
+        f"{' --bf16' if args.bf16 else ''} ({torch.get_num_threads()} threads), lookup + calibration, the same {args.tasks} test tasks.",
+        "",
+        "| preset | model evaluations / control step | failures at 5 cm | failures at 1 cm | mean energy | wall time (s) |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name, r in rows.items():
+        body.append(
+            f"| {name} | {r['evaluations_per_control_step']:.0f} | {r['failures_5cm']} | {r['failures_1cm']} | {r['mean_energy']:.3f} | {r['seconds']:.0f} |"
+        )
+    body += [
+        "",
+        f"`paper` uses {ratio:.0f}x the model evaluations of `fast`; `fast` energy / `paper` energy = {energy:.3f}.",
+    ]
+    if not args.no_write:
+        write_section(Path(__file__).resolve().parents[1] / "docs" / "performance.md", "bench-presets", "\n".join(body))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,36 @@
+site_name: tradyn
+site_description: TerrainUnicycle-v0 and the TRADYN terrain- and robot-aware dynamics model with MPC
+docs_dir: docs
+theme:
+  name: readthedocs
+  highlightjs: true
+  hljs_languages:
+    - yaml
+nav:
+  - Home: index.md
+  - Installation: installation.md
+  - Environment reference: env.md
+  - Terrains: terrains.md
+  - Agent API: agent.md
+  - Training: training.md
+  - Reproducing the paper: reproduce.md
+  - Results: results.md
+  - Performance: performance.md
+  - Benchmarks: benchmarks.md
+hooks:
+  - docs/hooks.py
+# The hook and the figure script live next to the pages; they are not part of the site.
+exclude_docs: |
+  *.py
+markdown_extensions:
+  - toc:
+      permalink: true
+  - tables
+  - fenced_code
+  - admonition
+  - attr_list
+validation:
+  omitted_files: warn
+  absolute_links: warn
+  unrecognized_links: warn
+  anchors: warn

@@ -1,0 +1,308 @@
+"""SB3 baselines: training with resume, the shared evaluation loop, the report and the CLI (tiny budgets).
+
+conftest.py runs every test with one torch thread.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import torch
+
+pytest.importorskip("stable_baselines3")
+
+from stable_baselines3 import SAC  # noqa: E402
+
+from tradyn_agent.baselines import (  # noqa: E402
+    ALGOS,
+    HYPERPARAMS,
+    MARKER_END,
+    MARKER_START,
+    Agent,
+    RandomPolicy,
+    calibrate_on_reset,
+    evaluate_agents,
+    load_sb3_agents,
+    mpc_agent,
+    oracle_agent,
+    register_cli,
+    train_baseline,
+    write_report,
+)
+from tradyn_agent.planning import PlannerConfig  # noqa: E402
+
+TINY = {"learning_starts": 50, "batch_size": 32, "buffer_size": 1000, "policy_kwargs": {"net_arch": [32, 32]}}
+"""Small SAC settings so that a few hundred steps include gradient updates and stay fast."""
+TINY_PLANNER = PlannerConfig(method="icem", population=16, elites=4, iterations=1)
+METRICS = ("success_rate", "energy", "final_distance", "decision_time_s")
+
+
+@pytest.fixture(scope="module")
+def tiny_sac(tmp_path_factory) -> Path:
+    return train_baseline("sac", 200, 0, tmp_path_factory.mktemp("sac"), progress=False, hyperparams=TINY)
+
+
+def _record(path: Path) -> dict:
+    return json.loads(path.with_suffix(".json").read_text())
+
+
+def _check_metrics(m: dict, episodes: int) -> None:
+    assert 0.0 <= m["success_rate"] <= 1.0
+    assert 0.0 <= m["energy"] <= 50.0  # at most 50 steps of |u_throttle| = 1
+    assert 0.0 <= m["final_distance"] <= math.sqrt(2)
+    assert 0.0 < m["decision_time_s"] < 10.0
+    assert m["episodes"] == episodes and m["env_steps"] == 50 * episodes
+    assert all(len(v) == episodes for v in m["per_episode"].values())
+
+
+# -- training ---------------------------------------------------------------------------------------
+
+
+def test_train_writes_model_and_record(tiny_sac):
+    assert tiny_sac.name == "sac_seed0.zip" and tiny_sac.is_file()
+    record = _record(tiny_sac)
+    assert record["status"] == "done" and record["env_steps"] == 200 and record["wall_time_s"] > 0
+    assert record["hyperparameters"] == {**HYPERPARAMS["sac"], **TINY}
+    assert record["env_kwargs"] == {"terrain": "train", "goal_conditioned": False}
+    assert SAC.load(tiny_sac).num_timesteps == 200
+    assert (tiny_sac.parent / "sac_seed0_env0.monitor.csv").is_file()
+
+
+def test_resume_continues_from_the_newest_checkpoint(tmp_path):
+    path = train_baseline("sac", 200, 1, tmp_path, progress=False, checkpoint_every=100, hyperparams=TINY)
+    assert {p.name for p in tmp_path.glob("*_steps.zip")} == {"sac_seed1_100_steps.zip", "sac_seed1_200_steps.zip"}
+    first = _record(path)
+    # a finished run of the same budget is returned as is
+    assert train_baseline("sac", 200, 1, tmp_path, progress=False, checkpoint_every=100, hyperparams=TINY) == path
+    assert _record(path) == first
+    train_baseline("sac", 300, 1, tmp_path, progress=False, checkpoint_every=100, hyperparams=TINY)
+    record = _record(path)
+    assert record["env_steps"] == 300 and record["wall_time_s"] > first["wall_time_s"]
+    model = SAC.load(path)
+    assert model.num_timesteps == 300
+    model.load_replay_buffer(tmp_path / "sac_seed1_replay_buffer.pkl")
+    assert model.replay_buffer.size() == 300  # the buffer was carried over, not refilled from scratch
+    assert [p.name for p in tmp_path.glob("*replay_buffer*")] == ["sac_seed1_replay_buffer.pkl"]
+    rows = (tmp_path / "sac_seed1_env0.monitor.csv").read_text().splitlines()[2:]
+    assert len(rows) == 6  # 300 steps of 50-step episodes, appended across both runs
+
+
+def test_resume_refuses_other_hyperparameters(tmp_path):
+    train_baseline("sac", 100, 0, tmp_path, progress=False, hyperparams=TINY)
+    with pytest.raises(ValueError, match="learning_rate"):
+        train_baseline("sac", 200, 0, tmp_path, progress=False, hyperparams={**TINY, "learning_rate": 3e-4})
+
+
+def test_progress_bar_falls_back_without_rich(tmp_path, monkeypatch):
+    import stable_baselines3.common.callbacks as callbacks
+
+    def missing_rich():
+        raise ImportError("You must install tqdm and rich")
+
+    monkeypatch.setattr(callbacks, "ProgressBarCallback", missing_rich)
+    with pytest.warns(UserWarning, match="rich"):
+        path = train_baseline("sac", 60, 0, tmp_path, progress=True, hyperparams=TINY)
+    assert _record(path)["env_steps"] == 60
+
+
+def test_bad_arguments(tmp_path):
+    with pytest.raises(ValueError, match=r"'dqn'.*'sac', 'ppo', 'td3', 'sac-her'"):
+        train_baseline("dqn", 100, 0, tmp_path)
+    with pytest.raises(ValueError, match="total_timesteps"):
+        train_baseline("sac", 0, 0, tmp_path)
+    with pytest.raises(ValueError, match="checkpoint_every"):
+        train_baseline("sac", 100, 0, tmp_path, checkpoint_every=-5)
+    with pytest.raises(TypeError, match="JSON"):
+        train_baseline("sac", 100, 0, tmp_path, hyperparams={"policy_kwargs": {"activation_fn": torch.nn.Tanh}})
+    assert not list(tmp_path.iterdir())
+
+
+def test_hyperparams_cover_all_algorithms():
+    assert ALGOS == ("sac", "ppo", "td3", "sac-her")
+    assert HYPERPARAMS["sac-her"]["policy"] == "MultiInputPolicy"
+    assert HYPERPARAMS["sac-her"]["replay_buffer_class"] == "HerReplayBuffer"
+    json.dumps(HYPERPARAMS)  # recorded as JSON
+
+
+@pytest.mark.parametrize("name", ["sac", "sac_her", "td3", "ppo"])
+def test_zoo_files_match_hyperparams(name):
+    yaml = pytest.importorskip("yaml")
+    path = Path(__file__).parents[2] / "tradyn_agent" / "zoo_hyperparams" / f"{name}.yml"
+    entry = yaml.safe_load(path.read_text())["TerrainUnicycle-v0"]
+    entry.pop("n_timesteps")
+    for key in ("policy_kwargs", "replay_buffer_kwargs"):  # rl-zoo3 evaluates these strings
+        if key in entry:
+            entry[key] = eval(entry[key], {"__builtins__": {}, "dict": dict})
+    assert entry == HYPERPARAMS[name.replace("_", "-")]
+
+
+# -- evaluation -------------------------------------------------------------------------------------
+
+
+def test_random_policy_contract():
+    space = gym.spaces.Box(-1.0, 1.0, (2,), np.float32)
+    policy = RandomPolicy(space, seed=3)
+    action, state = policy.predict(np.zeros(10, np.float32), state="s")
+    assert action.shape == (2,) and action.dtype == np.float32 and state == "s"
+    batch, _ = policy.predict(np.zeros((4, 10)), episode_start=np.ones(4, bool))
+    assert batch.shape == (4, 2) and np.all(np.abs(batch) <= 1)
+    assert policy.predict({"observation": np.zeros((3, 8)), "desired_goal": np.zeros((3, 2))})[0].shape == (3, 2)
+    assert np.array_equal(RandomPolicy(space, 3).predict(np.zeros(10))[0], action)
+    with pytest.raises(TypeError, match="Box"):
+        RandomPolicy(gym.spaces.Discrete(3))
+    with pytest.raises(ValueError, match="bounded"):
+        RandomPolicy(gym.spaces.Box(-np.inf, np.inf, (2,)))
+
+
+def test_evaluate_random_and_sac(tiny_sac):
+    space = gym.make("TerrainUnicycle-v0").action_space
+    results = evaluate_agents({"random": RandomPolicy(space, 0), "sac": SAC.load(tiny_sac)}, 2, seed=5)
+    assert list(results) == ["random", "sac"]
+    for m in results.values():
+        _check_metrics(m, 2)
+    assert results["random"]["energy"] > 1.0  # E[u^2] = 1/3 over 50 steps
+    again = evaluate_agents({"random": RandomPolicy(space, 0)}, 2, seed=5)["random"]
+    assert again["per_episode"] == results["random"]["per_episode"]
+
+
+def test_goal_conditioned_agents_get_the_same_tasks(tmp_path):
+    path = train_baseline("sac-her", 100, 0, tmp_path, progress=False, hyperparams=TINY)
+    agents = load_sb3_agents(tmp_path)
+    assert list(agents) == ["sac-her_seed0"] and agents["sac-her_seed0"].goal_conditioned
+    assert agents["sac-her_seed0"].train_env_steps == 100
+    seen = {}
+
+    def spy(goal_conditioned):
+        def on_reset(policy, env, episode_seed):
+            seen.setdefault(goal_conditioned, []).append((episode_seed, env.unwrapped.goal, env.unwrapped.start))
+
+        return on_reset
+
+    her = agents["sac-her_seed0"]
+    her.on_reset = spy(True)
+    flat = Agent(make=lambda env: RandomPolicy(env.action_space, 0), on_reset=spy(False))
+    results = evaluate_agents({"her": her, "random": flat}, 2, seed=7)
+    for (s1, g1, x1), (s2, g2, x2) in zip(seen[True], seen[False], strict=True):
+        assert s1 == s2 and np.array_equal(g1, g2) and np.array_equal(x1, x2)
+    _check_metrics(results["her"], 2)
+    assert results["her"]["train_env_steps"] == 100 and path.is_file()
+
+
+def test_evaluate_runs_the_mpc_agents():
+    calibrated = mpc_agent(calibrate=True, preset=TINY_PLANNER)
+    calls = []
+
+    def counting_hook(policy, env, episode_seed):
+        calibrate_on_reset(policy, env, episode_seed)
+        calls.append(policy._calibration[0].shape)
+
+    calibrated.on_reset = counting_hook
+    agents = {
+        "mpc+C": calibrated,
+        "mpc-C": mpc_agent(calibrate=False, preset=TINY_PLANNER),
+        "oracle": oracle_agent(preset=TINY_PLANNER),
+    }
+    results = evaluate_agents(agents, 1, seed=0)
+    assert calls == [(1, 10, 8)]
+    for m in results.values():
+        _check_metrics(m, 1)
+        assert m["train_env_steps"] is None
+
+
+def test_evaluate_rejects_bad_agents():
+    with pytest.raises(ValueError, match="non-empty"):
+        evaluate_agents({}, 1, 0)
+    with pytest.raises(TypeError, match="'thing'.*predict"):
+        evaluate_agents({"thing": object()}, 1, 0)
+    with pytest.raises(ValueError, match="n_episodes"):
+        evaluate_agents({"r": RandomPolicy(gym.spaces.Box(-1, 1, (2,)))}, 0, 0)
+    with pytest.raises(ValueError, match="does not exist"):
+        load_sb3_agents("/nonexistent/agents")
+
+
+# -- report -----------------------------------------------------------------------------------------
+
+
+def _fake_results() -> dict:
+    base = {"episodes": 3, "seed": 0, "per_episode": {}}
+    return {
+        "sac_seed0": {**base, "success_rate": 2 / 3, "energy": 4.25, "final_distance": 0.031, "decision_time_s": 4e-4}
+        | {"train_env_steps": 30000, "train_wall_time_s": 600.0},
+        "random": {**base, "success_rate": 0.0, "energy": 16.7, "final_distance": 0.4, "decision_time_s": 1e-5}
+        | {"train_env_steps": None, "train_wall_time_s": None},
+    }
+
+
+def test_write_report_creates_and_replaces_the_block(tmp_path):
+    md = tmp_path / "docs" / "benchmarks.md"
+    path, png = write_report(_fake_results(), md)
+    assert path == md and png == tmp_path / "docs" / "img" / "benchmarks-baselines.png" and png.stat().st_size > 0
+    text = md.read_text()
+    assert text.startswith("# Benchmarks") and text.count(MARKER_START) == 1 and text.count(MARKER_END) == 1
+    assert "| sac_seed0 | 66.7 % | 4.25 | 3.1 cm | 30,000 | 10.0 min | 0.40 ms |" in text
+    assert "| random | 0.0 % | 16.70 | 40.0 cm | - | - | 0.01 ms |" in text
+    assert "![baselines vs MPC](img/benchmarks-baselines.png)" in text
+
+    md.write_text("# Title\n\nintro\n\n" + MARKER_START + "\nold\n" + MARKER_END + "\n\n## After\n")
+    results = _fake_results()
+    del results["random"]
+    write_report(results, md)
+    text = md.read_text()
+    assert text.startswith("# Title\n\nintro\n\n" + MARKER_START) and text.endswith(MARKER_END + "\n\n## After\n")
+    assert "old" not in text and "| random |" not in text and "| sac_seed0 |" in text
+
+
+def test_write_report_rejects_bad_input(tmp_path):
+    with pytest.raises(ValueError, match="non-empty"):
+        write_report({}, tmp_path / "b.md")
+    with pytest.raises(ValueError, match="'x'.*energy"):
+        write_report({"x": {"success_rate": 0.0}}, tmp_path / "b.md")
+    (tmp_path / "c.md").write_text(MARKER_END + "\n" + MARKER_START + "\n")
+    with pytest.raises(ValueError, match="markers"):
+        write_report(_fake_results(), tmp_path / "c.md")
+
+
+# -- CLI ----------------------------------------------------------------------------------------------
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(prog="tradyn")
+    register_cli(parser.add_subparsers(dest="command", required=True))
+    return parser
+
+
+def test_cli_train_and_evaluate(tmp_path, capsys):
+    parser = _parser()
+    args = parser.parse_args(
+        ["baselines", "train", "--algo", "sac", "--timesteps", "100", "--out", str(tmp_path), "--quiet"]
+    )
+    args.func(args)
+    assert (tmp_path / "sac_seed0.zip").is_file() and "100 env steps" in capsys.readouterr().out
+    md = tmp_path / "docs" / "benchmarks.md"
+    raw = tmp_path / "results.json"
+    args = parser.parse_args(
+        ["baselines", "evaluate", "--agents-dir", str(tmp_path), "--episodes", "1", "--no-mpc"]
+        + ["--out-md", str(md), "--out-json", str(raw)]
+    )
+    args.func(args)
+    assert set(json.loads(raw.read_text())) == {"sac_seed0", "random"}
+    assert "| sac_seed0 |" in md.read_text() and "| random |" in md.read_text()
+
+
+def test_cli_rejects_bad_values(tmp_path, capsys):
+    parser = _parser()
+    with pytest.raises(SystemExit):
+        parser.parse_args(["baselines", "train", "--algo", "dqn"])
+    assert "invalid choice: 'dqn'" in capsys.readouterr().err
+    with pytest.raises(SystemExit):
+        parser.parse_args(["baselines", "evaluate", "--episodes", "0"])
+    assert "got 0" in capsys.readouterr().err
+    args = parser.parse_args(["baselines", "evaluate", "--agents-dir", str(tmp_path / "missing"), "--no-mpc"])
+    with pytest.raises(ValueError, match="missing"):
+        args.func(args)

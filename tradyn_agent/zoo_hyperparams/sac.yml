@@ -1,0 +1,17 @@
+# rl-zoo3 hyperparameters for TerrainUnicycle-v0, the same as tradyn_agent.baselines.HYPERPARAMS["sac"]
+# (sources and reasons are commented there). Usage, from the repository root:
+#   python -m rl_zoo3.train --algo sac --env TerrainUnicycle-v0 --gym-packages tradyn_env \
+#     -conf tradyn_agent/zoo_hyperparams/sac.yml -n 100000 --log-folder runs/zoo
+TerrainUnicycle-v0:
+  n_timesteps: !!float 1e5
+  policy: 'MlpPolicy'
+  learning_rate: !!float 1e-3
+  buffer_size: 200000
+  learning_starts: 1000
+  batch_size: 256
+  tau: 0.005
+  gamma: 0.98
+  train_freq: 1
+  gradient_steps: 1
+  ent_coef: 'auto'
+  policy_kwargs: "dict(net_arch=[256, 256])"

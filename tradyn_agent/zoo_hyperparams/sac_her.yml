@@ -1,0 +1,20 @@
+# rl-zoo3 hyperparameters for SAC + HER on TerrainUnicycle-v0 (dict observations), the same as
+# tradyn_agent.baselines.HYPERPARAMS["sac-her"]. The env must be goal-conditioned:
+#   python -m rl_zoo3.train --algo sac --env TerrainUnicycle-v0 --gym-packages tradyn_env \
+#     -conf tradyn_agent/zoo_hyperparams/sac_her.yml --env-kwargs goal_conditioned:True \
+#     -n 100000 --log-folder runs/zoo-her
+TerrainUnicycle-v0:
+  n_timesteps: !!float 1e5
+  policy: 'MultiInputPolicy'
+  learning_rate: !!float 1.5e-3
+  buffer_size: 200000
+  learning_starts: 500
+  batch_size: 512
+  tau: 0.005
+  gamma: 0.98
+  train_freq: 1
+  gradient_steps: 1
+  ent_coef: 'auto'
+  replay_buffer_class: HerReplayBuffer
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4)"
+  policy_kwargs: "dict(net_arch=[256, 256])"
