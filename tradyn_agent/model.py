@@ -292,6 +292,7 @@ class TradynModel(nn.Module):
         table: TerrainTable,
         map_ids: torch.Tensor,
         return_var: bool = True,
+        final_only: bool = False,
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Step-by-step open-loop rollout in normalised units (the one prediction loop).
 
@@ -302,9 +303,12 @@ class TradynModel(nn.Module):
             x0: (B, 8) initial observations; u: (B, T, 2); beta: (B, beta_dim).
 
         Returns:
-            normalised mean (B, T, 5) and variance (B, T, 5) (None unless ``return_var``).
+            normalised mean (B, T, 5) and variance (B, T, 5) (None unless ``return_var``); with
+            ``final_only`` (planning, ``return_var=False``) only the last step's mean, (B, 1, 5).
         """
         c = self.config
+        if final_only and return_var:
+            raise ValueError("final_only needs return_var=False")
         parts = self.gru_input_parts()
         w_hh, b_ih, b_hh = self.gru.weight_hh_l0, self.gru.bias_ih_l0, self.gru.bias_hh_l0
         # Input-side gate terms that do not change over the rollout.
@@ -329,11 +333,15 @@ class TradynModel(nn.Module):
             z = torch.sigmoid(gx[:, hdim : 2 * hdim] + gh[:, hdim : 2 * hdim])
             n = torch.tanh(gx[:, 2 * hdim :] + r * gh[:, 2 * hdim :])
             h = (1 - z) * n + z * h
+            last = t + 1 == u.shape[1]
+            if final_only and not (last or c.terrain_lookup):
+                continue  # without lookup, intermediate positions are not needed
             m = self.d_mean(h)
-            means.append(m)
+            if not final_only or last:
+                means.append(m)
             if return_var:
                 variances.append(self.d_var(h) + c.var_floor)
-            if c.terrain_lookup and t + 1 < u.shape[1]:
+            if c.terrain_lookup and not last:
                 code = table.code_at(m[:, :2].float() * scale[:2] + offset[:2], map_ids)
         mean = torch.stack(means, dim=1)
         return mean, (torch.stack(variances, dim=1) if return_var else None)

@@ -362,7 +362,9 @@ class MPCPolicy(_RecedingHorizonPolicy):
             for s in range(0, t * c, MAX_ROWS):
                 sl = slice(s, s + MAX_ROWS)
                 with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=self.bf16):
-                    mean, _ = m.predict(rows_x0[sl], flat[sl], rows_beta[sl], table, rows_ids[sl], return_var=False)
+                    mean, _ = m.predict(
+                        rows_x0[sl], flat[sl], rows_beta[sl], table, rows_ids[sl], return_var=False, final_only=True
+                    )
                 finals.append(mean[:, -1, :2].float())
             final = torch.cat(finals) * scale + offset
             return planning_cost(cand, final.reshape(t, c, 2), g)

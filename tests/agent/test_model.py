@@ -143,3 +143,18 @@ def test_kl_is_zero_for_equal_gaussians():
     m, v = torch.randn(4, 3), torch.rand(4, 3) + 0.1
     assert torch.allclose(kl_diag(m, v, m, v), torch.zeros(4, 3), atol=1e-6)
     assert torch.all(kl_diag(m, v, m + 1, v) > 0)
+
+
+def test_final_only_matches_full_rollout(model, rng):
+    x0 = torch.as_tensor(_obs(rng, 3))
+    u = torch.as_tensor(rng.uniform(-1, 1, (3, 6, 2)), dtype=torch.float32)
+    table = TerrainTable([tradyn_env.builtin_terrain(0)])
+    ids = torch.zeros(3, dtype=torch.int64)
+    beta = torch.randn(3, 16)
+    with torch.no_grad():
+        full, _ = model.predict(x0, u, beta, table, ids, return_var=False)
+        last, var = model.predict(x0, u, beta, table, ids, return_var=False, final_only=True)
+    assert var is None and last.shape == (3, 1, 5)
+    torch.testing.assert_close(last[:, 0], full[:, -1])
+    with pytest.raises(ValueError, match="final_only"):
+        model.predict(x0, u, beta, table, ids, final_only=True)
