@@ -34,6 +34,7 @@ import numpy as np
 from gymnasium import spaces
 
 import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0
+from tradyn_agent.argtypes import positive_int
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -653,16 +654,6 @@ def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
 # ---------------------------------------------------------------------------------------------
 
 
-def _positive(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
 def _cmd_train(args: argparse.Namespace) -> None:
     path = train_baseline(
         args.algo, args.timesteps, args.seed, args.out, progress=not args.quiet, checkpoint_every=args.checkpoint_every
@@ -705,10 +696,10 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
 
     t = sub.add_parser("train", help="train one SB3 baseline on the training terrains (resumable)")
     t.add_argument("--algo", choices=ALGOS, required=True)
-    t.add_argument("--timesteps", type=_positive, default=100_000, help="env steps in all (default: %(default)s)")
+    t.add_argument("--timesteps", type=positive_int, default=100_000, help="env steps in all (default: %(default)s)")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="runs/baselines", help="output folder (default: %(default)s)")
-    t.add_argument("--checkpoint-every", type=_positive, default=None, help="env steps between checkpoints")
+    t.add_argument("--checkpoint-every", type=positive_int, default=None, help="env steps between checkpoints")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_train)
 
@@ -716,11 +707,11 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument(
         "--agents-dir", default="runs/baselines", help="folder of <algo>_seed<seed>.zip (default: %(default)s)"
     )
-    e.add_argument("--episodes", type=_positive, default=50, help="test tasks per agent (default: %(default)s)")
+    e.add_argument("--episodes", type=positive_int, default=50, help="test tasks per agent (default: %(default)s)")
     e.add_argument("--seed", type=int, default=0, help="seed of the first task")
     e.add_argument("--out-md", default="docs/benchmarks.md", help="markdown report (default: %(default)s)")
     e.add_argument("--out-json", default=None, help="also write the raw results to this JSON file")
     e.add_argument("--no-mpc", action="store_true", help="skip the MPC agents (calibrated, uncalibrated, oracle)")
     e.add_argument("--preset", choices=("fast", "paper"), default="fast", help="planner preset for the MPC agents")
-    e.add_argument("--threads", type=_positive, default=None, help="torch CPU threads")
+    e.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
     e.set_defaults(func=_cmd_evaluate)

@@ -7,34 +7,9 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 
-
-def _positive_int(text: str) -> int:
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"expected a positive integer, got {value}")
-    return value
-
-
-def _nonneg_float(text: str) -> float:
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got {text!r}") from None
-    if not value >= 0 or value == float("inf"):
-        raise argparse.ArgumentTypeError(f"expected a finite number >= 0, got {value}")
-    return value
-
-
-def _terrain_arg(text: str) -> int | str:
-    if text in ("train", "test"):
-        return text
-    try:
-        return int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected 'train', 'test' or a built-in index 0..99, got {text!r}") from None
+from tradyn_agent.argtypes import nonneg_float as _nonneg_float
+from tradyn_agent.argtypes import positive_int as _positive_int
+from tradyn_agent.argtypes import terrain_arg as _terrain_arg
 
 
 def _set_threads(n: int | None) -> None:

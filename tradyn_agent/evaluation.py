@@ -28,6 +28,17 @@ from tradyn_env.task import Task
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
 THRESHOLDS_M = (0.10, 0.05, 0.01)
+
+
+def _plot(name: str, *args) -> None:
+    """Call ``tradyn_agent.plots.<name>`` if matplotlib (the ``[plot]`` extra) is installed."""
+    try:
+        from tradyn_agent import plots
+    except ImportError:
+        return
+    getattr(plots, name)(*args)
+
+
 VARIANTS = ("-T-C", "-T+C", "+T-C", "+T+C")
 """Model variants: with/without terrain lookup (T) and calibration (C)."""
 
@@ -248,14 +259,9 @@ def summarize_planning(results: dict[tuple[str, int], dict[str, np.ndarray]], ou
                     energies["+T+C"][both].mean() / energies["oracle"][both].mean()
                 )
     (out / "planning.json").write_text(json.dumps(summary, indent=2))
-    try:
-        from tradyn_agent.plots import plot_comparison, plot_trajectories
-
-        plot_trajectories(results, taskset, out / "planning_trajectories.png")
-        if "comparison" in summary:
-            plot_comparison(summary["comparison"], out / "planning_comparison.png")
-    except ImportError:  # matplotlib is optional (the [plot] extra)
-        pass
+    _plot("plot_trajectories", results, taskset, out / "planning_trajectories.png")
+    if "comparison" in summary:
+        _plot("plot_comparison", summary["comparison"], out / "planning_comparison.png")
     return summary
 
 
@@ -335,12 +341,7 @@ def evaluate_prediction(
         for v, c in curves.items()
     }
     (out / "prediction.json").write_text(json.dumps(summary, indent=2))
-    try:
-        from tradyn_agent.plots import plot_prediction
-
-        plot_prediction(curves, out / "prediction.png")
-    except ImportError:
-        pass
+    _plot("plot_prediction", curves, out / "prediction.png")
     return summary
 
 
@@ -413,12 +414,7 @@ def noise_study(
                 v: 1.0 - r["failures"]["5cm"] / r["runs"] for v, r in result["variants"].items()
             } | {"mean_energy_+T+C": result["variants"]["+T+C"]["mean_energy"]}
     (out / "noise.json").write_text(json.dumps(summary, indent=2))
-    try:
-        from tradyn_agent.plots import plot_noise
-
-        plot_noise(summary, out / "noise.png")
-    except ImportError:
-        pass
+    _plot("plot_noise", summary, out / "noise.png")
     return summary
 
 
