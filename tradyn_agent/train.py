@@ -206,6 +206,11 @@ def prediction_errors(
     for name, context in (("calibrated", ctx), ("uncalibrated", None)):
         mean, _ = model.rollout(x0, u, table, context=context, map_ids=ids)
         out[f"pos_err_{name}"] = (mean[:, -1, :2] - truth).norm(dim=-1).mean().item()
+    # Diagnostics of a collapsed context: how much calibrated beliefs differ between settings, and
+    # the share of e_beta's output units that respond at all (0 means beta cannot reach the GRU).
+    belief = model.context_belief(*ctx)[0]
+    out["belief_spread"] = belief.std(0).mean().item()
+    out["beta_units_alive"] = (model.e_beta(belief) > 0).any(0).float().mean().item()
     return out
 
 
@@ -303,7 +308,13 @@ class Trainer:
         (self.out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
         log_path = self.out / "log.csv"
         fields = ["step", "time_s", "loss", "nll_multi", "nll_single", "nll_recon", "kl_ctx", "kl_prior"]
-        val_fields = ["val_loss", "val_pos_err_calibrated", "val_pos_err_uncalibrated"]
+        val_fields = [
+            "val_loss",
+            "val_pos_err_calibrated",
+            "val_pos_err_uncalibrated",
+            "val_belief_spread",
+            "val_beta_units_alive",
+        ]
         kept = []
         if self.step > 0 and log_path.exists():
             # Rows written after the checkpoint we resume from are dropped: they will be redone.
