@@ -1,13 +1,14 @@
 #!/usr/bin/env bash
-# After training: evaluations that fill docs/ (run from the repo root).
+# Every evaluation behind docs/results.md, in order of importance (about 40 minutes on 2 cores).
+# Run from the repository root after installing the shipped models.
 set -x
-export OMP_NUM_THREADS=1
-PLANNING_FLAGS="$*"
+export OMP_NUM_THREADS=2
 mkdir -p results
-( tradyn evaluate planning --out results/planning --threads 1 --quiet $PLANNING_FLAGS > results/planning.log 2>&1 ) &
-(
-  tradyn evaluate prediction --out results/prediction --threads 1 > results/prediction.log 2>&1
-  python benchmarks/bench_presets.py --tasks 2 --bf16 > results/presets.log 2>&1
-  tradyn evaluate noise --action 0.1 --observation 0.05 --map 0.1 --finetune-steps 300 --n-train 2000 --n-val 300 --tasks 30 --out results/noise --threads 1 --quiet > results/noise.log 2>&1
-) &
-wait
+tradyn evaluate planning --out results/planning --threads 2 --bf16 --quiet > results/planning.log 2>&1
+tradyn evaluate prediction --out results/prediction --threads 2 > results/prediction.log 2>&1
+python benchmarks/bench_presets.py --tasks 2 --bf16 > results/presets.log 2>&1
+tradyn evaluate noise --action 0.1 --observation 0.05 --map 0.1 --finetune-steps 300 --n-train 2000 --n-val 300 \
+  --tasks 20 --bf16 --out results/noise --threads 2 --quiet > results/noise.log 2>&1
+tradyn baselines evaluate --agents-dir runs/baselines --episodes 20 --out-json results/baselines.json --threads 2 \
+  > results/baselines.log 2>&1
+tradyn benchmark --write docs/performance.md > results/benchmark.log 2>&1

@@ -151,6 +151,7 @@ def cmd_evaluate_noise(args: argparse.Namespace) -> None:
         n_tasks=args.tasks,
         seed=args.seed,
         progress=not args.quiet,
+        bf16=args.bf16,
     )
     print(json.dumps(summary, indent=2))
 
@@ -287,6 +288,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tasks", type=_positive_int, default=50)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--threads", type=_positive_int, default=None)
+    p.add_argument("--bf16", action="store_true", help="bfloat16 matrix products in planning")
     p.add_argument("--out", default="results/noise")
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_evaluate_noise)

@@ -363,6 +363,7 @@ def noise_study(
     seed: int = 0,
     preset: str | PlannerConfig = "fast",
     progress: bool = True,
+    bf16: bool = False,
 ) -> dict:
     """Train lookup models on noisy data and plan in the equally noisy env, with and without calibration.
 
@@ -408,6 +409,7 @@ def noise_study(
                 preset=preset,
                 include_oracle=False,
                 progress=progress,
+                bf16=bf16,
                 **env_kwargs,
             )
             summary.setdefault(kind, {})[f"{level:g}"] = {
