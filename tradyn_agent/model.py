@@ -313,22 +313,24 @@ class TradynModel(nn.Module):
         w_hh, b_ih, b_hh = self.gru.weight_hh_l0, self.gru.bias_ih_l0, self.gru.bias_hh_l0
         # Input-side gate terms that do not change over the rollout.
         w_beta = parts[-1]
-        const = F.linear(self.e_beta(beta), w_beta, b_ih)  # (B, 3H)
+        const = F.linear(self.e_beta(beta), w_beta, b_ih).float()  # (B, 3H)
         w_u = parts[-2]
         if c.terrain_lookup:
-            palette_gates = F.linear(self.e_tau(table.palette), parts[0])  # (P, 3H)
+            palette_gates = F.linear(self.e_tau(table.palette), parts[0]).float()  # (P, 3H)
             # The first step uses the given observation's feature, the rest the map at predictions.
-            tau_gates = F.linear(self.e_tau(x0[:, STATE_DIM:OBS_DIM]), parts[0])
-        h = self.encode_state(x0)
+            tau_gates = F.linear(self.e_tau(x0[:, STATE_DIM:OBS_DIM]), parts[0]).float()
+        h = self.encode_state(x0).float()
         hdim = c.hidden_dim
         code = None
         means, variances = [], []
         scale, offset = self.state_scale, self.state_offset
         for t in range(u.shape[1]):
-            gx = const + F.linear(self.e_u(u[:, t]), w_u)  # per step: memory stays O(B)
+            # Matrix products may run in bf16 under autocast; the gates and h stay float32 so that
+            # rounding does not accumulate along the rollout.
+            gx = const + F.linear(self.e_u(u[:, t]), w_u).float()  # per step: memory stays O(B)
             if c.terrain_lookup:
                 gx = gx + (tau_gates if code is None else palette_gates[code])
-            gh = F.linear(h, w_hh, b_hh)
+            gh = F.linear(h, w_hh, b_hh).float()
             r = torch.sigmoid(gx[:, :hdim] + gh[:, :hdim])
             z = torch.sigmoid(gx[:, hdim : 2 * hdim] + gh[:, hdim : 2 * hdim])
             n = torch.tanh(gx[:, 2 * hdim :] + r * gh[:, 2 * hdim :])
@@ -336,7 +338,7 @@ class TradynModel(nn.Module):
             last = t + 1 == u.shape[1]
             if final_only and not (last or c.terrain_lookup):
                 continue  # without lookup, intermediate positions are not needed
-            m = self.d_mean(h)
+            m = self.d_mean(h).float()
             if not final_only or last:
                 means.append(m)
             if return_var:
