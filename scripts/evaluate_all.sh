@@ -12,3 +12,4 @@ tradyn evaluate noise --action 0.1 --observation 0.05 --map 0.1 --finetune-steps
 tradyn baselines evaluate --agents-dir runs/baselines --episodes 20 --out-json results/baselines.json --threads 2 \
   > results/baselines.log 2>&1
 tradyn benchmark --write docs/performance.md > results/benchmark.log 2>&1
+python benchmarks/bench_env.py > results/bench_env.log 2>&1

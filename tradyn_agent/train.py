@@ -278,6 +278,8 @@ class Trainer:
             raise ValueError(f"cannot resume {self.ckpt_path}: settings {sorted(changed)} differ from the run's")
         self.model.load_state_dict(state["model"])
         self.opt.load_state_dict(state["opt"])
+        for group in self.opt.param_groups:
+            group["lr"] = self.cfg.lr  # a resumed run may lower the learning rate (--lr)
         self.step = int(state["step"])
         self.best_val = float(state["best_val"])
         self.rng.bit_generator.state = json.loads(state["rng"])
