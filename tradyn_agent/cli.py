@@ -59,6 +59,7 @@ def cmd_train(args: argparse.Namespace) -> None:
         kl_warmup_start=args.kl_warmup_start,
         kl_warmup_begin=args.kl_warmup_begin,
         time_budget_s=args.time_budget_min * 60.0,
+        init_from=args.init_from or "",
     )
     out = train(cfg, resume=args.resume, progress=not args.quiet)
     print(f"run folder: {out} (best weights: {out / 'best.safetensors'})")
@@ -257,6 +258,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
+    p.add_argument("--init-from", default=None, help="start from these weights (fine-tuning) instead of a random init")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
 
