@@ -8,8 +8,8 @@ tradyn evaluate planning --out results/planning --threads 2 --quiet > results/pl
 tradyn evaluate prediction --out results/prediction --threads 2 > results/prediction.log 2>&1
 tradyn baselines evaluate --agents-dir runs/baselines --episodes 20 --out-json results/baselines.json --threads 2 \
   > results/baselines.log 2>&1
-tradyn evaluate noise --action 0.1 --observation 0.05 --map 0.1 --finetune-steps 300 --n-train 2000 --n-val 300 \
-  --tasks 20 --out results/noise --threads 2 --quiet > results/noise.log 2>&1
 python benchmarks/bench_presets.py --tasks 2 > results/presets.log 2>&1
 tradyn benchmark --write docs/performance.md > results/benchmark.log 2>&1
 python benchmarks/bench_env.py > results/bench_env.log 2>&1
+# run separately, in parallel with the planning evaluation:
+# tradyn evaluate noise --action 0.1 --observation 0.05 --map 0.1 --finetune-steps 250 --n-train 2000 --n-val 300 --tasks 15 --out results/noise --threads 1
