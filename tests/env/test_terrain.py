@@ -278,19 +278,22 @@ def test_layouts_span_the_friction_range():
     assert len({builtin_terrain(i).sha256() for i in range(100)}) == 100
 
 
-def test_import_is_fast_and_lazy():
+def test_import_is_lazy():
+    """Importing the package builds no layout and pulls in none of the heavy modules.
+
+    (The import time itself is a benchmark number, in docs/performance.md, not a unit test.)
+    """
     code = (
-        "import json, time\n"
-        "t = time.perf_counter()\n"
+        "import json, sys\n"
         "import tradyn_env\n"
-        "dt = time.perf_counter() - t\n"
         "from tradyn_env.terrain import builtin_terrain\n"
-        "print(json.dumps({'seconds': dt, 'cached': builtin_terrain.cache_info().currsize}))\n"
+        "heavy = [m for m in ('scipy.integrate', 'torch', 'matplotlib', 'stable_baselines3') if m in sys.modules]\n"
+        "print(json.dumps({'heavy': heavy, 'cached': builtin_terrain.cache_info().currsize}))\n"
     )
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True, timeout=60)
     result = json.loads(out.stdout.strip().splitlines()[-1])
     assert result["cached"] == 0
-    assert result["seconds"] < 1.0
+    assert result["heavy"] == []
 
 
 # -- TerrainStack ---------------------------------------------------------------------------------
