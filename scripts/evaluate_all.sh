@@ -7,7 +7,6 @@
 set -x
 export OMP_NUM_THREADS=2
 mkdir -p results
-tradyn evaluate planning --out results/planning --threads 2 --quiet > results/planning.log 2>&1
 tradyn baselines evaluate --agents-dir runs/baselines --episodes 10 --out-json results/baselines.json --threads 2 \
   > results/baselines.log 2>&1
 python benchmarks/bench_presets.py --tasks 1 > results/presets.log 2>&1

@@ -48,7 +48,7 @@ def planning_table(p: dict) -> str:
                 text = f"{c['q20']:.2f} / {c['median']:.2f} / {c['q80']:.2f} (p={c['p_less']:.2g})"
                 cells.append(f"**{text}**" if c["p_less"] < 0.05 else text)
             lines.append(f"| {a} | " + " | ".join(cells) + " |")
-        out += "\n".join(lines)
+        out += "\n" + "\n".join(lines)
     if "energy_vs_oracle_+T+C" in p:
         out += f"\n\nMean energy of +T+C / oracle on tasks both solved: {p['energy_vs_oracle_+T+C']:.3f}."
     per_run = {v: r["seconds_per_run"] for v, r in p["variants"].items()}
