@@ -1,14 +1,16 @@
 #!/usr/bin/env bash
-# The evaluations behind docs/results.md, in order of importance, at the budget the last session had.
+# The evaluations behind docs/results.md, at the budget the session that ran them had (2 cores).
 # Run from the repository root; SB3 agents are read from runs/baselines (scripts/train_baselines.sh).
-# The noise study ran separately, in parallel with the planning evaluation:
-#   tradyn evaluate noise --action 0.1 --observation 0.05 --map 0.1 --finetune-steps 250 --n-train 2000 \
-#     --n-val 300 --tasks 15 --out results/noise --threads 1
 set -x
 export OMP_NUM_THREADS=2
 mkdir -p results
+tradyn evaluate planning --out results/planning --threads 2 --quiet > results/planning.log 2>&1
+tradyn evaluate prediction --out results/prediction --threads 2 > results/prediction.log 2>&1
+tradyn evaluate noise --action 0.1 --observation 0.05 --map 0.1 --finetune-steps 250 --n-train 2000 --n-val 300 \
+  --tasks 15 --out results/noise --threads 1 --quiet > results/noise.log 2>&1
 tradyn baselines evaluate --agents-dir runs/baselines --episodes 10 --out-json results/baselines.json --threads 2 \
   > results/baselines.log 2>&1
 python benchmarks/bench_presets.py --tasks 1 > results/presets.log 2>&1
 tradyn benchmark training --write docs/performance.md > results/benchmark_training.log 2>&1
 tradyn benchmark planning --write docs/performance.md > results/benchmark_planning.log 2>&1
+python scripts/write_results.py
