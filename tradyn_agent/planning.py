@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 import torch
@@ -216,8 +216,3 @@ def shift_warm_start(previous: torch.Tensor, horizon: int) -> torch.Tensor:
         return shifted[:, :horizon]
     pad = torch.zeros(shifted.shape[0], horizon - shifted.shape[1], 2, dtype=shifted.dtype, device=shifted.device)
     return torch.cat([shifted, pad], dim=1)
-
-
-def with_horizon(config: PlannerConfig, horizon: int) -> PlannerConfig:
-    """The same settings with another horizon."""
-    return replace(config, horizon=horizon)

@@ -67,7 +67,6 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         self.single_action_space = proto.action_space
         self.observation_space = batch_space(self.single_observation_space, self.num_envs)
         self.action_space = batch_space(self.single_action_space, self.num_envs)
-        self._proto = proto
         n = self.num_envs
         self._rngs: list[np.random.Generator] = [None] * n  # type: ignore[list-item]
         self._map_keys: list[int | None] = [None] * n
