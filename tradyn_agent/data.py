@@ -26,7 +26,8 @@ from tqdm.auto import tqdm
 
 import tradyn_env
 from tradyn_env.noise import colored_noise_actions
-from tradyn_env.terrain import TRAIN_TERRAINS
+from tradyn_env.task import noisy_map
+from tradyn_env.terrain import TRAIN_TERRAINS, TerrainStack, builtin_terrain
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
 FORMAT_VERSION = 1
@@ -53,7 +54,9 @@ class DataConfig:
     observation_noise: float = 0.0
     """Physical observation noise level (see ``tradyn_env.wrappers``)."""
     map_noise: float = 0.0
-    """Terrain-map noise level."""
+    """Terrain-map noise level. One noisy map is drawn per layout and split (seeded by ``seed``)
+    and shared by all its settings, as one robot fleet would share one noisy survey of a site;
+    the sub-envs' own per-env maps would need a map copy per trajectory."""
     terrains: tuple[int, ...] = field(default=TRAIN_TERRAINS)
     """Built-in layouts the settings are drawn from."""
 
@@ -101,6 +104,7 @@ def _generate_split(n_settings: int, cfg: DataConfig, seed: int, desc: str, prog
     actions = np.empty((n_settings, 2, n_steps, ACTION_DIM), dtype=np.float32)
     params = tradyn_env.sample_robot_params(rng, n_settings)
     terrain = np.asarray(cfg.terrains, dtype=np.int64)[rng.integers(len(cfg.terrains), size=n_settings)]
+    noisy, noisy_id = _shared_noisy_maps(np.unique(terrain), cfg.map_noise, seed)
     bar = tqdm(total=n_settings, desc=desc, unit="setting", disable=not progress)
     for start in range(0, n_settings, chunk):
         sl = slice(start, min(start + chunk, n_settings))
@@ -111,7 +115,6 @@ def _generate_split(n_settings: int, cfg: DataConfig, seed: int, desc: str, prog
             max_episode_steps=n_steps + 1,
             action_noise=cfg.action_noise,
             observation_noise=cfg.observation_noise,
-            map_noise=cfg.map_noise,
         )
         # Initial states as in the paper: px, py in [0, 1), v in [-5, 5), phi in [0, 2 pi).
         init = np.column_stack(
@@ -136,12 +139,29 @@ def _generate_split(n_settings: int, cfg: DataConfig, seed: int, desc: str, prog
         for t in range(n_steps):
             o, *_ = env.step(acts[:, t])
             traj[:, t + 1] = o[:, :OBS_DIM]
+        if noisy is not None:
+            # The agent reads its map at the observed position, as the env does under map noise.
+            ids = noisy_id[np.repeat(terrain[sl], 2)]
+            xy = traj[..., :2].reshape(-1, 2).astype(np.float64)
+            traj[..., 5:8] = noisy.feature_at(xy, np.repeat(ids, n_steps + 1)).reshape(n_envs, n_steps + 1, 3)
         obs[sl] = traj.reshape(k, 2, n_steps + 1, OBS_DIM)
         actions[sl] = acts.reshape(k, 2, n_steps, ACTION_DIM)
         env.close()
         bar.update(k)
     bar.close()
     return Split(obs=obs, actions=actions, params=params, terrain=terrain)
+
+
+def _shared_noisy_maps(layouts: np.ndarray, sigma: float, seed: int) -> tuple[TerrainStack | None, np.ndarray]:
+    """One noisy agent map per built-in layout (``noisy_map`` keyed by ``seed``), and layout -> stack id."""
+    if sigma == 0:
+        return None, np.zeros(0, dtype=np.int64)
+    key = int(np.random.default_rng([seed, 3]).integers(2**63))
+    stack = TerrainStack()
+    ids = np.full(100, -1, dtype=np.int64)
+    for layout in layouts.tolist():
+        ids[layout] = stack.add(noisy_map(builtin_terrain(layout), sigma, key, layout))
+    return stack, ids
 
 
 def generate_dataset(config: DataConfig | None = None, progress: bool = True) -> Dataset:

@@ -1,7 +1,8 @@
 """Terrain lookup in torch: the convention of ``tradyn_env.terrain.pixel_index`` on a stack of maps.
 
 Maps are stored as a palette of distinct colours plus a per-pixel colour code, so a network that
-embeds colours (the model's ``e_tau``) can embed the palette once and gather rows per query.
+embeds colours (the model's ``e_tau``) can embed a small palette once and gather rows per query.
+8-bit maps are deduplicated (a few hundred colours); float maps keep one entry per pixel.
 """
 
 from __future__ import annotations
@@ -43,8 +44,10 @@ class TerrainTable:
             rgb = np.stack([(keys >> 16) & 255, (keys >> 8) & 255, keys & 255], axis=1).astype(np.uint8)
             palette = rgb.astype(np.float32) / np.float32(255.0)
         else:
-            flat = np.concatenate([t.features.reshape(-1, 3) for t in terrains])
-            palette, inverse = np.unique(flat, axis=0, return_inverse=True)
+            # Float maps (e.g. noisy agent maps) have about one colour per pixel: deduplicating
+            # would cost a sort of every pixel for nothing, so each pixel is its own palette entry.
+            palette = np.concatenate([t.features.reshape(-1, 3) for t in terrains]).astype(np.float32)
+            inverse = np.arange(palette.shape[0])
         codes = np.zeros((len(terrains), h_max, w_max), dtype=np.int64)
         offset = 0
         for i, t in enumerate(terrains):

@@ -35,6 +35,8 @@ FORMAT_VERSION = 1
 STATE_DIM, TAU_DIM, ACTION_DIM, OBS_DIM = 5, 3, 2, 8
 _OFFSET = (0.5, 0.5, 0.0, 0.0, 0.0)
 _SCALE = (0.5, 0.5, 5.0, 1.0, 1.0)
+PALETTE_EMBED_MAX = 65_536
+"""Palettes up to this size (or the batch size) are embedded once per rollout, larger ones per step."""
 
 
 @dataclass(frozen=True)
@@ -316,9 +318,13 @@ class TradynModel(nn.Module):
         const = F.linear(self.e_beta(beta), w_beta, b_ih).float()  # (B, 3H)
         w_u = parts[-2]
         if c.terrain_lookup:
-            palette_gates = F.linear(self.e_tau(table.palette), parts[0]).float()  # (P, 3H)
+            # Embed the palette once when it is small (8-bit maps), else the looked-up colours
+            # per step: a float map's palette has a row per pixel, too many for (P, 3H) gates.
+            w_tau = parts[0]
+            small = table.palette.shape[0] <= max(PALETTE_EMBED_MAX, x0.shape[0])
+            palette_gates = F.linear(self.e_tau(table.palette), w_tau).float() if small else None  # (P, 3H)
             # The first step uses the given observation's feature, the rest the map at predictions.
-            tau_gates = F.linear(self.e_tau(x0[:, STATE_DIM:OBS_DIM]), parts[0]).float()
+            tau_gates = F.linear(self.e_tau(x0[:, STATE_DIM:OBS_DIM]), w_tau).float()
         h = self.encode_state(x0).float()
         hdim = c.hidden_dim
         code = None
@@ -329,7 +335,12 @@ class TradynModel(nn.Module):
             # rounding does not accumulate along the rollout.
             gx = const + F.linear(self.e_u(u[:, t]), w_u).float()  # per step: memory stays O(B)
             if c.terrain_lookup:
-                gx = gx + (tau_gates if code is None else palette_gates[code])
+                if code is None:
+                    gx = gx + tau_gates
+                elif palette_gates is not None:
+                    gx = gx + palette_gates[code]
+                else:
+                    gx = gx + F.linear(self.e_tau(table.palette[code]), w_tau).float()
             gh = F.linear(h, w_hh, b_hh).float()
             r = torch.sigmoid(gx[:, :hdim] + gh[:, :hdim])
             z = torch.sigmoid(gx[:, hdim : 2 * hdim] + gh[:, hdim : 2 * hdim])

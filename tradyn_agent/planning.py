@@ -48,10 +48,20 @@ class PlannerConfig:
     add_mean: bool = False
     """Add the current mean as a candidate in the last iteration."""
     min_std: float = 0.0
+    execute: str = "auto"
+    """Plan returned for execution: ``"mean"`` (the final mean), ``"best"`` (the best candidate of
+    the last iteration) or ``"auto"`` (mean for CEM, best for iCEM, as in the original papers)."""
+    warm_std: float | None = None
+    """Initial std when the plan is warm-started (None: ``init_std``); a warm-started mean is
+    already close to the optimum, so less exploration wastes less throttle."""
 
     def __post_init__(self) -> None:
         if self.method not in ("cem", "icem"):
             raise ValueError(f"method must be 'cem' or 'icem', got {self.method!r}")
+        if self.execute not in ("auto", "mean", "best"):
+            raise ValueError(f"execute must be 'auto', 'mean' or 'best', got {self.execute!r}")
+        if self.warm_std is not None and not (math.isfinite(self.warm_std) and self.warm_std >= 0):
+            raise ValueError(f"warm_std must be None or finite and >= 0, got {self.warm_std!r}")
         for name in ("horizon", "population", "elites", "iterations"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -172,7 +182,8 @@ def optimize(
     mean = (
         torch.zeros(n_tasks, horizon, 2, device=dev) if init_mean is None else init_mean.to(dev, torch.float32).clone()
     )
-    std = torch.full_like(mean, config.init_std)
+    warm = init_mean is not None and config.warm_std is not None
+    std = torch.full_like(mean, config.warm_std if warm else config.init_std)
     kept: torch.Tensor | None = None
     evaluations = 0
     best = mean
@@ -206,7 +217,8 @@ def optimize(
         std = (config.momentum * std + (1 - config.momentum) * new_std).clamp_min(config.min_std)
         if icem and config.keep_elites > 0:
             kept = elites[:, : max(1, int(config.keep_elites * config.elites))]
-    return PlanResult(actions=best if icem else mean, mean=mean, evaluations=evaluations)
+    use_best = config.execute == "best" or (config.execute == "auto" and icem)
+    return PlanResult(actions=best if use_best else mean, mean=mean, evaluations=evaluations)
 
 
 def shift_warm_start(previous: torch.Tensor, horizon: int) -> torch.Tensor:

@@ -4,6 +4,7 @@ import pytest
 
 import tradyn_env
 from tradyn_agent.data import DataConfig, generate_dataset, load_dataset, sample_batch, save_dataset
+from tradyn_env.terrain import pixel_index
 
 
 def test_shapes_and_ranges(tiny_dataset):
@@ -113,3 +114,27 @@ def test_noise_options_change_data():
     noisy = generate_dataset(DataConfig(n_train=4, n_val=1, n_steps=10, observation_noise=0.1), progress=False)
     assert not np.array_equal(base.train.obs, noisy.train.obs)
     assert noisy.metadata["observation_noise"] == 0.1
+
+
+def test_map_noise_shares_one_noisy_map_per_layout():
+    cfg = DataConfig(n_train=12, n_val=2, n_steps=10, map_noise=0.2, terrains=(0, 1), seed=4)
+    data = generate_dataset(cfg, progress=False)
+    clean = generate_dataset(DataConfig(n_train=12, n_val=2, n_steps=10, terrains=(0, 1), seed=4), progress=False)
+    tr = data.train
+    # The physics is untouched; only the colours the agent reads change.
+    assert np.array_equal(tr.obs[..., :5], clean.train.obs[..., :5])
+    assert not np.array_equal(tr.obs[..., 5:], clean.train.obs[..., 5:])
+    # Every setting on a layout reads the same noisy map: equal pixels give equal colours.
+    for layout in (0, 1):
+        terrain = tradyn_env.builtin_terrain(layout)
+        xy = tr.obs[tr.terrain == layout][..., :2].reshape(-1, 2).astype(np.float64)
+        rgb = tr.obs[tr.terrain == layout][..., 5:8].reshape(-1, 3)
+        row, col = pixel_index(xy, *terrain.shape)
+        key = row * terrain.shape[1] + col
+        order = np.argsort(key, kind="stable")
+        k, c = key[order], rgb[order]
+        same = k[1:] == k[:-1]
+        assert same.any() and np.array_equal(c[1:][same], c[:-1][same])
+    assert np.all((tr.obs[..., 5:8] >= 0) & (tr.obs[..., 5:8] <= 1))
+    again = generate_dataset(cfg, progress=False)
+    assert np.array_equal(again.train.obs, tr.obs)

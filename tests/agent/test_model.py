@@ -4,6 +4,7 @@ import torch
 
 import tradyn_env
 from tradyn_agent import TradynModel, load_pretrained
+from tradyn_agent import model as model_module
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import kl_diag
 
@@ -158,3 +159,22 @@ def test_final_only_matches_full_rollout(model, rng):
     torch.testing.assert_close(last[:, 0], full[:, -1])
     with pytest.raises(ValueError, match="final_only"):
         model.predict(x0, u, beta, table, ids, final_only=True)
+
+
+def test_float_map_rollout_matches_embedded_palette(model, rng, monkeypatch):
+    # A noisy (float) map has a palette row per pixel, so predict embeds the looked-up colours
+    # per step instead of the whole palette; both paths must give the same rollout.
+    noisy = tradyn_env.Terrain(
+        np.clip(tradyn_env.builtin_terrain(3).features + rng.normal(0, 0.05, (460, 460, 3)), 0, 1)
+    )
+    table = TerrainTable([noisy])
+    assert table.palette.shape[0] == 460 * 460 > model_module.PALETTE_EMBED_MAX
+    x0 = torch.as_tensor(_obs(rng, 6))
+    u = torch.as_tensor(rng.uniform(-1, 1, (6, 12, 2)), dtype=torch.float32)
+    beta = torch.zeros(6, model.config.beta_dim)
+    ids = torch.zeros(6, dtype=torch.int64)
+    with torch.no_grad():
+        per_step, _ = model.predict(x0, u, beta, table, ids, return_var=False)
+        monkeypatch.setattr(model_module, "PALETTE_EMBED_MAX", 10**7)
+        embedded, _ = model.predict(x0, u, beta, table, ids, return_var=False)
+    torch.testing.assert_close(per_step, embedded, rtol=1e-5, atol=1e-6)
