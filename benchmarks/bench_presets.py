@@ -1,8 +1,10 @@
-"""The `fast` (iCEM) against the `paper` (CEM) planner preset with the shipped model, +T+C, same tasks.
+"""The `fast` (iCEM) against the `paper` (CEM) planner preset on the same tasks.
 
-    python benchmarks/bench_presets.py --tasks 10
+    python benchmarks/bench_presets.py --tasks 10                      # shipped model, +T+C
+    python benchmarks/bench_presets.py --tasks 150 --dynamics oracle   # the true simulator
 
-Writes the section `bench-presets` of docs/performance.md.
+The oracle run separates the planner from the model: both presets plan on the exact dynamics.
+Writes the section `bench-presets` (model) or `bench-presets-oracle` of docs/performance.md.
 """
 
 import argparse
@@ -15,7 +17,7 @@ import torch
 
 from tradyn_agent import load_pretrained
 from tradyn_agent.benchmarking import write_section
-from tradyn_agent.evaluation import failure_counts, make_tasks, model_policy_factory, run_planning
+from tradyn_agent.evaluation import failure_counts, make_tasks, model_policy_factory, oracle_factory, run_planning
 
 
 def main() -> None:
@@ -23,16 +25,21 @@ def main() -> None:
     parser.add_argument("--tasks", type=int, default=10)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--bf16", action="store_true")
+    parser.add_argument("--dynamics", choices=["model", "oracle"], default="model")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
-    model = load_pretrained("tradyn")
+    oracle = args.dynamics == "oracle"
+    model = None if oracle else load_pretrained("tradyn")
     tasks = make_tasks(args.tasks, args.seed)
     rows = {}
     for preset in ("fast", "paper"):
         t = time.time()
-        res = run_planning(
-            model_policy_factory(model, True, preset, args.seed, bf16=args.bf16), tasks, calibrate=True, desc=preset
+        factory = (
+            oracle_factory(preset, args.seed)
+            if oracle
+            else model_policy_factory(model, True, preset, args.seed, bf16=args.bf16)
         )
+        res = run_planning(factory, tasks, calibrate=not oracle, desc=preset)
         rows[preset] = {
             "evaluations_per_control_step": float(res["evaluations_per_step"]),
             "failures_5cm": failure_counts(res["final_distance"])["5cm"],
@@ -45,7 +52,8 @@ def main() -> None:
     energy = rows["fast"]["mean_energy"] / rows["paper"]["mean_energy"]
     body = [
         f"Measured {time.strftime('%Y-%m-%d')} with `python benchmarks/bench_presets.py --tasks {args.tasks}`"
-        f"{' --bf16' if args.bf16 else ''} ({torch.get_num_threads()} threads), lookup + calibration, the same {args.tasks} test tasks.",
+        f"{' --bf16' if args.bf16 else ''}{' --dynamics oracle' if oracle else ''} ({torch.get_num_threads()} threads), "
+        f"{'the oracle (exact dynamics)' if oracle else 'lookup + calibration'}, the same {args.tasks} test tasks (seed {args.seed}).",
         "",
         "| preset | model evaluations / control step | failures at 5 cm | failures at 1 cm | mean energy | wall time (s) |",
         "|---|---|---|---|---|---|",
@@ -59,7 +67,11 @@ def main() -> None:
         f"`paper` uses {ratio:.0f}x the model evaluations of `fast`; `fast` energy / `paper` energy = {energy:.3f}.",
     ]
     if not args.no_write:
-        write_section(Path(__file__).resolve().parents[1] / "docs" / "performance.md", "bench-presets", "\n".join(body))
+        write_section(
+            Path(__file__).resolve().parents[1] / "docs" / "performance.md",
+            "bench-presets-oracle" if oracle else "bench-presets",
+            "\n".join(body),
+        )
 
 
 if __name__ == "__main__":

@@ -37,6 +37,8 @@ _OFFSET = (0.5, 0.5, 0.0, 0.0, 0.0)
 _SCALE = (0.5, 0.5, 5.0, 1.0, 1.0)
 PALETTE_EMBED_MAX = 65_536
 """Palettes up to this size (or the batch size) are embedded once per rollout, larger ones per step."""
+ACTION_GATE_BYTES = 64 * 2**20
+"""Memory for the action gates that :meth:`TradynModel.predict` precomputes per block of steps."""
 
 
 @dataclass(frozen=True)
@@ -330,10 +332,17 @@ class TradynModel(nn.Module):
         code = None
         means, variances = [], []
         scale, offset = self.state_scale, self.state_offset
-        for t in range(u.shape[1]):
+        n_steps = u.shape[1]
+        # The action gates do not depend on h: compute them for blocks of steps at once (larger
+        # matrix products, fewer ops), with blocks sized to keep memory at ~64 MB whatever B is.
+        block = max(1, ACTION_GATE_BYTES // (4 * 3 * hdim * u.shape[0]))
+        for t in range(n_steps):
+            if t % block == 0:
+                ub = u[:, t : t + block]
+                u_gates = F.linear(self.e_u(ub), w_u).float() + const[:, None]  # (B, block, 3H)
             # Matrix products may run in bf16 under autocast; the gates and h stay float32 so that
             # rounding does not accumulate along the rollout.
-            gx = const + F.linear(self.e_u(u[:, t]), w_u).float()  # per step: memory stays O(B)
+            gx = u_gates[:, t % block]
             if c.terrain_lookup:
                 if code is None:
                     gx = gx + tau_gates
@@ -342,11 +351,11 @@ class TradynModel(nn.Module):
                 else:
                     gx = gx + F.linear(self.e_tau(table.palette[code]), w_tau).float()
             gh = F.linear(h, w_hh, b_hh).float()
-            r = torch.sigmoid(gx[:, :hdim] + gh[:, :hdim])
-            z = torch.sigmoid(gx[:, hdim : 2 * hdim] + gh[:, hdim : 2 * hdim])
+            rz = torch.sigmoid(gx[:, : 2 * hdim] + gh[:, : 2 * hdim])
+            r, z = rz[:, :hdim], rz[:, hdim:]
             n = torch.tanh(gx[:, 2 * hdim :] + r * gh[:, 2 * hdim :])
             h = (1 - z) * n + z * h
-            last = t + 1 == u.shape[1]
+            last = t + 1 == n_steps
             if final_only and not (last or c.terrain_lookup):
                 continue  # without lookup, intermediate positions are not needed
             m = self.d_mean(h).float()

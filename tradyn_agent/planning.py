@@ -97,18 +97,22 @@ class PlannerConfig:
 PRESETS: dict[str, PlannerConfig] = {
     # The authors' CEM settings (reference notes, "Planning (MPC)").
     "paper": PlannerConfig(method="cem", population=1000, elites=50, iterations=20, init_std=0.5),
-    # iCEM with a fraction of the samples; see docs/results.md for how it compares.
+    # iCEM with 1/60 of the samples; see docs/results.md for how it compares. Executing the mean
+    # and exploring less around a warm start (0.1) cut the throttle energy by ~40 % against
+    # executing the best, noisier candidate with std 0.5 (tuned on seed-7 tasks, not the test seed).
     "fast": PlannerConfig(
         method="icem",
         population=128,
         elites=16,
         iterations=4,
-        init_std=0.5,
+        init_std=0.3,
         population_decay=1.5,
         keep_elites=0.3,
         momentum=0.1,
         warm_start=True,
         add_mean=True,
+        execute="mean",
+        warm_std=0.1,
     ),
 }
 

@@ -9,6 +9,7 @@ the next episode, with reward 0).
 
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Sequence
 from typing import Any
 
@@ -35,6 +36,9 @@ from tradyn_env.task import (
     tasks_from_uniforms,
 )
 from tradyn_env.terrain import Terrain, TerrainStack, builtin_terrain
+
+NOISY_MAP_CACHE = 256
+"""Noisy agent maps kept in memory (at least one per sub-env); others are redrawn when revisited."""
 
 
 class TerrainUnicycleVectorEnv(VectorEnv):
@@ -70,7 +74,10 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         n = self.num_envs
         self._rngs: list[np.random.Generator] = [None] * n  # type: ignore[list-item]
         self._map_keys: list[int | None] = [None] * n
-        self._map_caches: list[dict[int, Terrain]] = [{} for _ in range(n)]
+        # Noisy agent maps by (sub-env map key, layout): a bounded cache, since a map is a pure
+        # function of its key (noisy_map) and can be redrawn; per-sub-env caches would hold up to
+        # one 2.5 MB copy per layout visited by every sub-env.
+        self._noisy_cache: OrderedDict[tuple[int, int], Terrain] = OrderedDict()
         self.states = np.zeros((n, 4))
         self._starts = np.zeros((n, 4))
         self._terrain_index = np.zeros(n, dtype=np.int64)
@@ -132,9 +139,10 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             self._reset_many(idx, reseeded=np.array([seeds[i] is not None for i in idx], dtype=bool))
         self._started = True
         self._autoreset[mask] = False
+        self._compact_maps()
         flat = self._locate(self.states[:, :2])
         self._mu = self._true_maps.friction_flat(flat)
-        obs = self._observe(idx, flat)
+        obs = self._observe(idx, flat, keep=~mask)
         return obs, self._info(self.distance())
 
     def step(self, actions):
@@ -152,6 +160,7 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         throttle = np.clip(a[:, 0], -1.0, 1.0)
         if resetting.any():
             self._reset_many(np.flatnonzero(resetting), reseeded=np.zeros(int(resetting.sum()), dtype=bool))
+            self._compact_maps()
             idx = np.flatnonzero(stepping)
         else:
             idx = slice(None)  # every sub-env steps: plain views, no gathers
@@ -263,16 +272,40 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         if self.config.map_noise > 0:
             if reseeded or self._map_keys[i] is None:
                 self._map_keys[i] = int(rng.integers(2**63))
-                self._map_caches[i].clear()
-            key = layout_key(task)
-            cache = self._map_caches[i]
-            if key not in cache:
-                cache[key] = noisy_map(task.terrain, self.config.map_noise, self._map_keys[i], key)
-            agent = cache[key]
+            agent = self._noisy_map(task, self._map_keys[i])
         self._set_task(np.array([i]), task.state[None], task.goal[None], task.robot.as_array()[None])
         self._terrain_index[i] = -1 if task.terrain_index is None else task.terrain_index
         self._true_id[i] = self._true_maps.add(task.terrain)
         self._agent_id[i] = self._agent_maps.add(agent)
+
+    def _noisy_map(self, task: Task, map_key: int) -> Terrain:
+        """The agent's noisy map of ``task``'s layout for a sub-env with ``map_key`` (cached)."""
+        key = (map_key, layout_key(task))
+        cache = self._noisy_cache
+        if key in cache:
+            cache.move_to_end(key)
+            return cache[key]
+        agent = cache[key] = noisy_map(task.terrain, self.config.map_noise, *key)
+        while len(cache) > max(NOISY_MAP_CACHE, self.num_envs):
+            cache.popitem(last=False)
+        return agent
+
+    def _compact_maps(self) -> None:
+        """Drop maps no sub-env uses any more (custom and noisy maps would otherwise accumulate)."""
+        shared = self._agent_maps is self._true_maps
+        pairs = [("_true_maps", "_true_id")] + ([] if shared else [("_agent_maps", "_agent_id")])
+        for name, ids in pairs:
+            stack: TerrainStack = getattr(self, name)
+            used = getattr(self, ids)
+            live = np.unique(used)
+            if len(stack) <= 2 * len(live) + 16:
+                continue
+            remap = np.zeros(len(stack), dtype=np.int64)
+            remap[live] = np.arange(len(live))
+            setattr(self, name, TerrainStack([stack[int(k)] for k in live]))
+            setattr(self, ids, remap[used])
+        if shared:
+            self._agent_maps, self._agent_id = self._true_maps, self._true_id.copy()
 
     def _reset_many(self, idx: np.ndarray, reseeded: np.ndarray) -> None:
         """Reset sub-envs ``idx`` without options: one batched mapping of their uniforms."""
@@ -305,11 +338,12 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         """Flat index of positions (num_envs, 2) into the true maps' tables."""
         return self._true_maps.flat_index(xy, self._true_id)
 
-    def _observe(self, drawn: np.ndarray, flat: np.ndarray):
+    def _observe(self, drawn: np.ndarray, flat: np.ndarray, keep: np.ndarray | None = None):
         """Observations of all sub-envs.
 
         Observation noise is drawn for sub-envs in ``drawn``; ``flat`` is the map index of the
-        true positions, reused for the colours when positions are not noised.
+        true positions, reused for the colours when positions are not noised. Sub-envs in the
+        mask ``keep`` (not reset by a masked reset) return their last observation unchanged.
         """
         n = self.num_envs
         phys = np.empty((n, PHYSICAL_DIMS))
@@ -330,6 +364,9 @@ class TerrainUnicycleVectorEnv(VectorEnv):
                 flat = self._locate(phys[:, :2])
             obs[:, 5:8] = self._true_maps.features_flat(flat)
         obs[:, 8:] = self.goals
+        if keep is not None and keep.any():
+            obs[keep] = self._last_obs[keep]
+        self._last_obs = obs.copy()
         if not self.config.goal_conditioned:
             return obs
         return {"observation": obs[:, :8].copy(), "achieved_goal": obs[:, :2].copy(), "desired_goal": obs[:, 8:].copy()}

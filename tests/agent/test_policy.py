@@ -118,3 +118,15 @@ def test_sb3_evaluate_policy(env):
 
     mean, std = evaluate_policy(policy, Monitor(env), n_eval_episodes=1)
     assert np.isfinite(mean) and np.isfinite(std)
+
+
+def test_plans_on_the_noisy_map_of_a_vector_env():
+    venv = gym.make_vec("TerrainUnicycle-v0", num_envs=3, terrain="test", map_noise=0.1)
+    obs, _ = venv.reset(seed=0)
+    policy = MPCPolicy(load_pretrained("tradyn"), lambda: venv.unwrapped.agent_terrains, preset=TINY_PLANNER)
+    acts, _ = policy.predict(obs)
+    assert acts.shape == (3, 2) and np.all(np.abs(acts) <= 1)
+    # Every sub-env's own noisy map is in the model's lookup table (float maps: a row per pixel).
+    assert policy._table.palette.shape[0] == sum(
+        t.features.shape[0] * t.features.shape[1] for t in venv.unwrapped.agent_terrains
+    )

@@ -8,6 +8,7 @@ import pytest
 from gymnasium.vector import AutoresetMode
 
 from tradyn_env import ENV_ID, RobotParams, Terrain
+from tradyn_env import vector as vector_module
 from tradyn_env.terrain import builtin_terrain
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
@@ -214,6 +215,15 @@ def test_reset_mask():
             venv.reset(options={"reset_mask": bad})
 
 
+def test_reset_mask_keeps_the_last_noisy_observation():
+    venv = TerrainUnicycleVectorEnv(num_envs=3, terrain=4, observation_noise=0.1)
+    venv.reset(seed=0)
+    last, *_ = venv.step(np.full((3, 2), 0.5))
+    obs, _ = venv.reset(options={"reset_mask": [True, False, True]})
+    np.testing.assert_array_equal(obs[1], last[1])  # not reset: the same (noisy) observation
+    assert not np.array_equal(obs[0], last[0])
+
+
 @pytest.mark.parametrize(
     ("options", "match"),
     [
@@ -300,3 +310,20 @@ def test_rk45_vector_env_runs():
     o1, *_ = venv.step(a)
     o2, *_ = exact.step(a)
     np.testing.assert_allclose(o1[:, :5], o2[:, :5], atol=1e-3)
+
+
+def test_maps_do_not_accumulate_over_resets(monkeypatch):
+    monkeypatch.setattr(vector_module, "NOISY_MAP_CACHE", 2)
+    venv = TerrainUnicycleVectorEnv(num_envs=2, terrain="test", map_noise=0.1, max_episode_steps=1)
+    venv.reset(seed=0)
+    first = [t.features.copy() for t in venv.agent_terrains]
+    layouts = [t.terrain_index for t in venv.tasks]
+    for k in range(40):
+        venv.reset(seed=k, options={"terrain": [Terrain(np.full((4, 4, 3), k % 256, np.uint8))] * 2})
+        venv.step(np.zeros((2, 2)))  # truncates: the next step autoresets
+    assert len(venv._true_maps) <= 2 * 2 + 16 and len(venv._agent_maps) <= 2 * 2 + 16
+    assert len(venv._noisy_cache) <= 2
+    # A noisy map is a function of the sub-env's seed and layout: the same after any eviction.
+    venv.reset(seed=0, options={"terrain": layouts})
+    for a, b in zip(first, venv.agent_terrains, strict=True):
+        np.testing.assert_array_equal(a, b.features)
