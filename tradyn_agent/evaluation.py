@@ -390,10 +390,14 @@ def noise_study(
                 data = generate_dataset(
                     DataConfig(n_train=n_train, n_val=n_val, seed=seed, **env_kwargs), progress=progress
                 )
+                # Fine-tuning a trained model: no KL warm-up (it would start at a tenth of the
+                # weight) and a lower learning rate than from scratch.
                 cfg = TrainConfig(
                     out=str(run),
                     init_from=str(init_from),
                     steps=finetune_steps,
+                    lr=3e-4,
+                    kl_warmup_steps=0,
                     bf16=True,
                     seed=seed,
                     val_every=max(1, finetune_steps // 4),
