@@ -51,8 +51,8 @@ def main() -> None:
     ratio = rows["paper"]["evaluations_per_control_step"] / rows["fast"]["evaluations_per_control_step"]
     energy = rows["fast"]["mean_energy"] / rows["paper"]["mean_energy"]
     body = [
-        f"Measured {time.strftime('%Y-%m-%d')} with `python benchmarks/bench_presets.py --tasks {args.tasks}`"
-        f"{' --bf16' if args.bf16 else ''}{' --dynamics oracle' if oracle else ''} ({torch.get_num_threads()} threads), "
+        f"Measured {time.strftime('%Y-%m-%d')} with `python benchmarks/bench_presets.py --tasks {args.tasks}"
+        f"{' --bf16' if args.bf16 else ''}{' --dynamics oracle' if oracle else ''}` ({torch.get_num_threads()} threads), "
         f"{'the oracle (exact dynamics)' if oracle else 'lookup + calibration'}, the same {args.tasks} test tasks (seed {args.seed}).",
         "",
         "| preset | model evaluations / control step | failures at 5 cm | failures at 1 cm | mean energy | wall time (s) |",
