@@ -98,18 +98,15 @@ def plot_noise(summary: dict, path: Path) -> None:
     fig, axes = plt.subplots(1, len(kinds), figsize=(4 * len(kinds), 3.4), squeeze=False)
     for ax, kind in zip(axes[0], kinds, strict=True):
         levels = sorted(summary[kind], key=float)
-        for v in ("+T-C", "+T+C"):
-            ax.plot(
-                [float(lv) for lv in levels],
-                [summary[kind][lv].get(v, np.nan) for lv in levels],
-                "o-",
-                color=COLORS[v],
-                label=v,
-            )
+        x = [float(lv) for lv in levels]
+        # Hollow large markers under small filled ones: equal success rates stay visible.
+        for v, style in (("+T-C", {"marker": "o", "ms": 11, "mfc": "none"}), ("+T+C", {"marker": "o", "ms": 5})):
+            ax.plot(x, [summary[kind][lv].get(v, np.nan) for lv in levels], "-", color=COLORS[v], label=v, **style)
+        ax.set_xlim(0, 1.25 * max(x))
         ax.set_xlabel(f"{kind} noise level")
         ax.set_ylabel("success rate (5 cm)")
-        ax.set_ylim(-0.02, 1.02)
-        ax.legend()
+        ax.set_ylim(-0.02, 1.06)
+        ax.legend(loc="lower left")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
