@@ -25,7 +25,8 @@ class PlannerConfig:
     ``"cem"`` samples ``population`` candidates per iteration, refits mean and std to the
     ``elites`` best and executes the first action of the final mean. ``"icem"`` (Pinneri et al.
     2020) adds population decay, elites kept between iterations, a shifted warm start, momentum
-    and the mean as a candidate, and executes the best candidate of the last iteration.
+    and the mean as a candidate, and by default executes the best candidate of the last iteration
+    (``execute`` chooses; the ``fast`` preset executes the mean).
     """
 
     method: str = "icem"
@@ -98,8 +99,9 @@ PRESETS: dict[str, PlannerConfig] = {
     # The authors' CEM settings (reference notes, "Planning (MPC)").
     "paper": PlannerConfig(method="cem", population=1000, elites=50, iterations=20, init_std=0.5),
     # iCEM with 1/60 of the samples; see docs/results.md for how it compares. Executing the mean
-    # and exploring less around a warm start (0.1) cut the throttle energy by ~40 % against
-    # executing the best, noisier candidate with std 0.5 (tuned on seed-7 tasks, not the test seed).
+    # and exploring less around a warm start (0.1) cut the throttle energy by ~40 % (model) and
+    # ~70 % (oracle) against executing the best, noisier candidate with std 0.5 (tuned on seed-7
+    # tasks, not the test seed).
     "fast": PlannerConfig(
         method="icem",
         population=128,
@@ -180,7 +182,7 @@ def optimize(
         rng: numpy generator for the candidate noise (the only randomness).
 
     Returns:
-        A :class:`PlanResult`; ``actions`` is the final mean (CEM) or best candidate (iCEM).
+        A :class:`PlanResult`; ``actions`` is the final mean or the best candidate (``config.execute``).
     """
     dev = torch.device(device)
     mean = (

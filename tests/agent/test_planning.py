@@ -85,3 +85,29 @@ def test_shift_warm_start():
     s = shift_warm_start(plan, 4)
     assert s.shape == (1, 4, 2) and torch.equal(s[0, 0], plan[0, 1])
     assert torch.equal(shift_warm_start(plan, 8)[0, -3:], torch.zeros(3, 2))
+
+
+def test_execute_and_warm_std():
+    target = torch.full((1, 4, 2), 0.2)
+    seen = []
+
+    def objective(actions):
+        seen.append(actions)
+        return ((actions - target[:, None]) ** 2).sum((-1, -2))
+
+    base = dict(method="icem", horizon=4, population=64, elites=8, iterations=3, noise_beta=0.0)
+    best = optimize(objective, 1, 4, PlannerConfig(**base, execute="best"), np.random.default_rng(0))
+    mean = optimize(objective, 1, 4, PlannerConfig(**base, execute="mean"), np.random.default_rng(0))
+    assert torch.equal(mean.actions, mean.mean) and torch.equal(best.mean, mean.mean)
+    assert not torch.equal(best.actions, best.mean)  # the best candidate, not the refitted mean
+    # warm_std replaces init_std only when a warm start is given
+    seen.clear()
+    init = torch.zeros(1, 4, 2)
+    optimize(objective, 1, 4, PlannerConfig(**base, init_std=0.5, warm_std=0.01), np.random.default_rng(0), init)
+    assert seen[0].std() < 0.02
+    seen.clear()
+    optimize(objective, 1, 4, PlannerConfig(**base, init_std=0.5, warm_std=0.01), np.random.default_rng(0))
+    assert seen[0].std() > 0.3
+    for bad in ({"execute": "first"}, {"warm_std": -0.1}, {"warm_std": float("nan")}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            PlannerConfig(**bad)
