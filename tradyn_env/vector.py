@@ -385,3 +385,4 @@ class TerrainUnicycleVectorEnv(VectorEnv):
 
     def close_extras(self, **kwargs: Any) -> None:
         self._true_maps = self._agent_maps = TerrainStack()
+        self._noisy_cache.clear()
