@@ -27,7 +27,7 @@ from tqdm.auto import tqdm
 import tradyn_env
 from tradyn_env.noise import colored_noise_actions
 from tradyn_env.task import noisy_map
-from tradyn_env.terrain import TRAIN_TERRAINS, TerrainStack, builtin_terrain
+from tradyn_env.terrain import N_BUILTIN, TRAIN_TERRAINS, TerrainStack, builtin_terrain
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
 FORMAT_VERSION = 1
@@ -158,7 +158,7 @@ def _shared_noisy_maps(layouts: np.ndarray, sigma: float, seed: int) -> tuple[Te
         return None, np.zeros(0, dtype=np.int64)
     key = int(np.random.default_rng([seed, 3]).integers(2**63))
     stack = TerrainStack()
-    ids = np.full(100, -1, dtype=np.int64)
+    ids = np.full(N_BUILTIN, -1, dtype=np.int64)
     for layout in layouts.tolist():
         ids[layout] = stack.add(noisy_map(builtin_terrain(layout), sigma, key, layout))
     return stack, ids

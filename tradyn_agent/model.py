@@ -338,8 +338,7 @@ class TradynModel(nn.Module):
         block = max(1, ACTION_GATE_BYTES // (4 * 3 * hdim * u.shape[0]))
         for t in range(n_steps):
             if t % block == 0:
-                ub = u[:, t : t + block]
-                u_gates = F.linear(self.e_u(ub), w_u).float() + const[:, None]  # (B, block, 3H)
+                u_gates = F.linear(self.e_u(u[:, t : t + block]), w_u).float() + const[:, None]  # (B, block, 3H)
             # Matrix products may run in bf16 under autocast; the gates and h stay float32 so that
             # rounding does not accumulate along the rollout.
             gx = u_gates[:, t % block]

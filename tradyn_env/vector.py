@@ -291,20 +291,24 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         return agent
 
     def _compact_maps(self) -> None:
-        """Drop maps no sub-env uses any more (custom and noisy maps would otherwise accumulate)."""
+        """Drop maps no sub-env uses any more (custom and noisy maps would otherwise accumulate).
+
+        Runs only once a stack holds more than ``2 * num_envs + 16`` maps (at most ``num_envs``
+        are live), so the autoreset path pays one length check per call.
+        """
         shared = self._agent_maps is self._true_maps
         pairs = [("_true_maps", "_true_id")] + ([] if shared else [("_agent_maps", "_agent_id")])
         for name, ids in pairs:
             stack: TerrainStack = getattr(self, name)
+            if len(stack) <= 2 * self.num_envs + 16:
+                continue
             used = getattr(self, ids)
             live = np.unique(used)
-            if len(stack) <= 2 * len(live) + 16:
-                continue
             remap = np.zeros(len(stack), dtype=np.int64)
             remap[live] = np.arange(len(live))
             setattr(self, name, TerrainStack([stack[int(k)] for k in live]))
             setattr(self, ids, remap[used])
-        if shared:
+        if shared and self._agent_maps is not self._true_maps:
             self._agent_maps, self._agent_id = self._true_maps, self._true_id.copy()
 
     def _reset_many(self, idx: np.ndarray, reseeded: np.ndarray) -> None:
