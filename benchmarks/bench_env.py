@@ -152,9 +152,8 @@ def fmt(rate: float) -> str:
 
 
 DEFAULT_NOTE = (
-    "These numbers come from a shared, noisy 2-core machine: two long training processes were "
-    "running in the background during the measurement, so absolute rates are lower and noisier "
-    "than on an idle machine (the ratios are more meaningful than the absolute numbers)."
+    "The load averages above say how busy the machine was; on a shared machine absolute rates "
+    "are lower and noisier than on an idle one (the ratios are more meaningful than the absolute numbers)."
 )
 
 
