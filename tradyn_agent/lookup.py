@@ -7,7 +7,7 @@ embeds colours (the model's ``e_tau``) can embed a small palette once and gather
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import torch
@@ -57,18 +57,42 @@ class TerrainTable:
         self.palette = torch.as_tensor(palette, dtype=torch.float32, device=self.device)  # (P, 3)
         self.codes = torch.as_tensor(codes, device=self.device)  # (M, H, W)
         self.sizes = torch.as_tensor([t.shape for t in terrains], dtype=torch.int64, device=self.device)  # (M, 2)
+        # Flat pixel index = col - row_from_bottom * W_max + base[map]; the per-map constants are
+        # float64 so that one affine product gives the index exactly (few ops per query matters in
+        # the planner's step-by-step rollout).
+        hw = self.sizes.to(torch.float64)
+        self._wh = hw.flip(-1)  # (M, 2): [w, h]
+        m = torch.arange(len(terrains), dtype=torch.float64, device=self.device)
+        self._base = m * (h_max * w_max) + (hw[:, 0] - 1) * w_max  # (M,)
+        self._coef = torch.tensor([1.0, -float(w_max)], dtype=torch.float64, device=self.device)
+        self._flat_codes = self.codes.reshape(-1)
 
     def __len__(self) -> int:
         return self.codes.shape[0]
 
+    def locator(self, map_id: torch.Tensor) -> Callable[[torch.Tensor], torch.Tensor]:
+        """Palette-index lookup for fixed maps ``map_id`` (...): returns ``f(xy (..., 2)) -> int64 (...)``.
+
+        The per-map constants are gathered once, so repeated queries on the same rows (a rollout)
+        cost seven small ops each.
+        """
+        map_id = torch.as_tensor(map_id, dtype=torch.int64, device=self.device)
+        wh = self._wh[map_id]
+        hi = wh - 1
+        base = self._base[map_id]
+        zero = torch.zeros((), dtype=torch.float64, device=self.device)
+        coef, flat = self._coef, self._flat_codes
+
+        def code_at(xy: torch.Tensor) -> torch.Tensor:
+            # Same convention and float64 rounding as ``tradyn_env.terrain.pixel_index``.
+            cell = torch.clamp(torch.floor(xy.detach().to(torch.float64) * wh), min=zero, max=hi)
+            return flat[torch.addcmul(base, cell[..., 1], coef[1]).add_(cell[..., 0]).to(torch.int64)]
+
+        return code_at
+
     def code_at(self, xy: torch.Tensor, map_id: torch.Tensor) -> torch.Tensor:
         """Palette index at positions ``xy`` (..., 2) in metres on maps ``map_id`` (...) -> int64 (...)."""
-        xy64 = xy.to(torch.float64)  # same rounding as the float64 numpy lookup
-        hw = self.sizes[map_id]
-        h, w = hw[..., 0], hw[..., 1]
-        col = torch.minimum(torch.clamp(torch.floor(xy64[..., 0] * w), min=0).to(torch.int64), w - 1)
-        row = (h - 1) - torch.minimum(torch.clamp(torch.floor(xy64[..., 1] * h), min=0).to(torch.int64), h - 1)
-        return self.codes[map_id, row, col]
+        return self.locator(map_id)(xy)
 
     def feature_at(self, xy: torch.Tensor, map_id: torch.Tensor) -> torch.Tensor:
         """Features at ``xy`` (..., 2) on maps ``map_id`` (...) -> float32 (..., 3)."""

@@ -327,43 +327,54 @@ class TradynModel(nn.Module):
             palette_gates = F.linear(self.e_tau(table.palette), w_tau).float() if small else None  # (P, 3H)
             # The first step uses the given observation's feature, the rest the map at predictions.
             tau_gates = F.linear(self.e_tau(x0[:, STATE_DIM:OBS_DIM]), w_tau).float()
+            locate = table.locator(map_ids)
         h = self.encode_state(x0).float()
         hdim = c.hidden_dim
         code = None
         means, variances = [], []
         scale, offset = self.state_scale, self.state_offset
         n_steps = u.shape[1]
+        # Under autocast, only the matrix products run in low precision and with explicit casts:
+        # the recurrent weights are cast once (not on every step), the gates and h stay float32
+        # so that rounding does not accumulate along the rollout, and the decoders stay float32
+        # as in training (bf16 outputs would quantise positions to ~4 mm at 1 m).
+        dev_type = x0.device.type
+        low = torch.get_autocast_dtype(dev_type) if torch.is_autocast_enabled(dev_type) else None
+        w_hh_mm = w_hh if low is None else w_hh.to(low)
+        b_hh_mm = b_hh if low is None else b_hh.to(low)
         # The action gates do not depend on h: compute them for blocks of steps at once (larger
         # matrix products, fewer ops), with blocks sized to keep memory at ~64 MB whatever B is.
         block = max(1, ACTION_GATE_BYTES // (4 * 3 * hdim * u.shape[0]))
-        for t in range(n_steps):
-            if t % block == 0:
-                u_gates = F.linear(self.e_u(u[:, t : t + block]), w_u).float() + const[:, None]  # (B, block, 3H)
-            # Matrix products may run in bf16 under autocast; the gates and h stay float32 so that
-            # rounding does not accumulate along the rollout.
-            gx = u_gates[:, t % block]
-            if c.terrain_lookup:
-                if code is None:
-                    gx = gx + tau_gates
-                elif palette_gates is not None:
-                    gx = gx + palette_gates[code]
-                else:
-                    gx = gx + F.linear(self.e_tau(table.palette[code]), w_tau).float()
-            gh = F.linear(h, w_hh, b_hh).float()
-            rz = torch.sigmoid(gx[:, : 2 * hdim] + gh[:, : 2 * hdim])
-            r, z = rz[:, :hdim], rz[:, hdim:]
-            n = torch.tanh(gx[:, 2 * hdim :] + r * gh[:, 2 * hdim :])
-            h = (1 - z) * n + z * h
-            last = t + 1 == n_steps
-            if final_only and not (last or c.terrain_lookup):
-                continue  # without lookup, intermediate positions are not needed
-            m = self.d_mean(h).float()
-            if not final_only or last:
-                means.append(m)
-            if return_var:
-                variances.append(self.d_var(h) + c.var_floor)
-            if c.terrain_lookup and not last:
-                code = table.code_at(m[:, :2].float() * scale[:2] + offset[:2], map_ids)
+        with torch.autocast(device_type=dev_type, enabled=False):
+            for t in range(n_steps):
+                if t % block == 0:
+                    with torch.autocast(device_type=dev_type, dtype=low or torch.bfloat16, enabled=low is not None):
+                        u_gates = (
+                            F.linear(self.e_u(u[:, t : t + block]), w_u).float() + const[:, None]
+                        )  # (B, block, 3H)
+                gx = u_gates[:, t % block]
+                if c.terrain_lookup:
+                    if code is None:
+                        gx = gx + tau_gates
+                    elif palette_gates is not None:
+                        gx = gx + palette_gates[code]
+                    else:
+                        gx = gx + F.linear(self.e_tau(table.palette[code]), w_tau).float()
+                gh = F.linear(h if low is None else h.to(low), w_hh_mm, b_hh_mm).float()
+                rz = torch.sigmoid(gx[:, : 2 * hdim] + gh[:, : 2 * hdim])
+                r, z = rz[:, :hdim], rz[:, hdim:]
+                n = torch.tanh(torch.addcmul(gx[:, 2 * hdim :], r, gh[:, 2 * hdim :]))
+                h = torch.lerp(n, h, z)  # (1 - z) * n + z * h in one op
+                last = t + 1 == n_steps
+                if final_only and not (last or c.terrain_lookup):
+                    continue  # without lookup, intermediate positions are not needed
+                m = self.d_mean(h)
+                if not final_only or last:
+                    means.append(m)
+                if return_var:
+                    variances.append(self.d_var(h) + c.var_floor)
+                if c.terrain_lookup and not last:
+                    code = locate(torch.addcmul(offset[:2], m[:, :2], scale[:2]))
         mean = torch.stack(means, dim=1)
         return mean, (torch.stack(variances, dim=1) if return_var else None)
 
