@@ -349,10 +349,8 @@ class TradynModel(nn.Module):
             for t in range(n_steps):
                 if t % block == 0:
                     with torch.autocast(device_type=dev_type, dtype=low or torch.bfloat16, enabled=low is not None):
-                        u_gates = (
-                            F.linear(self.e_u(u[:, t : t + block]), w_u).float() + const[:, None]
-                        )  # (B, block, 3H)
-                gx = u_gates[:, t % block]
+                        u_gates = F.linear(self.e_u(u[:, t : t + block]), w_u)  # (B, block, 3H), maybe bf16
+                gx = const + u_gates[:, t % block]  # float32: the sum promotes
                 if c.terrain_lookup:
                     if code is None:
                         gx = gx + tau_gates
