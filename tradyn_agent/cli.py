@@ -116,6 +116,7 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
         include_oracle=not args.no_oracle,
         progress=not args.quiet,
         bf16=args.bf16,
+        variants=args.variants,
         **_noise_kwargs(args),
     )
     for v, r in summary["variants"].items():
@@ -274,6 +275,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_model_args(p)
     p.add_argument("--preset", default="fast", choices=["fast", "paper"], help="planner preset (default: %(default)s)")
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle planner")
+    p.add_argument(
+        "--variants",
+        nargs="+",
+        choices=["-T-C", "-T+C", "+T-C", "+T+C", "oracle"],
+        help="plan only these (default: all); processes with disjoint sets can share one --out",
+    )
     p.add_argument("--bf16", action="store_true", help="bfloat16 matrix products in planning")
     p.add_argument("--out", default="results/planning")
     p.add_argument("--json", action="store_true", help="print the whole summary")

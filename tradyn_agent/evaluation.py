@@ -8,6 +8,8 @@ tasks through the vector env, and seeded.
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import json
 import math
 import time
@@ -21,7 +23,7 @@ from scipy.stats import wilcoxon
 from tqdm.auto import tqdm
 
 from tradyn_agent.model import OBS_DIM, TradynModel
-from tradyn_agent.planning import PlannerConfig
+from tradyn_agent.planning import PlannerConfig, get_preset
 from tradyn_agent.policy import MPCPolicy, OraclePolicy
 from tradyn_env.noise import colored_noise_actions
 from tradyn_env.task import Task
@@ -181,40 +183,70 @@ def evaluate_planning(
     include_oracle: bool = True,
     progress: bool = True,
     bf16: bool = False,
+    variants: Sequence[str] | None = None,
     **env_kwargs,
 ) -> dict:
     """The planning protocol for the four variants (+ oracle); resumable per (variant, model seed).
 
+    Each run is stored with a fingerprint of what made it (model weights, preset, tasks, noise);
+    resuming with anything else is an error, not a silent reuse.
+
     Args:
         models: ``{"lookup": [models...], "no-lookup": [models...]}`` (one per model seed).
         out: folder for ``runs/*.npz``, ``planning.csv``, ``planning.json`` and figures.
+        variants: plan only these (e.g. ``["+T+C", "oracle"]``; None: all); runs of the others
+            already in ``out`` are still summarised, so several processes can share one folder.
 
     Returns:
         The summary written to ``planning.json``.
     """
+    if variants is not None:
+        unknown = sorted(set(variants) - set(VARIANTS + ("oracle",)))
+        if unknown:
+            raise ValueError(f"unknown variants {unknown}; choose from {list(VARIANTS + ('oracle',))}")
     out = Path(out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     taskset = make_tasks(n_tasks, seed, **env_kwargs)
-    jobs: list[tuple[str, int, Callable]] = []
+    cfg = get_preset(preset)
+    common = {"n_tasks": n_tasks, "seed": seed, "preset": dataclasses.asdict(cfg), "env": env_kwargs}
+    jobs: list[tuple[str, int, Callable, bool, dict]] = []
     for key, tag in (("no-lookup", "-T"), ("lookup", "+T")):
         for i, model in enumerate(models.get(key, [])):
             for cal in (False, True):
-                jobs.append(
-                    (f"{tag}{'+' if cal else '-'}C", i, (model_policy_factory(model, cal, preset, seed + i, bf16), cal))
-                )
+                factory = model_policy_factory(model, cal, preset, seed + i, bf16)
+                meta = common | {"model": model_fingerprint(model), "bf16": bf16}
+                jobs.append((f"{tag}{'+' if cal else '-'}C", i, factory, cal, meta))
     if include_oracle:
-        jobs.append(("oracle", 0, (oracle_factory(preset, seed), False)))
+        jobs.append(("oracle", 0, oracle_factory(preset, seed), False, common))
     results: dict[tuple[str, int], dict[str, np.ndarray]] = {}
-    for variant, i, (factory, cal) in jobs:
+    for variant, i, factory, cal, meta in jobs:
         path = out / "runs" / f"{variant}_seed{i}.npz"
+        key = json.dumps(meta, sort_keys=True, default=str)
         if path.exists():
             with np.load(path) as f:
-                results[(variant, i)] = {k: f[k] for k in f.files}
+                stored = str(f["config"]) if "config" in f.files else None
+                if stored != key:
+                    raise ValueError(
+                        f"{path} was planned with another model, preset, task set or noise than this call "
+                        "(or by an older version); pass a new out folder or delete the file"
+                    )
+                results[(variant, i)] = {k: f[k] for k in f.files if k != "config"}
+            continue
+        if variants is not None and variant not in variants:
             continue
         res = run_planning(factory, taskset, cal, progress=progress, desc=f"{variant} seed {i}", **env_kwargs)
-        np.savez(path, **res)
+        np.savez(path, config=np.array(key), **res)
         results[(variant, i)] = res
     return summarize_planning(results, out, taskset)
+
+
+def model_fingerprint(model: TradynModel) -> str:
+    """SHA-256 of a model's config and weights (identifies the model a stored run used)."""
+    digest = hashlib.sha256(json.dumps(dataclasses.asdict(model.config), sort_keys=True).encode())
+    for name, tensor in sorted(model.state_dict().items()):
+        digest.update(name.encode())
+        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
+    return digest.hexdigest()
 
 
 def summarize_planning(results: dict[tuple[str, int], dict[str, np.ndarray]], out: Path, taskset: TaskSet) -> dict:

@@ -1,3 +1,4 @@
+import dataclasses
 import json
 
 import numpy as np
@@ -40,6 +41,21 @@ def test_planning_protocol_is_resumable(tmp_path):
     s2 = evaluate_planning(models, tmp_path, n_tasks=2, preset=TINY_PLANNER, progress=False)
     assert {p.name: p.stat().st_mtime for p in (tmp_path / "runs").iterdir()} == mtimes
     assert s2["variants"] == json.loads((tmp_path / "planning.json").read_text())["variants"]
+    # A stored run made with another preset is an error, not a silent reuse.
+    other = dataclasses.replace(TINY_PLANNER, population=TINY_PLANNER.population + 1)
+    with pytest.raises(ValueError, match="another model, preset"):
+        evaluate_planning(models, tmp_path, n_tasks=2, preset=other, progress=False)
+
+
+def test_planning_variants_subset_shares_a_folder(tmp_path):
+    models = {"lookup": [load_pretrained("tradyn")], "no-lookup": [load_pretrained("tradyn-no-lookup")]}
+    kw = dict(n_tasks=2, preset=TINY_PLANNER, progress=False)
+    s = evaluate_planning(models, tmp_path, variants=["+T+C"], **kw)
+    assert set(s["variants"]) == {"+T+C"}
+    s = evaluate_planning(models, tmp_path, variants=["oracle", "-T-C"], **kw)
+    assert set(s["variants"]) == {"+T+C", "-T-C", "oracle"}
+    with pytest.raises(ValueError, match="unknown variants"):
+        evaluate_planning(models, tmp_path, variants=["+T"], **kw)
 
 
 def test_prediction_protocol(tmp_path):
