@@ -98,15 +98,16 @@ class PlannerConfig:
 PRESETS: dict[str, PlannerConfig] = {
     # The authors' CEM settings (reference notes, "Planning (MPC)").
     "paper": PlannerConfig(method="cem", population=1000, elites=50, iterations=20, init_std=0.5),
-    # iCEM with 1/60 of the samples; see docs/results.md for how it compares. Executing the mean
-    # and exploring less around a warm start (0.1) cut the throttle energy by ~40 % (model) and
-    # ~70 % (oracle) against executing the best, noisier candidate with std 0.5 (tuned on seed-7
-    # tasks, not the test seed).
+    # iCEM with 1/31 of the samples; see docs/results.md for how it compares. Executing the mean
+    # and exploring little around a warm start (0.1) cut the throttle energy by ~40 % (model) and
+    # ~70 % (oracle) against executing the best, noisier candidate with std 0.5; with the warm
+    # start carrying the optimisation from step to step, two wide iterations spend less energy
+    # than four narrow ones for the same latency (all tuned on seed-7 tasks, not the test seed).
     "fast": PlannerConfig(
         method="icem",
-        population=128,
+        population=384,
         elites=16,
-        iterations=4,
+        iterations=2,
         init_std=0.3,
         population_decay=1.5,
         keep_elites=0.3,
