@@ -101,6 +101,15 @@ def cmd_evaluate_prediction(args: argparse.Namespace) -> None:
     print(f"wrote {args.out}/prediction.png, prediction.csv, prediction.json")
 
 
+def _variant_list(text: str) -> list[str]:
+    names = [v.strip() for v in text.split(",") if v.strip()]
+    valid = ("-T-C", "-T+C", "+T-C", "+T+C", "oracle")
+    bad = [v for v in names if v not in valid]
+    if bad or not names:
+        raise argparse.ArgumentTypeError(f"unknown variants {bad or text!r}; choose from {', '.join(valid)}")
+    return names
+
+
 def cmd_evaluate_planning(args: argparse.Namespace) -> None:
     import json
 
@@ -277,9 +286,10 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle planner")
     p.add_argument(
         "--variants",
-        nargs="+",
-        choices=["-T-C", "-T+C", "+T-C", "+T+C", "oracle"],
-        help="plan only these (default: all); processes with disjoint sets can share one --out",
+        type=_variant_list,
+        metavar="V1,V2",
+        help="plan only these, comma-separated and attached with '=' since names start with '-' "
+        "(e.g. --variants=-T+C,oracle; default: all); processes with disjoint sets can share one --out",
     )
     p.add_argument("--bf16", action="store_true", help="bfloat16 matrix products in planning")
     p.add_argument("--out", default="results/planning")

@@ -82,3 +82,9 @@ def test_bad_arguments_are_rejected(capsys):
     assert "positive integer" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["demo", "--terrain", "mars"])
+
+
+def test_planning_variants_are_a_comma_list(capsys):
+    with pytest.raises(SystemExit):
+        main(["evaluate", "planning", "--variants=+T+C,+T"])
+    assert "unknown variants ['+T']" in capsys.readouterr().err
