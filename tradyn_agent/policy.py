@@ -184,7 +184,8 @@ class MPCPolicy(_RecedingHorizonPolicy):
         calibrate: use context at all; False is the uncalibrated variant (empty context).
         online_calibration: add the transitions observed during an episode to the context.
         episode_length: steps per episode (the horizon shrinks to the steps left).
-        bf16: plan with bfloat16 matrix products (faster on CPUs with AMX; slightly less exact).
+        bf16: bfloat16 for the GRU's matrix products (faster on CPUs with AMX; gates, hidden state
+            and decoders stay float32).
 
     Example:
         >>> import gymnasium as gym, tradyn_env

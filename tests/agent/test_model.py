@@ -178,3 +178,24 @@ def test_float_map_rollout_matches_embedded_palette(model, rng, monkeypatch):
         monkeypatch.setattr(model_module, "PALETTE_EMBED_MAX", 10**7)
         embedded, _ = model.predict(x0, u, beta, table, ids, return_var=False)
     torch.testing.assert_close(per_step, embedded, rtol=1e-5, atol=1e-6)
+
+
+def test_bf16_rollout_stays_close_to_float32(rng):
+    # Under bf16 autocast only the GRU's products are rounded; the rollout must stay float32 and
+    # within millimetres of the float32 one (measured: mean 2 mm, max 13 mm after 30 steps).
+    model = load_pretrained("tradyn")
+    table = TerrainTable([tradyn_env.builtin_terrain(3)])
+    x0 = torch.as_tensor(_obs(rng, 64))
+    x0[:, :2] = x0[:, :2] * 0.6 + 0.2
+    x0[:, 2] = 0.0
+    ids = torch.zeros(64, dtype=torch.int64)
+    x0[:, 5:] = table.feature_at(x0[:, :2], ids)
+    u = torch.as_tensor(rng.uniform(-1, 1, (64, 30, 2)), dtype=torch.float32)
+    beta = torch.as_tensor(rng.normal(0, 0.5, (64, model.config.beta_dim)), dtype=torch.float32)
+    with torch.inference_mode():
+        exact, _ = model.predict(x0, u, beta, table, ids, return_var=False)
+        with torch.autocast("cpu", dtype=torch.bfloat16):
+            low, _ = model.predict(x0, u, beta, table, ids, return_var=False)
+    assert low.dtype == torch.float32
+    err_m = ((low - exact)[..., :2] * model.state_scale[:2]).norm(dim=-1)[:, -1]
+    assert err_m.mean() < 0.005 and err_m.max() < 0.03
