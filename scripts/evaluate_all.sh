@@ -4,14 +4,20 @@
 set -x
 export OMP_NUM_THREADS=2
 mkdir -p results
-tradyn evaluate planning --out results/planning --threads 2 --quiet > results/planning.log 2>&1
+# Planning: two processes with one thread each share results/planning, then one call summarises.
+OMP_NUM_THREADS=1 tradyn evaluate planning --out results/planning --threads 1 --bf16 --quiet --variants=+T+C,+T-C \
+  > results/planning-a.log 2>&1 &
+OMP_NUM_THREADS=1 tradyn evaluate planning --out results/planning --threads 1 --bf16 --quiet --variants=-T+C,-T-C,oracle \
+  > results/planning-b.log 2>&1 &
+wait
+tradyn evaluate planning --out results/planning --threads 2 --bf16 --quiet > results/planning.log 2>&1
 tradyn evaluate prediction --out results/prediction --threads 2 > results/prediction.log 2>&1
 tradyn evaluate noise --action 0.1 0.3 --observation 0.05 0.1 --map 0.1 0.3 --finetune-steps 250 --n-train 2000 --n-val 300 \
   --tasks 30 --out results/noise --threads 1 --quiet > results/noise.log 2>&1
 tradyn baselines evaluate --agents-dir runs/baselines --episodes 10 --out-json results/baselines.json --threads 2 \
   > results/baselines.log 2>&1
 python benchmarks/bench_presets.py --tasks 150 --dynamics oracle > results/presets_oracle.log 2>&1
-python benchmarks/bench_presets.py --tasks 1 > results/presets.log 2>&1
+python benchmarks/bench_presets.py --tasks 3 --bf16 > results/presets.log 2>&1
 tradyn benchmark training --write docs/performance.md > results/benchmark_training.log 2>&1
 tradyn benchmark planning --write docs/performance.md > results/benchmark_planning.log 2>&1
 python scripts/write_results.py
