@@ -102,11 +102,14 @@ def cmd_evaluate_prediction(args: argparse.Namespace) -> None:
 
 
 def _variant_list(text: str) -> list[str]:
+    from tradyn_agent.evaluation import PLANNING_VARIANTS
+
     names = [v.strip() for v in text.split(",") if v.strip()]
-    valid = ("-T-C", "-T+C", "+T-C", "+T+C", "oracle")
-    bad = [v for v in names if v not in valid]
+    bad = [v for v in names if v not in PLANNING_VARIANTS]
     if bad or not names:
-        raise argparse.ArgumentTypeError(f"unknown variants {bad or text!r}; choose from {', '.join(valid)}")
+        raise argparse.ArgumentTypeError(
+            f"unknown variants {bad or text!r}; choose from {', '.join(PLANNING_VARIANTS)}"
+        )
     return names
 
 

@@ -42,6 +42,8 @@ def _plot(name: str, *args) -> None:
 
 
 VARIANTS = ("-T-C", "-T+C", "+T-C", "+T+C")
+PLANNING_VARIANTS = VARIANTS + ("oracle",)
+"""What ``evaluate_planning(variants=...)`` accepts: the model variants and the oracle."""
 """Model variants: with/without terrain lookup (T) and calibration (C)."""
 
 
@@ -201,9 +203,9 @@ def evaluate_planning(
         The summary written to ``planning.json``.
     """
     if variants is not None:
-        unknown = sorted(set(variants) - set(VARIANTS + ("oracle",)))
+        unknown = sorted(set(variants) - set(PLANNING_VARIANTS))
         if unknown:
-            raise ValueError(f"unknown variants {unknown}; choose from {list(VARIANTS + ('oracle',))}")
+            raise ValueError(f"unknown variants {unknown}; choose from {list(PLANNING_VARIANTS)}")
     out = Path(out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     taskset = make_tasks(n_tasks, seed, **env_kwargs)
@@ -212,9 +214,9 @@ def evaluate_planning(
     jobs: list[tuple[str, int, Callable, bool, dict]] = []
     for key, tag in (("no-lookup", "-T"), ("lookup", "+T")):
         for i, model in enumerate(models.get(key, [])):
+            meta = common | {"model": model_fingerprint(model), "bf16": bf16}
             for cal in (False, True):
                 factory = model_policy_factory(model, cal, preset, seed + i, bf16)
-                meta = common | {"model": model_fingerprint(model), "bf16": bf16}
                 jobs.append((f"{tag}{'+' if cal else '-'}C", i, factory, cal, meta))
     if include_oracle:
         jobs.append(("oracle", 0, oracle_factory(preset, seed), False, common))
@@ -254,7 +256,7 @@ def summarize_planning(results: dict[tuple[str, int], dict[str, np.ndarray]], ou
     import csv
 
     variants = sorted(
-        {v for v, _ in results}, key=lambda v: (VARIANTS + ("oracle",)).index(v) if v in VARIANTS + ("oracle",) else 99
+        {v for v, _ in results}, key=lambda v: PLANNING_VARIANTS.index(v) if v in PLANNING_VARIANTS else 99
     )
     with open(out / "planning.csv", "w", newline="") as f:
         w = csv.writer(f)
