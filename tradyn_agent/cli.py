@@ -10,6 +10,7 @@ from collections.abc import Callable, Sequence
 from tradyn_agent.argtypes import nonneg_float as _nonneg_float
 from tradyn_agent.argtypes import positive_int as _positive_int
 from tradyn_agent.argtypes import terrain_arg as _terrain_arg
+from tradyn_agent.planning import PRESETS
 
 
 def _set_threads(n: int | None) -> None:
@@ -285,7 +286,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_evaluate_prediction)
     p = ev.add_parser("planning", help="MPC success and energy for the four variants and the oracle (resumable)")
     _add_model_args(p)
-    p.add_argument("--preset", default="fast", choices=["fast", "paper"], help="planner preset (default: %(default)s)")
+    p.add_argument("--preset", default="fast", choices=sorted(PRESETS), help="planner preset (default: %(default)s)")
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle planner")
     p.add_argument(
         "--variants",
