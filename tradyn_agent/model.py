@@ -39,6 +39,8 @@ PALETTE_EMBED_MAX = 65_536
 """Palettes up to this size (or the batch size) are embedded once per rollout, larger ones per step."""
 ACTION_GATE_BYTES = 64 * 2**20
 """Memory for the action gates that :meth:`TradynModel.predict` precomputes per block of steps."""
+STATIC_GATE_BYTES = 64 * 2**20
+"""Largest (beta rows x palette) gate table that :meth:`TradynModel.predict` builds per rollout."""
 
 
 @dataclass(frozen=True)
@@ -297,6 +299,7 @@ class TradynModel(nn.Module):
         map_ids: torch.Tensor,
         return_var: bool = True,
         final_only: bool = False,
+        beta_index: torch.Tensor | None = None,
     ) -> tuple[torch.Tensor, torch.Tensor | None]:
         """Step-by-step open-loop rollout in normalised units (the one prediction loop).
 
@@ -304,7 +307,10 @@ class TradynModel(nn.Module):
         (palette embedded once, rows gathered per step).
 
         Args:
-            x0: (B, 8) initial observations; u: (B, T, 2); beta: (B, beta_dim).
+            x0: (B, 8) initial observations; u: (B, T, 2).
+            beta: (B, beta_dim), or (G, beta_dim) with ``beta_index`` (B,) naming each row's
+                beta (planning: one beta per task for all its candidates, which lets the
+                beta-dependent gates be tabulated per task instead of added per row and step).
 
         Returns:
             normalised mean (B, T, 5) and variance (B, T, 5) (None unless ``return_var``); with
@@ -313,66 +319,101 @@ class TradynModel(nn.Module):
         c = self.config
         if final_only and return_var:
             raise ValueError("final_only needs return_var=False")
+        b, n_steps = u.shape[0], u.shape[1]
+        if beta_index is None:
+            beta_index = torch.arange(beta.shape[0], device=beta.device)
+        if beta_index.shape != (b,):
+            raise ValueError(f"beta_index must have shape ({b},), got {tuple(beta_index.shape)}")
+        hdim = c.hidden_dim
         parts = self.gru_input_parts()
         w_hh, b_ih, b_hh = self.gru.weight_hh_l0, self.gru.bias_ih_l0, self.gru.bias_hh_l0
-        # Input-side gate terms that do not change over the rollout.
-        w_beta = parts[-1]
-        const = F.linear(self.e_beta(beta), w_beta, b_ih).float()  # (B, 3H)
+        # Gate terms that do not change over the rollout, per beta row. The r and z parts of b_hh
+        # are plain sums and join them; its n part is scaled by r and stays with the product.
+        b_rz = torch.cat([b_hh[: 2 * hdim], torch.zeros_like(b_hh[2 * hdim :])])
+        const = (F.linear(self.e_beta(beta), parts[-1], b_ih) + b_rz).float()  # (G, 3H)
         w_u = parts[-2]
+        static = const[beta_index]  # (B, 3H): the terrain-free gates of each row
+        gx = static
         if c.terrain_lookup:
+            w_tau = parts[0]
+            n_pal = table.palette.shape[0]
             # Embed the palette once when it is small (8-bit maps), else the looked-up colours
             # per step: a float map's palette has a row per pixel, too many for (P, 3H) gates.
-            w_tau = parts[0]
-            small = table.palette.shape[0] <= max(PALETTE_EMBED_MAX, x0.shape[0])
+            small = n_pal <= max(PALETTE_EMBED_MAX, b)
             palette_gates = F.linear(self.e_tau(table.palette), w_tau).float() if small else None  # (P, 3H)
+            # Few betas (planning) and a small palette: one table of every (beta, colour) sum, so
+            # a step gathers one row instead of gathering and adding.
+            tabulated = small and const.shape[0] * n_pal * 3 * hdim * 4 <= STATIC_GATE_BYTES
+            gate_table = (const[:, None] + palette_gates[None]).reshape(-1, 3 * hdim) if tabulated else None
+            row_base = beta_index * n_pal
             # The first step uses the given observation's feature, the rest the map at predictions.
-            tau_gates = F.linear(self.e_tau(x0[:, STATE_DIM:OBS_DIM]), w_tau).float()
+            gx = static + F.linear(self.e_tau(x0[:, STATE_DIM:OBS_DIM]), w_tau).float()
             locate = table.locator(map_ids)
         h = self.encode_state(x0).float()
-        hdim = c.hidden_dim
-        code = None
-        means, variances = [], []
-        scale, offset = self.state_scale, self.state_offset
-        n_steps = u.shape[1]
+        # One product per step: h -> [recurrent gates (3H) | decoder hidden layers], since the
+        # decoders read the same h that the next step's recurrent gates do.
+        decode_every_step = c.terrain_lookup or not final_only
+        d_m1, d_m2 = self.d_mean[0], self.d_mean[2]
+        w_rows, b_rows = [w_hh], [torch.cat([torch.zeros_like(b_hh[: 2 * hdim]), b_hh[2 * hdim :]])]
+        if decode_every_step:
+            w_rows.append(d_m1.weight)
+            b_rows.append(d_m1.bias)
+        if return_var:
+            d_v1, d_v2 = self.d_var[0], self.d_var[2]
+            w_rows.append(d_v1.weight)
+            b_rows.append(d_v1.bias)
         # Under autocast, only the matrix products run in low precision and with explicit casts:
-        # the recurrent weights are cast once (not on every step), the gates and h stay float32
-        # so that rounding does not accumulate along the rollout, and the decoders stay float32
-        # as in training (bf16 outputs would quantise positions to ~4 mm at 1 m).
+        # the fused weights are cast once (not on every step), the gates and h stay float32 so
+        # that rounding does not accumulate along the rollout, and the decoders' output layers
+        # stay float32 (bf16 outputs would quantise positions to ~4 mm at 1 m).
         dev_type = x0.device.type
         low = torch.get_autocast_dtype(dev_type) if torch.is_autocast_enabled(dev_type) else None
-        w_hh_mm = w_hh if low is None else w_hh.to(low)
-        b_hh_mm = b_hh if low is None else b_hh.to(low)
+        w_cat, b_cat = torch.cat(w_rows), torch.cat(b_rows)
+        if low is not None:
+            w_cat, b_cat = w_cat.to(low), b_cat.to(low)
+        e_dim = c.embed_dim
+        means, variances = [], []
+        scale, offset = self.state_scale, self.state_offset
         # The action gates do not depend on h: compute them for blocks of steps at once (larger
         # matrix products, fewer ops), with blocks sized to keep memory at ~64 MB whatever B is.
-        block = max(1, ACTION_GATE_BYTES // (4 * 3 * hdim * u.shape[0]))
+        block = max(1, ACTION_GATE_BYTES // (4 * 3 * hdim * b))
         with torch.autocast(device_type=dev_type, enabled=False):
+            prod = F.linear(h if low is None else h.to(low), w_cat, b_cat)
             for t in range(n_steps):
                 if t % block == 0:
                     with torch.autocast(device_type=dev_type, dtype=low or torch.bfloat16, enabled=low is not None):
                         u_gates = F.linear(self.e_u(u[:, t : t + block]), w_u)  # (B, block, 3H), maybe bf16
-                gx = const + u_gates[:, t % block]  # float32: the sum promotes
-                if c.terrain_lookup:
-                    if code is None:
-                        gx = gx + tau_gates
-                    elif palette_gates is not None:
-                        gx = gx + palette_gates[code]
-                    else:
-                        gx = gx + F.linear(self.e_tau(table.palette[code]), w_tau).float()
-                gh = F.linear(h if low is None else h.to(low), w_hh_mm, b_hh_mm).float()
-                rz = torch.sigmoid(gx[:, : 2 * hdim] + gh[:, : 2 * hdim])
+                gx = u_gates[:, t % block] + gx  # float32: the sum promotes
+                rz = torch.sigmoid(gx[:, : 2 * hdim] + prod[:, : 2 * hdim])
                 r, z = rz[:, :hdim], rz[:, hdim:]
-                n = torch.tanh(torch.addcmul(gx[:, 2 * hdim :], r, gh[:, 2 * hdim :]))
+                n = torch.tanh(torch.addcmul(gx[:, 2 * hdim :], r, prod[:, 2 * hdim : 3 * hdim]))
                 h = torch.lerp(n, h, z)  # (1 - z) * n + z * h in one op
+                prod = F.linear(h if low is None else h.to(low), w_cat, b_cat)
                 last = t + 1 == n_steps
                 if final_only and not (last or c.terrain_lookup):
+                    gx = static
                     continue  # without lookup, intermediate positions are not needed
-                m = self.d_mean(h)
+                col = 3 * hdim
+                if decode_every_step:
+                    m = F.linear(torch.relu(prod[:, col : col + e_dim]).float(), d_m2.weight, d_m2.bias)
+                    col += e_dim
+                else:
+                    m = self.d_mean(h)
                 if not final_only or last:
                     means.append(m)
                 if return_var:
-                    variances.append(self.d_var(h) + c.var_floor)
-                if c.terrain_lookup and not last:
+                    v = F.softplus(F.linear(torch.relu(prod[:, col : col + e_dim]).float(), d_v2.weight, d_v2.bias))
+                    variances.append(v + c.var_floor)
+                if not c.terrain_lookup:
+                    gx = static
+                elif not last:
                     code = locate(torch.addcmul(offset[:2], m[:, :2], scale[:2]))
+                    if gate_table is not None:
+                        gx = gate_table[row_base + code]
+                    elif palette_gates is not None:
+                        gx = static + palette_gates[code]
+                    else:
+                        gx = static + F.linear(self.e_tau(table.palette[code]), w_tau).float()
         mean = torch.stack(means, dim=1)
         return mean, (torch.stack(variances, dim=1) if return_var else None)
 

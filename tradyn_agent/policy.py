@@ -357,14 +357,22 @@ class MPCPolicy(_RecedingHorizonPolicy):
             t, c, h, _ = cand.shape
             flat = cand.reshape(t * c, h, 2)
             rows_x0 = x0[:, None].expand(t, c, OBS_DIM).reshape(t * c, OBS_DIM)
-            rows_beta = beta[:, None].expand(t, c, beta.shape[-1]).reshape(t * c, -1)
-            rows_ids = ids[:, None].expand(t, c).reshape(-1)
+            rows_task = torch.arange(t, device=dev).repeat_interleave(c)  # each row's beta: its task's
+            rows_ids = ids[rows_task]
             finals = []
             for s in range(0, t * c, MAX_ROWS):
                 sl = slice(s, s + MAX_ROWS)
+                first, last = int(rows_task[sl][0]), int(rows_task[sl][-1])  # the chunk's tasks
                 with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=self.bf16):
                     mean, _ = m.predict(
-                        rows_x0[sl], flat[sl], rows_beta[sl], table, rows_ids[sl], return_var=False, final_only=True
+                        rows_x0[sl],
+                        flat[sl],
+                        beta[first : last + 1],
+                        table,
+                        rows_ids[sl],
+                        return_var=False,
+                        final_only=True,
+                        beta_index=rows_task[sl] - first,
                     )
                 finals.append(mean[:, -1, :2].float())
             final = torch.cat(finals) * scale + offset

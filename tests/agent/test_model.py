@@ -199,3 +199,21 @@ def test_bf16_rollout_stays_close_to_float32(rng):
     assert low.dtype == torch.float32
     err_m = ((low - exact)[..., :2] * model.state_scale[:2]).norm(dim=-1)[:, -1]
     assert err_m.mean() < 0.005 and err_m.max() < 0.03
+
+
+def test_grouped_beta_matches_per_row_beta(model, rng):
+    # Planning passes one beta per task and each row's task index; that must equal giving every
+    # row its own copy of its task's beta (the gates are tabulated per task instead).
+    table = TerrainTable([tradyn_env.builtin_terrain(0), tradyn_env.builtin_terrain(4)])
+    x0 = torch.as_tensor(_obs(rng, 12))
+    ids = torch.as_tensor(rng.integers(2, size=12))
+    x0[:, 5:] = table.feature_at(x0[:, :2], ids)
+    u = torch.as_tensor(rng.uniform(-1, 1, (12, 9, 2)), dtype=torch.float32)
+    beta = torch.as_tensor(rng.normal(0, 1, (3, model.config.beta_dim)), dtype=torch.float32)
+    index = torch.arange(3).repeat_interleave(4)
+    with torch.no_grad():
+        grouped, _ = model.predict(x0, u, beta, table, ids, return_var=False, beta_index=index)
+        per_row, _ = model.predict(x0, u, beta[index], table, ids, return_var=False)
+    torch.testing.assert_close(grouped, per_row, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match="beta_index"):
+        model.predict(x0, u, beta, table, ids, beta_index=index[:5])
