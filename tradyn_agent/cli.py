@@ -56,6 +56,7 @@ def cmd_train(args: argparse.Namespace) -> None:
         device=args.device,
         free_bits=args.free_bits,
         prior_free_bits=args.prior_free_bits,
+        param_weight=args.param_weight,
         kl_warmup_steps=args.kl_warmup_steps,
         kl_warmup_start=args.kl_warmup_start,
         kl_warmup_begin=args.kl_warmup_begin,
@@ -257,6 +258,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--free-bits", type=_nonneg_float, default=0.1, help="per-dimension floor of KL(q(b|C+D)||q(b|C))")
     p.add_argument(
         "--prior-free-bits", type=_nonneg_float, default=0.1, help="per-dimension floor of KL(q(b|{})||N(0,I))"
+    )
+    p.add_argument(
+        "--param-weight",
+        type=_nonneg_float,
+        default=0.0,
+        help="weight of the auxiliary robot-parameter loss on beta (not in the paper; 0 = off)",
     )
     p.add_argument(
         "--kl-warmup-steps", type=int, default=1500, help="linear KL-weight warm-up steps (0: off; default %(default)s)"

@@ -243,6 +243,7 @@ class Batch:
     context_mask: np.ndarray  # (B, K) bool: False pads items with fewer than K transitions
     target_obs: np.ndarray  # (B, N + 1, 8)
     target_actions: np.ndarray  # (B, N, 2)
+    params: np.ndarray  # (B, 3) float64 [mass, k_throttle, k_steer] (only the auxiliary loss reads it)
 
 
 def sample_batch(
@@ -273,4 +274,4 @@ def sample_batch(
     c_obs = split.obs[idx[:, None], context_traj[:, None], ct]
     c_next = split.obs[idx[:, None], context_traj[:, None], ct + 1]
     c_act = split.actions[idx[:, None], context_traj[:, None], ct]
-    return Batch(c_obs, c_act, c_next, mask, target_obs, target_actions)
+    return Batch(c_obs, c_act, c_next, mask, target_obs, target_actions, split.params[idx])

@@ -28,6 +28,7 @@ from tqdm.auto import tqdm
 from tradyn_agent.data import Batch, Dataset, load_dataset, sample_batch
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
+from tradyn_env.dynamics import PAPER_PARAM_RANGES
 from tradyn_env.terrain import builtin_terrain
 
 
@@ -59,6 +60,12 @@ class TrainConfig:
     """Step at which the ramp starts (lets a resumed run warm up again)."""
     prior_weight: float = 1.0
     prior_free_bits: float = 0.1
+    param_weight: float = 0.0
+    """Weight of an auxiliary loss that is not in the paper (0 = off, the paper's ELBO): the squared
+    error between the first two dimensions of the posterior belief mean and the robot's
+    standardised ``log(k_throttle / mass)`` and ``k_steer`` (:func:`param_targets`). Only the ratio
+    ``k_throttle / mass`` enters the dynamics. Without it, training settled on a context that
+    encodes the steer gain and not this ratio (docs/training.md)."""
     bf16: bool = False
     """Autocast matrix products to bfloat16 (CPU AMX / CUDA)."""
     val_every: int = 250
@@ -90,6 +97,7 @@ class TrainConfig:
             "free_bits",
             "prior_weight",
             "prior_free_bits",
+            "param_weight",
             "time_budget_s",
         ):
             v = getattr(self, name)
@@ -115,6 +123,17 @@ def kl_weight_at(cfg: TrainConfig, step: int | None) -> float:
     """The KL weight at a training step (None: the final weight), following the warm-up schedule."""
     frac = warmup_fraction(cfg, step)
     return cfg.kl_weight * (cfg.kl_warmup_start + (1.0 - cfg.kl_warmup_start) * frac)
+
+
+def param_targets(params: torch.Tensor) -> torch.Tensor:
+    """Robot parameters (B, 3) ``[mass, k_throttle, k_steer]`` -> standardised
+    ``[log(k_throttle / mass), k_steer]`` (B, 2), each mapped from the paper's sampling range to [-1, 1]."""
+    r = PAPER_PARAM_RANGES
+    lo = math.log(r["k_throttle"][0] / r["mass"][1])
+    hi = math.log(r["k_throttle"][1] / r["mass"][0])
+    ratio = torch.log(params[:, 1] / params[:, 0])
+    s_lo, s_hi = r["k_steer"]
+    return torch.stack([(2 * ratio - (lo + hi)) / (hi - lo), (2 * params[:, 2] - (s_lo + s_hi)) / (s_hi - s_lo)], -1)
 
 
 def elbo_loss(
@@ -170,6 +189,9 @@ def elbo_loss(
     kl_ctx_term = torch.clamp(kl_ctx, min=cfg.free_bits).sum(-1).mean()
     kl_prior_term = torch.clamp(kl_prior, min=cfg.prior_free_bits).sum(-1).mean()
     loss = nll_multi + nll_single + nll_recon + kl_weight * kl_ctx_term + cfg.prior_weight * kl_prior_term
+    param_mse = ((mean_p[:, :2].float() - param_targets(b["params"]).float()) ** 2).sum(-1).mean()
+    if cfg.param_weight > 0:
+        loss = loss + cfg.param_weight * param_mse
     terms = {
         "loss": loss.item(),
         "nll_multi": nll_multi.item(),
@@ -177,6 +199,7 @@ def elbo_loss(
         "nll_recon": nll_recon.item(),
         "kl_ctx": kl_ctx.sum(-1).mean().item(),
         "kl_prior": kl_prior.sum(-1).mean().item(),
+        "param_mse": param_mse.item(),
     }
     return loss, terms
 
@@ -309,7 +332,7 @@ class Trainer:
             raise FileExistsError(f"{self.ckpt_path} exists: pass resume=True (--resume) or choose another --out")
         (self.out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
         log_path = self.out / "log.csv"
-        fields = ["step", "time_s", "loss", "nll_multi", "nll_single", "nll_recon", "kl_ctx", "kl_prior"]
+        fields = ["step", "time_s", "loss", "nll_multi", "nll_single", "nll_recon", "kl_ctx", "kl_prior", "param_mse"]
         val_fields = [
             "val_loss",
             "val_pos_err_calibrated",

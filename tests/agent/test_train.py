@@ -6,7 +6,7 @@ import torch
 
 from tradyn_agent.data import sample_batch
 from tradyn_agent.model import TradynModel
-from tradyn_agent.train import TrainConfig, Trainer, batch_to_torch, elbo_loss, train
+from tradyn_agent.train import TrainConfig, Trainer, batch_to_torch, elbo_loss, param_targets, train
 
 
 def _cfg(tmp_path, **kw):
@@ -28,7 +28,7 @@ def test_loss_is_finite_and_has_all_terms(tiny_dataset, rng):
     b = batch_to_torch(sample_batch(tiny_dataset.train, rng, 4, 20, 10), torch.device("cpu"))
     loss, terms = elbo_loss(model, b, TrainConfig(), torch.Generator().manual_seed(0))
     assert torch.isfinite(loss)
-    assert set(terms) == {"loss", "nll_multi", "nll_single", "nll_recon", "kl_ctx", "kl_prior"}
+    assert set(terms) == {"loss", "nll_multi", "nll_single", "nll_recon", "kl_ctx", "kl_prior", "param_mse"}
     loss.backward()
     assert all(p.grad is not None for p in model.e_trans.parameters())
 
@@ -80,6 +80,23 @@ def test_init_from(tiny_dataset, tmp_path):
     assert all(torch.equal(t.model.state_dict()[k], ref[k]) for k in ref)
     with pytest.raises(ValueError, match="init-from"):
         Trainer(_cfg(tmp_path, init_from=str(src), terrain_lookup=False), tiny_dataset)
+
+
+def test_param_targets_span_the_sampling_ranges():
+    # [mass, k_throttle, k_steer]: the extreme ratios and steer gains map to -1 and +1.
+    p = torch.tensor([[4.0, 500.0, np.pi / 8], [1.0, 1000.0, np.pi / 4]], dtype=torch.float64)
+    torch.testing.assert_close(param_targets(p), torch.tensor([[-1.0, -1.0], [1.0, 1.0]], dtype=torch.float64))
+
+
+def test_param_weight_adds_the_auxiliary_term(tiny_dataset, rng):
+    model = TradynModel()
+    b = batch_to_torch(sample_batch(tiny_dataset.train, rng, 4, 20, 10), torch.device("cpu"))
+    off, t_off = elbo_loss(model, b, TrainConfig(), torch.Generator().manual_seed(0))
+    on, t_on = elbo_loss(model, b, TrainConfig(param_weight=10.0), torch.Generator().manual_seed(0))
+    assert t_on["param_mse"] == pytest.approx(t_off["param_mse"]) and t_off["param_mse"] > 0
+    assert on.item() == pytest.approx(off.item() + 10.0 * t_off["param_mse"], rel=1e-5)
+    with pytest.raises(ValueError, match="param_weight"):
+        TrainConfig(param_weight=-1.0)
 
 
 def test_bad_config():
