@@ -57,6 +57,7 @@ def cmd_train(args: argparse.Namespace) -> None:
         free_bits=args.free_bits,
         prior_free_bits=args.prior_free_bits,
         param_weight=args.param_weight,
+        pretrain_context_steps=args.pretrain_context_steps,
         kl_warmup_steps=args.kl_warmup_steps,
         kl_warmup_start=args.kl_warmup_start,
         kl_warmup_begin=args.kl_warmup_begin,
@@ -264,6 +265,12 @@ def build_parser() -> argparse.ArgumentParser:
         type=_nonneg_float,
         default=0.0,
         help="weight of the auxiliary robot-parameter loss on beta (not in the paper; 0 = off)",
+    )
+    p.add_argument(
+        "--pretrain-context-steps",
+        type=int,
+        default=0,
+        help="first train only the context path to give the robot parameters for this many steps (0 = off)",
     )
     p.add_argument(
         "--kl-warmup-steps", type=int, default=1500, help="linear KL-weight warm-up steps (0: off; default %(default)s)"

@@ -66,6 +66,10 @@ class TrainConfig:
     standardised ``log(k_throttle / mass)`` and ``k_steer`` (:func:`param_targets`). Only the ratio
     ``k_throttle / mass`` enters the dynamics. Without it, training settled on a context that
     encodes the steer gain and not this ratio (docs/training.md)."""
+    pretrain_context_steps: int = 0
+    """Before the first step of a run, train only the context path for this many steps so that
+    the belief's first two dimensions give :func:`param_targets` (:func:`pretrain_context`);
+    meant for fine-tuning (``init_from``) with ``param_weight`` > 0. 0 = off."""
     bf16: bool = False
     """Autocast matrix products to bfloat16 (CPU AMX / CUDA)."""
     val_every: int = 250
@@ -79,7 +83,7 @@ class TrainConfig:
     """Stop (with a checkpoint) once this much wall time has passed in this invocation; 0 = no limit."""
 
     def __post_init__(self) -> None:
-        for name in ("kl_warmup_steps", "kl_warmup_begin"):
+        for name in ("kl_warmup_steps", "kl_warmup_begin", "pretrain_context_steps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
@@ -134,6 +138,56 @@ def param_targets(params: torch.Tensor) -> torch.Tensor:
     ratio = torch.log(params[:, 1] / params[:, 0])
     s_lo, s_hi = r["k_steer"]
     return torch.stack([(2 * ratio - (lo + hi)) / (hi - lo), (2 * params[:, 2] - (s_lo + s_hi)) / (s_hi - s_lo)], -1)
+
+
+def _belief_means(model: TradynModel, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Belief means from the context set alone and from context plus target window, each (B, beta_dim)."""
+    z_c = model.aggregate(
+        model.transition_codes(b["context_obs"], b["context_actions"], b["context_next_obs"]), b["context_mask"]
+    )
+    z_t = model.transition_codes(b["target_obs"][:, :-1], b["target_actions"], b["target_obs"][:, 1:]).amax(1)
+    return model.belief_from_code(z_c)[0], model.belief_from_code(torch.maximum(z_c, z_t))[0]
+
+
+def pretrain_context(
+    model: TradynModel,
+    dataset: Dataset,
+    steps: int,
+    batch_size: int = 128,
+    lr: float = 1e-3,
+    seed: int = 0,
+    window: int = 50,
+    max_context: int = 50,
+) -> list[float]:
+    """Train only the context path (transition encoder, belief-mean head) of ``model`` in place.
+
+    The first two belief-mean dimensions learn :func:`param_targets`; the others are held at
+    their values before the call (squared error to a frozen copy), so a trained decoder keeps
+    working. The context-only belief's parameter error is weighted by the share of the maximum
+    context size it saw (an empty set cannot know the robot). Returns the parameter error of the
+    posterior belief per step (mean over both dimensions).
+    """
+    frozen = copy.deepcopy(model).eval()
+    params = list(model.e_trans.parameters()) + list(model.d_beta_mean.parameters())
+    opt = torch.optim.Adam(params, lr=lr)
+    rng = np.random.default_rng([seed, 17])
+    dev = model.device
+    history = []
+    for _ in range(steps):
+        b = batch_to_torch(sample_batch(dataset.train, rng, batch_size, window, max_context), dev)
+        y = param_targets(b["params"]).float()
+        mean_c, mean_p = _belief_means(model, b)
+        with torch.no_grad():
+            old_c, old_p = _belief_means(frozen, b)
+        share = b["context_mask"].float().mean(1, keepdim=True)
+        fit_p = ((mean_p[:, :2] - y) ** 2).mean()
+        fit = fit_p + (share * (mean_c[:, :2] - y) ** 2).mean()
+        keep = ((mean_p[:, 2:] - old_p[:, 2:]) ** 2).mean() + ((mean_c[:, 2:] - old_c[:, 2:]) ** 2).mean()
+        opt.zero_grad(set_to_none=True)
+        (fit + keep).backward()
+        opt.step()
+        history.append(fit_p.item())
+    return history
 
 
 def elbo_loss(
@@ -330,6 +384,19 @@ class Trainer:
             self.load_checkpoint()
         elif self.ckpt_path.exists() and not resume:
             raise FileExistsError(f"{self.ckpt_path} exists: pass resume=True (--resume) or choose another --out")
+        if self.step == 0 and cfg.pretrain_context_steps > 0:
+            errs = pretrain_context(
+                self.model,
+                self.dataset,
+                cfg.pretrain_context_steps,
+                cfg.batch_size,
+                seed=cfg.seed,
+                window=cfg.window,
+                max_context=cfg.max_context,
+            )
+            (self.out / "pretrain_context.csv").write_text(
+                "step,param_mse\n" + "".join(f"{i + 1},{e}\n" for i, e in enumerate(errs))
+            )
         (self.out / "config.json").write_text(json.dumps(asdict(cfg), indent=2))
         log_path = self.out / "log.csv"
         fields = ["step", "time_s", "loss", "nll_multi", "nll_single", "nll_recon", "kl_ctx", "kl_prior", "param_mse"]

@@ -6,7 +6,15 @@ import torch
 
 from tradyn_agent.data import sample_batch
 from tradyn_agent.model import TradynModel
-from tradyn_agent.train import TrainConfig, Trainer, batch_to_torch, elbo_loss, param_targets, train
+from tradyn_agent.train import (
+    TrainConfig,
+    Trainer,
+    batch_to_torch,
+    elbo_loss,
+    param_targets,
+    pretrain_context,
+    train,
+)
 
 
 def _cfg(tmp_path, **kw):
@@ -97,6 +105,22 @@ def test_param_weight_adds_the_auxiliary_term(tiny_dataset, rng):
     assert on.item() == pytest.approx(off.item() + 10.0 * t_off["param_mse"], rel=1e-5)
     with pytest.raises(ValueError, match="param_weight"):
         TrainConfig(param_weight=-1.0)
+
+
+def test_pretrain_context_fits_the_parameters_and_keeps_the_rest(tiny_dataset):
+    torch.manual_seed(0)
+    model = TradynModel()
+    decoder = {k: v.clone() for k, v in model.state_dict().items() if not k.startswith(("e_trans", "d_beta_mean"))}
+    errs = pretrain_context(model, tiny_dataset, steps=60, batch_size=16, lr=3e-3, window=20, max_context=10)
+    assert len(errs) == 60 and np.mean(errs[-10:]) < 0.7 * np.mean(errs[:10])  # measured: 0.23 -> 0.14
+    # Only the context path moved.
+    assert all(torch.equal(v, model.state_dict()[k]) for k, v in decoder.items())
+
+
+def test_run_with_pretrain_context_logs_it(tiny_dataset, tmp_path):
+    out = train(_cfg(tmp_path, pretrain_context_steps=5, param_weight=1.0), progress=False, dataset=tiny_dataset)
+    rows = (out / "pretrain_context.csv").read_text().splitlines()
+    assert rows[0] == "step,param_mse" and len(rows) == 6
 
 
 def test_bad_config():
