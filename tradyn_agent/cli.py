@@ -169,6 +169,7 @@ def cmd_evaluate_noise(args: argparse.Namespace) -> None:
         seed=args.seed,
         progress=not args.quiet,
         bf16=args.bf16,
+        param_weight=args.param_weight,
     )
     print(json.dumps(summary, indent=2))
 
@@ -320,6 +321,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--map", type=_nonneg_float, nargs="*", default=[], help="terrain-map noise levels")
     p.add_argument("--init-from", default=None, help="model to fine-tune (default: the shipped 'tradyn')")
     p.add_argument("--finetune-steps", type=_positive_int, default=800)
+    p.add_argument(
+        "--param-weight", type=_nonneg_float, default=0.0, help="fine-tuning's auxiliary robot-parameter loss weight"
+    )
     p.add_argument("--n-train", type=_positive_int, default=2000)
     p.add_argument("--n-val", type=_positive_int, default=500)
     p.add_argument("--tasks", type=_positive_int, default=50)

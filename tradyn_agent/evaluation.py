@@ -398,13 +398,15 @@ def noise_study(
     preset: str | PlannerConfig = "fast",
     progress: bool = True,
     bf16: bool = False,
+    param_weight: float = 0.0,
 ) -> dict:
     """Train lookup models on noisy data and plan in the equally noisy env, with and without calibration.
 
     For each noise kind (``"action"``, ``"observation"``, ``"map"``) and level, a dataset is
     generated at that noise level and a model is fine-tuned from ``init_from`` for
     ``finetune_steps`` steps (a smaller budget than the shipped models'; resumable), then
-    evaluated with the planning protocol on ``n_tasks`` tasks. Writes ``noise.json`` and
+    evaluated with the planning protocol on ``n_tasks`` tasks. ``param_weight`` is the fine-tuning's
+    auxiliary robot-parameter loss weight (``TrainConfig.param_weight``). Writes ``noise.json`` and
     ``noise.png``; returns the summary ``{kind: {level: {"+T+C": success, "+T-C": success}}}``.
     """
     from tradyn_agent.data import DataConfig, generate_dataset
@@ -436,6 +438,7 @@ def noise_study(
                     seed=seed,
                     val_every=max(1, finetune_steps // 4),
                     val_size=256,
+                    param_weight=param_weight,
                 )
                 train(cfg, resume=(run / "last.pt").exists(), progress=progress, dataset=data)
             model = TradynModel.load(run / "best.safetensors")
