@@ -11,8 +11,10 @@ OMP_NUM_THREADS=1 tradyn evaluate planning --out results/planning --threads 1 --
   > results/planning-b.log 2>&1 &
 wait
 tradyn evaluate planning --out results/planning --threads 2 --bf16 --quiet > results/planning.log 2>&1
+# The 15-minute target: one variant alone on the idle machine (same results, task by task).
+tradyn evaluate planning --out results/planning-alone --threads 2 --bf16 --quiet --variants=+T+C > results/planning-alone.log 2>&1
 tradyn evaluate prediction --out results/prediction --threads 2 > results/prediction.log 2>&1
-tradyn evaluate noise --action 0.1 --observation 0.05 --map 0.1 --bf16 --finetune-steps 250 --n-train 2000 --n-val 300 \
+tradyn evaluate noise --action 0.1 --observation 0.05 --map 0.1 --bf16 --finetune-steps 250 --param-weight 1000 --n-train 2000 --n-val 300 \
   --tasks 30 --out results/noise --threads 1 --quiet > results/noise.log 2>&1
 tradyn baselines evaluate --agents-dir runs/baselines --episodes 10 --out-json results/baselines.json --threads 2 \
   > results/baselines.log 2>&1
