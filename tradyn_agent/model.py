@@ -324,6 +324,8 @@ class TradynModel(nn.Module):
             beta_index = torch.arange(beta.shape[0], device=beta.device)
         if beta_index.shape != (b,):
             raise ValueError(f"beta_index must have shape ({b},), got {tuple(beta_index.shape)}")
+        if b and (int(beta_index.min()) < 0 or int(beta_index.max()) >= beta.shape[0]):
+            raise ValueError(f"beta_index must lie in [0, {beta.shape[0]}), got {beta_index.min()}..{beta_index.max()}")
         hdim = c.hidden_dim
         parts = self.gru_input_parts()
         w_hh, b_ih, b_hh = self.gru.weight_hh_l0, self.gru.bias_ih_l0, self.gru.bias_hh_l0

@@ -217,3 +217,5 @@ def test_grouped_beta_matches_per_row_beta(model, rng):
     torch.testing.assert_close(grouped, per_row, rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="beta_index"):
         model.predict(x0, u, beta, table, ids, beta_index=index[:5])
+    with pytest.raises(ValueError, match="beta_index must lie"):
+        model.predict(x0, u, beta, table, ids, beta_index=index + 1)
