@@ -140,13 +140,20 @@ def param_targets(params: torch.Tensor) -> torch.Tensor:
     return torch.stack([(2 * ratio - (lo + hi)) / (hi - lo), (2 * params[:, 2] - (s_lo + s_hi)) / (s_hi - s_lo)], -1)
 
 
-def _belief_means(model: TradynModel, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
-    """Belief means from the context set alone and from context plus target window, each (B, beta_dim)."""
+def context_codes(model: TradynModel, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Aggregated codes of a batch's context set C and of C plus the target window D, each (B, code_dim)."""
     z_c = model.aggregate(
         model.transition_codes(b["context_obs"], b["context_actions"], b["context_next_obs"]), b["context_mask"]
     )
-    z_t = model.transition_codes(b["target_obs"][:, :-1], b["target_actions"], b["target_obs"][:, 1:]).amax(1)
-    return model.belief_from_code(z_c)[0], model.belief_from_code(torch.maximum(z_c, z_t))[0]
+    obs = b["target_obs"]
+    z_t = model.transition_codes(obs[:, :-1], b["target_actions"], obs[:, 1:]).amax(dim=1)
+    return z_c, torch.maximum(z_c, z_t)
+
+
+def _belief_means(model: TradynModel, b: dict[str, torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+    """Belief means from C alone and from C u D, each (B, beta_dim)."""
+    z_c, z_post = context_codes(model, b)
+    return model.belief_from_code(z_c)[0], model.belief_from_code(z_post)[0]
 
 
 def pretrain_context(
@@ -205,11 +212,7 @@ def elbo_loss(
     # The context path runs in float32 even under bf16 autocast: bf16 rounding of the belief means
     # (resolution ~0.4 %) would hide the small differences between robots the encoder must learn.
     with torch.autocast(device_type=obs.device.type, enabled=False):
-        z_c = model.aggregate(
-            model.transition_codes(b["context_obs"], b["context_actions"], b["context_next_obs"]), b["context_mask"]
-        )
-        z_t = model.transition_codes(obs[:, :-1], u, obs[:, 1:]).amax(dim=1)
-        z_post = torch.maximum(z_c, z_t)
+        z_c, z_post = context_codes(model, b)
         mean_c, var_c = model.belief_from_code(z_c)
         mean_p, var_p = model.belief_from_code(z_post)
         mean_0, var_0 = model.belief_from_code(torch.zeros_like(z_c[:1]))
