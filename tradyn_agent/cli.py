@@ -49,6 +49,8 @@ def cmd_train(args: argparse.Namespace) -> None:
         steps=args.steps,
         batch_size=args.batch_size,
         lr=args.lr,
+        lr_final=args.lr_final,
+        lr_decay_begin=args.lr_decay_begin,
         bf16=args.bf16,
         val_every=args.val_every,
         checkpoint_every=args.checkpoint_every,
@@ -254,6 +256,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--steps", type=_positive_int, default=5000)
     p.add_argument("--batch-size", type=_positive_int, default=128)
     p.add_argument("--lr", type=_nonneg_float, default=1e-3)
+    p.add_argument(
+        "--lr-final",
+        type=_nonneg_float,
+        default=None,
+        help="cosine-decay the learning rate to this value at --steps (default: constant --lr)",
+    )
+    p.add_argument(
+        "--lr-decay-begin", type=int, default=0, help="step at which the decay starts (e.g. where a resumed run is)"
+    )
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast for matrix products")
     p.add_argument("--val-every", type=_positive_int, default=250)
     p.add_argument("--checkpoint-every", type=_positive_int, default=100)

@@ -44,6 +44,12 @@ class TrainConfig:
     steps: int = 5000
     batch_size: int = 128
     lr: float = 1e-3
+    lr_final: float | None = None
+    """Learning rate reached at ``steps`` by a cosine decay that starts at ``lr_decay_begin``
+    (None = constant ``lr``)."""
+    lr_decay_begin: int = 0
+    """Step at which the cosine decay from ``lr`` to ``lr_final`` starts (e.g. the step a resumed run
+    continues from)."""
     adam_eps: float = 1e-4
     grad_clip: float = 1000.0
     window: int = 50
@@ -83,7 +89,7 @@ class TrainConfig:
     """Stop (with a checkpoint) once this much wall time has passed in this invocation; 0 = no limit."""
 
     def __post_init__(self) -> None:
-        for name in ("kl_warmup_steps", "kl_warmup_begin", "pretrain_context_steps"):
+        for name in ("kl_warmup_steps", "kl_warmup_begin", "pretrain_context_steps", "lr_decay_begin"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
@@ -107,6 +113,13 @@ class TrainConfig:
             v = getattr(self, name)
             if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+        if self.lr_final is not None:
+            if isinstance(self.lr_final, bool) or not isinstance(self.lr_final, (int, float)):
+                raise TypeError(f"lr_final must be a number or None, got {self.lr_final!r}")
+            if not math.isfinite(self.lr_final) or not 0 <= self.lr_final <= self.lr:
+                raise ValueError(f"lr_final must be finite and in [0, lr={self.lr}], got {self.lr_final!r}")
+            if self.lr_decay_begin >= self.steps:
+                raise ValueError(f"lr_decay_begin ({self.lr_decay_begin}) must be below steps ({self.steps})")
 
 
 def batch_to_torch(batch: Batch, device: torch.device) -> dict[str, torch.Tensor]:
@@ -127,6 +140,15 @@ def kl_weight_at(cfg: TrainConfig, step: int | None) -> float:
     """The KL weight at a training step (None: the final weight), following the warm-up schedule."""
     frac = warmup_fraction(cfg, step)
     return cfg.kl_weight * (cfg.kl_warmup_start + (1.0 - cfg.kl_warmup_start) * frac)
+
+
+def lr_at(cfg: TrainConfig, step: int) -> float:
+    """Learning rate for the update after ``step`` updates: ``lr`` until ``lr_decay_begin``, then a
+    cosine to ``lr_final`` at ``steps`` (constant ``lr`` when ``lr_final`` is None)."""
+    if cfg.lr_final is None or step <= cfg.lr_decay_begin:
+        return cfg.lr
+    frac = min((step - cfg.lr_decay_begin) / (cfg.steps - cfg.lr_decay_begin), 1.0)
+    return cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1.0 + math.cos(math.pi * frac))
 
 
 def param_targets(params: torch.Tensor) -> torch.Tensor:
@@ -358,8 +380,6 @@ class Trainer:
             raise ValueError(f"cannot resume {self.ckpt_path}: settings {sorted(changed)} differ from the run's")
         self.model.load_state_dict(state["model"])
         self.opt.load_state_dict(state["opt"])
-        for group in self.opt.param_groups:
-            group["lr"] = self.cfg.lr  # a resumed run may lower the learning rate (--lr)
         self.step = int(state["step"])
         self.best_val = float(state["best_val"])
         self.rng.bit_generator.state = json.loads(state["rng"])
@@ -437,6 +457,9 @@ class Trainer:
                     )
                 self.opt.zero_grad(set_to_none=True)
                 loss.backward()
+                for group in self.opt.param_groups:
+                    # Set every step (also after a resume, which may change --lr or the schedule).
+                    group["lr"] = lr_at(cfg, self.step)
                 torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
                 self.opt.step()
                 self.step += 1
