@@ -86,7 +86,7 @@ class TerrainTable:
         def code_at(xy: torch.Tensor) -> torch.Tensor:
             # Same convention and float64 rounding as ``tradyn_env.terrain.pixel_index``.
             cell = torch.clamp(torch.floor(xy.detach().to(torch.float64) * wh), min=zero, max=hi)
-            return flat[torch.addcmul(base, cell[..., 1], coef[1]).add_(cell[..., 0]).to(torch.int64)]
+            return torch.take(flat, torch.addcmul(base, cell[..., 1], coef[1]).add_(cell[..., 0]).to(torch.int64))
 
         return code_at
 

@@ -411,9 +411,9 @@ class TradynModel(nn.Module):
                 elif not last:
                     code = locate(torch.addcmul(offset[:2], m[:, :2], scale[:2]))
                     if gate_table is not None:
-                        gx = gate_table[row_base + code]
+                        gx = gate_table.index_select(0, row_base + code)  # ~10x faster than [] here
                     elif palette_gates is not None:
-                        gx = static + palette_gates[code]
+                        gx = static + palette_gates.index_select(0, code)
                     else:
                         gx = static + F.linear(self.e_tau(table.palette[code]), w_tau).float()
         mean = torch.stack(means, dim=1)
