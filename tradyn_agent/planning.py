@@ -98,24 +98,24 @@ class PlannerConfig:
 PRESETS: dict[str, PlannerConfig] = {
     # The authors' CEM settings (reference notes, "Planning (MPC)").
     "paper": PlannerConfig(method="cem", population=1000, elites=50, iterations=20, init_std=0.5),
-    # iCEM with 1/31 of the samples; see docs/results.md for how it compares. Executing the mean
-    # and exploring little around a warm start (0.1) cut the throttle energy by ~40 % (model) and
-    # ~70 % (oracle) against executing the best, noisier candidate with std 0.5; with the warm
-    # start carrying the optimisation from step to step, two wide iterations spend less energy
-    # than four narrow ones for the same latency (all tuned on seed-7 tasks, not the test seed).
+    # iCEM with 1/46 of the samples; see docs/results.md for how it compares. Executing the mean
+    # and exploring little (0.15 at an episode's first step, 0.05 around a warm start) cut the
+    # throttle energy: the executed action carries the candidates' noise. With the warm start
+    # carrying the optimisation from step to step, two wide iterations beat more narrow ones at
+    # equal cost (tuned on seed-7 tasks, never the test seed; record in docs/agent.md).
     "fast": PlannerConfig(
         method="icem",
-        population=384,
+        population=256,
         elites=16,
         iterations=2,
-        init_std=0.3,
+        init_std=0.15,
         population_decay=1.5,
         keep_elites=0.3,
         momentum=0.1,
         warm_start=True,
         add_mean=True,
         execute="mean",
-        warm_std=0.1,
+        warm_std=0.05,
     ),
 }
 
