@@ -411,7 +411,7 @@ class TradynModel(nn.Module):
                 elif not last:
                     code = locate(torch.addcmul(offset[:2], m[:, :2], scale[:2]))
                     if gate_table is not None:
-                        gx = gate_table.index_select(0, row_base + code)  # ~10x faster than [] here
+                        gx = gate_table.index_select(0, row_base + code)  # ~3x faster than [] here (measured)
                     elif palette_gates is not None:
                         gx = static + palette_gates.index_select(0, code)
                     else:
