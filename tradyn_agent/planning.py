@@ -55,6 +55,12 @@ class PlannerConfig:
     warm_std: float | None = None
     """Initial std when the plan is warm-started (None: ``init_std``); a warm-started mean is
     already close to the optimum, so less exploration wastes less throttle."""
+    explore_fraction: float = 0.0
+    """Fraction of the first iteration's candidates drawn with ``explore_std`` instead of the
+    current std: a few wide candidates find pushes that a narrow search around a warm start
+    misses (e.g. past a friction threshold when the plan is at rest)."""
+    explore_std: float | None = None
+    """Std of the exploring candidates (None: ``init_std``)."""
 
     def __post_init__(self) -> None:
         if self.method not in ("cem", "icem"):
@@ -63,6 +69,10 @@ class PlannerConfig:
             raise ValueError(f"execute must be 'auto', 'mean' or 'best', got {self.execute!r}")
         if self.warm_std is not None and not (math.isfinite(self.warm_std) and self.warm_std >= 0):
             raise ValueError(f"warm_std must be None or finite and >= 0, got {self.warm_std!r}")
+        if self.explore_std is not None and not (math.isfinite(self.explore_std) and self.explore_std >= 0):
+            raise ValueError(f"explore_std must be None or finite and >= 0, got {self.explore_std!r}")
+        if not (isinstance(self.explore_fraction, (int, float)) and 0.0 <= self.explore_fraction <= 1.0):
+            raise ValueError(f"explore_fraction must be in [0, 1], got {self.explore_fraction!r}")
         for name in ("horizon", "population", "elites", "iterations"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
@@ -202,7 +212,12 @@ def optimize(
         noise = torch.as_tensor(
             colored_candidates(rng, (n_tasks, pop, horizon, 2), config.noise_beta), dtype=torch.float32, device=dev
         )
-        cand = mean[:, None] + std[:, None] * noise
+        scale = std[:, None].expand(-1, pop, -1, -1)
+        n_wide = int(round(config.explore_fraction * pop)) if it == 0 else 0
+        if n_wide:
+            wide = config.init_std if config.explore_std is None else config.explore_std
+            scale = torch.cat([scale[:, : pop - n_wide], torch.full_like(scale[:, :n_wide], wide)], dim=1)
+        cand = mean[:, None] + scale * noise
         extra = []
         if icem and kept is not None:
             extra.append(kept)

@@ -111,3 +111,23 @@ def test_execute_and_warm_std():
     for bad in ({"execute": "first"}, {"warm_std": -0.1}, {"warm_std": float("nan")}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             PlannerConfig(**bad)
+
+
+def test_explore_fraction_widens_some_first_candidates():
+    seen = []
+
+    def objective(actions):
+        seen.append(actions)
+        return (actions**2).sum((-1, -2))
+
+    cfg = PlannerConfig(
+        method="icem", horizon=6, population=400, elites=8, iterations=2, noise_beta=0.0, init_std=0.5,
+        warm_std=0.01, explore_fraction=0.25, explore_std=0.3,
+    )  # fmt: skip
+    optimize(objective, 1, 6, cfg, np.random.default_rng(0), torch.zeros(1, 6, 2))
+    first = seen[0][0]
+    assert first[:300].std() < 0.02 and 0.25 < first[300:].std() < 0.35  # the last quarter explores
+    assert seen[1].std() < 0.05  # later iterations refit to the elites only
+    for bad in ({"explore_fraction": 1.5}, {"explore_fraction": float("nan")}, {"explore_std": -1.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            PlannerConfig(**bad)
