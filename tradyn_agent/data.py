@@ -59,6 +59,15 @@ class DataConfig:
     the sub-envs' own per-env maps would need a map copy per trajectory."""
     terrains: tuple[int, ...] = field(default=TRAIN_TERRAINS)
     """Built-in layouts the settings are drawn from."""
+    rest_fraction: float = 0.0
+    """Fraction of trajectories that start at rest (v = 0) instead of at a speed in [-5, 5).
+    Planning tasks start at rest, and on high friction a robot at rest stays there until the
+    throttle passes a threshold; the paper's initial speeds rarely show that (about 2 % of its
+    transitions are at rest)."""
+    action_scale_min: float = 1.0
+    """Each trajectory's action noise std is the default (0.5) times a factor drawn uniformly
+    from [action_scale_min, 1]; below 1, more of the data lies at the small throttles that
+    planning uses. 1 = the paper's data."""
 
     def __post_init__(self) -> None:
         for name in ("n_train", "n_val", "n_steps"):
@@ -71,6 +80,10 @@ class DataConfig:
             value = getattr(self, name)
             if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
                 raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
+        if not isinstance(self.rest_fraction, (int, float)) or not 0.0 <= self.rest_fraction <= 1.0:
+            raise ValueError(f"rest_fraction must be in [0, 1], got {self.rest_fraction!r}")
+        if not isinstance(self.action_scale_min, (int, float)) or not 0.0 < self.action_scale_min <= 1.0:
+            raise ValueError(f"action_scale_min must be in (0, 1], got {self.action_scale_min!r}")
         if len(self.terrains) == 0 or any(not 0 <= int(t) < 100 for t in self.terrains):
             raise ValueError(f"terrains must be built-in indices in 0..99, got {self.terrains!r}")
 
@@ -125,6 +138,10 @@ def _generate_split(n_settings: int, cfg: DataConfig, seed: int, desc: str, prog
                 rng.uniform(0, 2 * np.pi, n_envs),
             ]
         )
+        # A separate stream for these options keeps the default dataset bit-identical.
+        extra = np.random.default_rng([seed, 2, start])
+        if cfg.rest_fraction > 0:
+            init[extra.random(n_envs) < cfg.rest_fraction, 2] = 0.0
         robots = [tradyn_env.RobotParams(*p) for p in np.repeat(params[sl], 2, axis=0).tolist()]
         options = {
             "state": init,
@@ -134,6 +151,9 @@ def _generate_split(n_settings: int, cfg: DataConfig, seed: int, desc: str, prog
         }
         first, _ = env.reset(seed=seed * 1_000_003 + 2 * start, options=options)
         acts = colored_noise_actions(rng, n_steps, (n_envs,))
+        if cfg.action_scale_min < 1:
+            # Rescaling the clipped noise (std 0.5, so clipping is rare) keeps actions in [-1, 1].
+            acts = acts * extra.uniform(cfg.action_scale_min, 1.0, (n_envs, 1, 1))
         traj = np.empty((n_envs, n_steps + 1, OBS_DIM), dtype=np.float32)
         traj[:, 0] = first[:, :OBS_DIM]
         for t in range(n_steps):

@@ -138,3 +138,20 @@ def test_map_noise_shares_one_noisy_map_per_layout():
     assert np.all((tr.obs[..., 5:8] >= 0) & (tr.obs[..., 5:8] <= 1))
     again = generate_dataset(cfg, progress=False)
     assert np.array_equal(again.train.obs, tr.obs)
+
+
+def test_rest_starts_and_small_actions():
+    base_cfg = dict(n_train=40, n_val=2, n_steps=10, seed=3)
+    base = generate_dataset(DataConfig(**base_cfg), progress=False)
+    data = generate_dataset(DataConfig(**base_cfg, rest_fraction=0.5, action_scale_min=0.2), progress=False)
+    v0 = data.train.obs[:, :, 0, 2]
+    assert 0.2 < np.mean(v0 == 0) < 0.8 and np.mean(base.train.obs[:, :, 0, 2] == 0) == 0
+    # The actions are the default noise scaled by one factor in [0.2, 1] per trajectory.
+    ratio = data.train.actions / np.where(base.train.actions == 0, 1, base.train.actions)
+    per_traj = ratio.reshape(40, 2, -1)
+    assert np.allclose(per_traj, per_traj[..., :1], atol=1e-5)
+    assert per_traj.min() >= 0.2 - 1e-6 and per_traj.max() <= 1 + 1e-6
+    assert data.metadata["rest_fraction"] == 0.5 and data.metadata["action_scale_min"] == 0.2
+    for bad in ({"rest_fraction": 1.5}, {"rest_fraction": float("nan")}, {"action_scale_min": 0.0}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            DataConfig(**bad)
