@@ -31,6 +31,8 @@ def cmd_generate_data(args: argparse.Namespace) -> None:
         action_noise=args.action_noise,
         observation_noise=args.observation_noise,
         map_noise=args.map_noise,
+        rest_fraction=args.rest_fraction,
+        action_scale_min=args.action_scale_min,
     )
     t0 = time.time()
     ds = generate_dataset(cfg, progress=not args.quiet)
@@ -68,6 +70,13 @@ def cmd_train(args: argparse.Namespace) -> None:
     )
     out = train(cfg, resume=args.resume, progress=not args.quiet)
     print(f"run folder: {out} (best weights: {out / 'best.safetensors'})")
+
+
+def cmd_interpolate(args: argparse.Namespace) -> None:
+    from tradyn_agent.model import TradynModel, interpolate_weights
+
+    mixed = interpolate_weights(TradynModel.load(args.base), TradynModel.load(args.tuned), args.alpha)
+    print(f"wrote {mixed.save(args.out)}: (1 - {args.alpha}) * {args.base} + {args.alpha} * {args.tuned}")
 
 
 def _load_models(args: argparse.Namespace) -> dict:
@@ -246,6 +255,15 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--action-noise", type=_nonneg_float, default=0.0, help="std of action noise in the dynamics")
     p.add_argument("--observation-noise", type=_nonneg_float, default=0.0, help="physical observation noise level")
     p.add_argument("--map-noise", type=_nonneg_float, default=0.0, help="terrain-map noise level")
+    p.add_argument(
+        "--rest-fraction", type=float, default=0.0, help="fraction of trajectories starting at rest (default: 0)"
+    )
+    p.add_argument(
+        "--action-scale-min",
+        type=float,
+        default=1.0,
+        help="per-trajectory action noise scale drawn from [this, 1] (default: 1, the paper's data)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_generate_data)
 
@@ -301,6 +319,13 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--init-from", default=None, help="start from these weights (fine-tuning) instead of a random init")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("interpolate", help="interpolate the weights of a model and its fine-tuned copy (WiSE-FT)")
+    p.add_argument("--base", required=True, help="weights before fine-tuning (.safetensors)")
+    p.add_argument("--tuned", required=True, help="fine-tuned weights (.safetensors)")
+    p.add_argument("--alpha", type=float, default=0.5, help="weight of --tuned (default: %(default)s)")
+    p.add_argument("--out", required=True, help="output .safetensors")
+    p.set_defaults(func=cmd_interpolate)
 
     ev = sub.add_parser("evaluate", help="the paper's evaluation protocols").add_subparsers(
         dest="protocol", metavar="PROTOCOL", required=True

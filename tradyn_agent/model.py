@@ -461,6 +461,23 @@ class TradynModel(nn.Module):
         return model.to(device).eval()
 
 
+def interpolate_weights(base: TradynModel, tuned: TradynModel, alpha: float) -> TradynModel:
+    """A new model with weights ``(1 - alpha) * base + alpha * tuned`` (WiSE-FT, Wortsman et al. 2022).
+
+    ``tuned`` must be a fine-tuned copy of ``base`` (same config); interpolating the two keeps
+    much of what fine-tuning on a shifted data mix adds while undoing some of what it costs.
+    """
+    if not isinstance(alpha, (int, float)) or not 0.0 <= alpha <= 1.0:
+        raise ValueError(f"alpha must be in [0, 1], got {alpha!r}")
+    if base.config != tuned.config:
+        raise ValueError(f"models differ in config: {base.config} vs {tuned.config}")
+    mixed = TradynModel(**asdict(base.config))
+    other = tuned.state_dict()
+    state = {k: v * (1.0 - alpha) + other[k] * alpha for k, v in base.state_dict().items()}
+    mixed.load_state_dict(state)
+    return mixed.to(base.device).eval()
+
+
 def gaussian_nll(mean: torch.Tensor, var: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
     """Negative log-likelihood of ``target`` under diagonal Gaussians, summed over the last axis."""
     return 0.5 * (torch.log(2 * np.pi * var) + (target - mean) ** 2 / var).sum(-1)

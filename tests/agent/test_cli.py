@@ -13,6 +13,7 @@ COMMANDS = [
     ["evaluate", "prediction"],
     ["evaluate", "planning"],
     ["evaluate", "noise"],
+    ["interpolate"],
     ["demo"],
     ["benchmark"],
     ["baselines"],
@@ -54,6 +55,11 @@ def test_generate_and_train_and_resume(tmp_path, capsys):
     assert main(args) == 2
     assert "--resume" in capsys.readouterr().err
     assert main([*args[:-3], "--steps", "4", "--val-every", "2", "--quiet", "--resume"]) == 0
+    best, mixed = run / "best.safetensors", tmp_path / "mixed.safetensors"
+    assert main(["interpolate", "--base", str(best), "--tuned", str(best), "--out", str(mixed)]) == 0
+    assert mixed.exists()
+    assert main(["interpolate", "--base", str(best), "--tuned", str(best), "--alpha", "2", "--out", str(mixed)]) == 2
+    assert "alpha" in capsys.readouterr().err
 
 
 def test_errors_are_one_line(tmp_path):

@@ -6,7 +6,7 @@ import tradyn_env
 from tradyn_agent import TradynModel, load_pretrained
 from tradyn_agent import model as model_module
 from tradyn_agent.lookup import TerrainTable
-from tradyn_agent.model import kl_diag
+from tradyn_agent.model import interpolate_weights, kl_diag
 
 
 @pytest.fixture(params=[True, False], ids=["lookup", "no-lookup"])
@@ -219,3 +219,16 @@ def test_grouped_beta_matches_per_row_beta(model, rng):
         model.predict(x0, u, beta, table, ids, beta_index=index[:5])
     with pytest.raises(ValueError, match="beta_index must lie"):
         model.predict(x0, u, beta, table, ids, beta_index=index + 1)
+
+
+def test_interpolate_weights():
+    torch.manual_seed(0)
+    a, b = TradynModel(terrain_lookup=True), TradynModel(terrain_lookup=True)
+    half = interpolate_weights(a, b, 0.5)
+    for name, w in half.state_dict().items():
+        assert torch.allclose(w, 0.5 * (a.state_dict()[name] + b.state_dict()[name]))
+    assert all(torch.equal(w, a.state_dict()[k]) for k, w in interpolate_weights(a, b, 0.0).state_dict().items())
+    with pytest.raises(ValueError, match="alpha"):
+        interpolate_weights(a, b, 1.5)
+    with pytest.raises(ValueError, match="config"):
+        interpolate_weights(a, TradynModel(terrain_lookup=False), 0.5)
