@@ -1,0 +1,65 @@
+"""How well a model predicts motion from rest at small throttle (the friction threshold).
+
+For tasks of a tuning seed, the robot starts at rest at the task's start and holds a constant
+throttle (steer 0) for 10 steps. Prints, per throttle, the true and predicted displacement
+(median over tasks, cm), how often the robot truly stays within 1 mm while the model predicts
+more than 5 mm, and the median predicted displacement in those stuck tasks.
+
+    python scripts/stiction_check.py --seed 9 --tasks 150 [--model runs/x/best.safetensors]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+import numpy as np
+import torch
+
+from tradyn_agent.evaluation import make_env, make_tasks, model_policy_factory
+from tradyn_agent.model import TradynModel
+from tradyn_agent.pretrained import load_pretrained
+
+
+def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--seed", type=int, default=9)
+    p.add_argument("--tasks", type=int, default=150)
+    p.add_argument("--steps", type=int, default=10)
+    p.add_argument("--model", default="")
+    args = p.parse_args()
+    torch.set_num_threads(1)
+    model = TradynModel.load(args.model) if args.model else load_pretrained("tradyn")
+    tasks = make_tasks(args.tasks, seed=args.seed)
+    n = args.tasks
+    print(f"model {args.model or 'shipped'}; {n} tasks of seed {args.seed}, {args.steps} steps from rest")
+    print("throttle | true cm (median) | predicted cm (median) | stuck, predicted moving | predicted cm when stuck")
+    for u in (0.1, 0.2, 0.3, 0.4, 0.5, 0.7):
+        env = make_env(n, max_episode_steps=args.steps + 1)
+        obs, _ = env.reset(seed=0, options=tasks.options())
+        policy = model_policy_factory(model, True, "fast", 0)(env)
+        policy.calibrate(*tasks.calibration)
+        policy.predict(obs, episode_start=np.ones(n, dtype=bool))  # sets up the maps; plans once, unused
+        start = env.states[:, :2].copy()
+        actions = np.tile(np.array([u, 0.0], dtype=np.float32), (n, 1))
+        for _ in range(args.steps):
+            env.step(actions)
+        true = np.linalg.norm(env.states[:, :2] - start, axis=1)
+        beta = policy.belief(np.arange(n))
+        x0 = torch.as_tensor(obs[:, :8], dtype=torch.float32)
+        seq = torch.as_tensor(np.repeat(actions[:, None], args.steps, 1))
+        ids = torch.as_tensor(policy._map_ids[np.arange(n)])
+        with torch.no_grad():
+            mean, _ = model.predict(x0, seq, beta, policy._table, ids, return_var=False)
+        final = (mean[:, -1, :2] * model.state_scale[:2] + model.state_offset[:2]).numpy()
+        pred = np.linalg.norm(final - start, axis=1)
+        stuck = true < 1e-3
+        print(
+            f"{u:.1f} | {100 * np.median(true):.2f} | {100 * np.median(pred):.2f} | "
+            f"{int(np.sum(stuck & (pred > 5e-3)))} of {int(stuck.sum())} | "
+            f"{100 * np.median(pred[stuck]) if stuck.any() else float('nan'):.2f}"
+        )
+        env.close()
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,36 @@
+"""Calibrated and uncalibrated 50-step final-position error of models on a dataset's validation split.
+
+    python scripts/validation_error.py data/tradyn-data.npz tradyn runs/x/best.safetensors
+
+Models are shipped names (``tradyn``, ``tradyn-no-lookup``) or ``.safetensors`` files; 2,000
+validation settings (fixed draw), 10 calibration transitions from each setting's other trajectory.
+"""
+
+import sys
+
+import numpy as np
+import torch
+
+from tradyn_agent.data import load_dataset
+from tradyn_agent.lookup import TerrainTable
+from tradyn_agent.model import TradynModel
+from tradyn_agent.pretrained import load_pretrained
+from tradyn_agent.train import prediction_errors
+from tradyn_env import builtin_terrain
+
+
+def main() -> None:
+    if len(sys.argv) < 3:
+        raise SystemExit(__doc__)
+    torch.set_num_threads(1)
+    val = load_dataset(sys.argv[1]).val
+    table = TerrainTable([builtin_terrain(t) for t in range(int(val.terrain.max()) + 1)])
+    settings = np.random.default_rng(11).choice(len(val), min(2000, len(val)), replace=False)
+    for name in sys.argv[2:]:
+        model = TradynModel.load(name) if name.endswith(".safetensors") else load_pretrained(name)
+        errs = prediction_errors(model, val, table, settings, 50, 10, seed=1)
+        print(name, {k: round(v, 4) for k, v in errs.items()})
+
+
+if __name__ == "__main__":
+    main()
