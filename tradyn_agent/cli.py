@@ -256,11 +256,14 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--observation-noise", type=_nonneg_float, default=0.0, help="physical observation noise level")
     p.add_argument("--map-noise", type=_nonneg_float, default=0.0, help="terrain-map noise level")
     p.add_argument(
-        "--rest-fraction", type=float, default=0.0, help="fraction of trajectories starting at rest (default: 0)"
+        "--rest-fraction",
+        type=_nonneg_float,
+        default=0.0,
+        help="fraction of trajectories starting at rest (default: 0)",
     )
     p.add_argument(
         "--action-scale-min",
-        type=float,
+        type=_nonneg_float,
         default=1.0,
         help="per-trajectory action noise scale drawn from [this, 1] (default: 1, the paper's data)",
     )

@@ -65,9 +65,9 @@ class DataConfig:
     throttle passes a threshold; the paper's initial speeds rarely show that (about 2 % of its
     transitions are at rest)."""
     action_scale_min: float = 1.0
-    """Each trajectory's action noise std is the default (0.5) times a factor drawn uniformly
-    from [action_scale_min, 1]; below 1, more of the data lies at the small throttles that
-    planning uses. 1 = the paper's data."""
+    """Each trajectory's actions (the colored noise above, std 0.5, clipped to [-1, 1]) are
+    multiplied by a factor drawn uniformly from [action_scale_min, 1]; below 1, more of the data
+    lies at the small throttles that planning uses. 1 = the paper's data."""
 
     def __post_init__(self) -> None:
         for name in ("n_train", "n_val", "n_steps"):
