@@ -33,16 +33,10 @@ def main() -> None:
     n = args.tasks
     print(f"model {args.model or 'shipped'}; {n} tasks of seed {args.seed}, {args.steps} steps from rest")
     print("throttle | true cm (median) | predicted cm (median) | stuck, predicted moving | predicted cm when stuck")
-    # The belief, the terrain table and the start observation do not depend on the throttle:
-    # set them up once (the policy builds its maps on its first predict, whose plan is unused).
     env = make_env(n, max_episode_steps=args.steps + 1)
     obs, _ = env.reset(seed=0, options=tasks.options())
     policy = model_policy_factory(model, True, "fast", 0)(env)
     policy.calibrate(*tasks.calibration)
-    policy.predict(obs, episode_start=np.ones(n, dtype=bool))
-    beta = policy.belief(np.arange(n))
-    ids = torch.as_tensor(policy._map_ids)
-    x0 = torch.as_tensor(obs[:, :8], dtype=torch.float32)
     for u in (0.1, 0.2, 0.3, 0.4, 0.5, 0.7):
         env.reset(seed=0, options=tasks.options())
         start = env.states[:, :2].copy()
@@ -50,10 +44,7 @@ def main() -> None:
         for _ in range(args.steps):
             env.step(actions)
         true = np.linalg.norm(env.states[:, :2] - start, axis=1)
-        seq = torch.as_tensor(np.repeat(actions[:, None], args.steps, 1))
-        with torch.no_grad():
-            mean, _ = model.predict(x0, seq, beta, policy._table, ids, return_var=False)
-        final = (mean[:, -1, :2] * model.state_scale[:2] + model.state_offset[:2]).numpy()
+        final = policy.predicted_positions(obs, np.repeat(actions[:, None], args.steps, 1))[:, -1]
         pred = np.linalg.norm(final - start, axis=1)
         stuck = true < 1e-3
         print(

@@ -343,6 +343,47 @@ class MPCPolicy(_RecedingHorizonPolicy):
         mask = torch.as_tensor(np.stack([np.arange(k_max) < s[0].shape[0] for s in sets]), device=dev)
         return m.belief_from_code(m.aggregate(m.transition_codes(o, a, no), mask))[0]
 
+    @torch.inference_mode()
+    def predicted_positions(self, observation, actions) -> np.ndarray:
+        """Positions (m) the model expects after each of ``actions``, with the policy's belief and maps.
+
+        Uses what planning uses: each env's calibration and online context and its map.
+
+        Args:
+            observation: (10,) or (n, 10) current observations of the policy's envs (or a dict).
+            actions: (T, 2) or (n, T, 2) action sequences in [-1, 1].
+
+        Returns:
+            (T, 2) or (n, T, 2) predicted x, y after each action.
+        """
+        obs, _, single = _split_observation(observation)
+        n = obs.shape[0]
+        u = np.asarray(actions, dtype=np.float32)
+        if u.ndim == 2:
+            u = u[None]
+        if u.ndim != 3 or u.shape[0] != n or u.shape[1] < 1 or u.shape[2] != 2:
+            raise ValueError(
+                f"actions must have shape (T, 2) or ({n}, T, 2) for {n} observations, got {np.shape(actions)}"
+            )
+        if not np.all(np.isfinite(u)) or np.abs(u).max() > 1.0:
+            raise ValueError(f"actions must be finite and in [-1, 1], got values in [{u.min()}, {u.max()}]")
+        if n != self._n:
+            self.reset(n)
+        elif callable(self.terrain_source):
+            self._refresh_maps()
+        m = self.model
+        with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            mean, _ = m.predict(
+                torch.as_tensor(obs, device=self.device),
+                torch.as_tensor(u, device=self.device),
+                self.belief(np.arange(n)),
+                self._table,
+                torch.as_tensor(self._map_ids, device=self.device),
+                return_var=False,
+            )
+        xy = (mean[..., :2].float() * m.state_scale[:2] + m.state_offset[:2]).cpu().numpy()
+        return xy[0] if single else xy
+
     def _objective(self, rows, obs, goal, horizon):
         m = self.model
         dev = self.device

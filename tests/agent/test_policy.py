@@ -130,3 +130,34 @@ def test_plans_on_the_noisy_map_of_a_vector_env():
     assert policy._table.palette.shape[0] == sum(
         t.features.shape[0] * t.features.shape[1] for t in venv.unwrapped.agent_terrains
     )
+
+
+def test_predicted_positions_follow_the_true_motion(env):
+    policy = MPCPolicy.from_pretrained(env, preset=TINY_PLANNER, online_calibration=False)
+    obs, _ = env.reset(seed=3)
+    policy.calibrate(*collect_calibration(env, n=10, seed=3))
+    start = env.unwrapped.state[:2].copy()
+    actions = np.tile(np.array([0.6, 0.2], np.float32), (10, 1))
+    pred = policy.predicted_positions(obs, actions)
+    true = []
+    for a in actions:
+        env.step(a)
+        true.append(env.unwrapped.state[:2].copy())
+    true = np.array(true)
+    assert pred.shape == (10, 2)
+    assert np.linalg.norm(true[-1] - start) > 0.05  # the robot really moved
+    assert np.linalg.norm(pred[-1] - true[-1]) < 0.05
+    batched = policy.predicted_positions(np.stack([obs, obs]), np.stack([actions, 0 * actions]))
+    assert batched.shape == (2, 10, 2)
+    np.testing.assert_allclose(batched[0], pred, atol=1e-5)
+
+
+def test_predicted_positions_reject_bad_actions(env):
+    policy = MPCPolicy.from_pretrained(env, preset=TINY_PLANNER)
+    obs, _ = env.reset(seed=0)
+    with pytest.raises(ValueError, match="shape"):
+        policy.predicted_positions(obs, np.zeros((5, 3)))
+    with pytest.raises(ValueError, match=r"\[-1, 1\]"):
+        policy.predicted_positions(obs, np.full((5, 2), 2.0))
+    with pytest.raises(ValueError, match="shape"):
+        policy.predicted_positions(np.stack([obs, obs]), np.zeros((3, 5, 2)))
