@@ -109,12 +109,13 @@ PRESETS: dict[str, PlannerConfig] = {
     # The authors' CEM settings (reference notes, "Planning (MPC)").
     "paper": PlannerConfig(method="cem", population=1000, elites=50, iterations=20, init_std=0.5),
     # iCEM with 1/46 of the samples; see docs/results.md for how it compares. Executing the mean
-    # and exploring little (0.15 at an episode's first step, 0.1 around a warm start) cut the
-    # throttle energy: the executed action carries the candidates' noise. Less exploration
-    # (0.05) saved more energy but left the oracle stuck at rest on high friction (3 of 150
-    # tasks): no candidate pushed past the friction threshold. With the warm start carrying the
-    # optimisation from step to step, two wide iterations beat more narrow ones at equal cost
-    # (tuned on seed-7 and seed-8 tasks, never the test seed; record in docs/agent.md).
+    # and exploring little (0.15 at an episode's first step, 0.05 around a warm start) cut the
+    # throttle energy: the executed action carries the candidates' noise. Exploring that little
+    # alone left the oracle stuck at rest on high friction (3 of 150 tasks: no candidate pushed
+    # past the friction threshold), so 5 % of the first iteration's candidates explore at 0.3.
+    # With the warm start carrying the optimisation from step to step, two wide iterations beat
+    # more narrow ones at equal cost (tuned on seed-7 and seed-8 tasks, never the test seed;
+    # record in docs/agent.md).
     "fast": PlannerConfig(
         method="icem",
         population=256,
@@ -127,7 +128,9 @@ PRESETS: dict[str, PlannerConfig] = {
         warm_start=True,
         add_mean=True,
         execute="mean",
-        warm_std=0.1,
+        warm_std=0.05,
+        explore_fraction=0.05,
+        explore_std=0.3,
     ),
 }
 
