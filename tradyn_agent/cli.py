@@ -33,6 +33,8 @@ def cmd_generate_data(args: argparse.Namespace) -> None:
         map_noise=args.map_noise,
         rest_fraction=args.rest_fraction,
         action_scale_min=args.action_scale_min,
+        planned_fraction=args.planned_fraction,
+        planned_perturbation=args.planned_perturbation,
     )
     t0 = time.time()
     ds = generate_dataset(cfg, progress=not args.quiet)
@@ -266,6 +268,18 @@ def build_parser() -> argparse.ArgumentParser:
         type=_nonneg_float,
         default=1.0,
         help="per-trajectory action noise scale drawn from [this, 1] (default: 1, the paper's data)",
+    )
+    p.add_argument(
+        "--planned-fraction",
+        type=_nonneg_float,
+        default=0.0,
+        help="fraction of settings driven by the oracle planner to random goals (default: 0)",
+    )
+    p.add_argument(
+        "--planned-perturbation",
+        type=_nonneg_float,
+        default=0.2,
+        help="max std of the colored noise added to planned actions (default: %(default)s)",
     )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_generate_data)

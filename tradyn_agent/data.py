@@ -25,8 +25,8 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import tradyn_env
-from tradyn_env.noise import colored_noise_actions
-from tradyn_env.task import noisy_map
+from tradyn_env.noise import COLORED_NOISE_SCALE, colored_noise_actions
+from tradyn_env.task import START_HIGH, START_LOW, noisy_map
 from tradyn_env.terrain import N_BUILTIN, TRAIN_TERRAINS, TerrainStack, builtin_terrain
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
@@ -34,6 +34,8 @@ FORMAT_VERSION = 1
 OBS_DIM = 8
 STATE_DIM = 5
 ACTION_DIM = 2
+PLANNED_EPISODE_STEPS = 50
+"""Length of one planning episode in planned trajectories (the evaluation's episode length)."""
 SPLITS = ("train", "val")
 
 
@@ -68,6 +70,17 @@ class DataConfig:
     """Each trajectory's actions (the colored noise above, std 0.5, clipped to [-1, 1]) are
     multiplied by a factor drawn uniformly from [action_scale_min, 1]; below 1, more of the data
     lies at the small throttles that planning uses. 1 = the paper's data."""
+    planned_fraction: float = 0.0
+    """Fraction of settings whose two trajectories are driven by the oracle planner (the ``fast``
+    preset on the true simulator) to random goals instead of by colored noise: each trajectory is a
+    sequence of planning episodes of up to ``PLANNED_EPISODE_STEPS`` steps from rest at a random
+    start, as the evaluation tasks are, on the setting's own training layout and robot. This is
+    the state distribution planning visits (starts from rest, slow final approaches), which the
+    paper's data rarely shows. 0 = the paper's data."""
+    planned_perturbation: float = 0.2
+    """Each planned trajectory adds colored noise of std drawn uniformly from [0, this] to the
+    planner's actions (clipped to [-1, 1]), so the data also shows throttles near the planned
+    ones and the planner's reactions to them."""
 
     def __post_init__(self) -> None:
         for name in ("n_train", "n_val", "n_steps"):
@@ -84,6 +97,14 @@ class DataConfig:
             raise ValueError(f"rest_fraction must be in [0, 1], got {self.rest_fraction!r}")
         if not isinstance(self.action_scale_min, (int, float)) or not 0.0 < self.action_scale_min <= 1.0:
             raise ValueError(f"action_scale_min must be in (0, 1], got {self.action_scale_min!r}")
+        if not isinstance(self.planned_fraction, (int, float)) or not 0.0 <= self.planned_fraction <= 1.0:
+            raise ValueError(f"planned_fraction must be in [0, 1], got {self.planned_fraction!r}")
+        if (
+            not isinstance(self.planned_perturbation, (int, float))
+            or not math.isfinite(self.planned_perturbation)
+            or self.planned_perturbation < 0
+        ):
+            raise ValueError(f"planned_perturbation must be finite and >= 0, got {self.planned_perturbation!r}")
         if len(self.terrains) == 0 or any(not 0 <= int(t) < 100 for t in self.terrains):
             raise ValueError(f"terrains must be built-in indices in 0..99, got {self.terrains!r}")
 
@@ -159,6 +180,16 @@ def _generate_split(n_settings: int, cfg: DataConfig, seed: int, desc: str, prog
         for t in range(n_steps):
             o, *_ = env.step(acts[:, t])
             traj[:, t + 1] = o[:, :OBS_DIM]
+        env.close()
+        if cfg.planned_fraction > 0:
+            planned = np.flatnonzero(np.repeat(extra.random(k) < cfg.planned_fraction, 2))
+            if planned.size:
+                traj[planned], acts[planned] = _planned_trajectories(
+                    np.repeat(params[sl], 2, axis=0)[planned],
+                    np.repeat(terrain[sl], 2)[planned],
+                    cfg,
+                    np.random.default_rng([seed, 4, start]),
+                )
         if noisy is not None:
             # The agent reads its map at the observed position, as the env does under map noise.
             ids = noisy_id[np.repeat(terrain[sl], 2)]
@@ -166,10 +197,62 @@ def _generate_split(n_settings: int, cfg: DataConfig, seed: int, desc: str, prog
             traj[..., 5:8] = noisy.feature_at(xy, np.repeat(ids, n_steps + 1)).reshape(n_envs, n_steps + 1, 3)
         obs[sl] = traj.reshape(k, 2, n_steps + 1, OBS_DIM)
         actions[sl] = acts.reshape(k, 2, n_steps, ACTION_DIM)
-        env.close()
         bar.update(k)
     bar.close()
     return Split(obs=obs, actions=actions, params=params, terrain=terrain)
+
+
+def _planned_trajectories(
+    params: np.ndarray, terrain: np.ndarray, cfg: DataConfig, rng: np.random.Generator
+) -> tuple[np.ndarray, np.ndarray]:
+    """Trajectories of the oracle planner (see ``DataConfig.planned_fraction``).
+
+    Args:
+        params: (n, 3) robot parameters, one trajectory each.
+        terrain: (n,) built-in layout indices.
+    Returns:
+        observations (n, n_steps + 1, 8) float32 and actions (n, n_steps, 2) float32.
+    """
+    from tradyn_agent.policy import OraclePolicy  # policy imports torch; paper-style data needs neither
+
+    n, n_steps = len(params), cfg.n_steps
+    env = TerrainUnicycleVectorEnv(
+        num_envs=n,
+        max_episode_steps=n_steps + 1,
+        action_noise=cfg.action_noise,
+        observation_noise=cfg.observation_noise,
+    )
+    robots = [tradyn_env.RobotParams(*p) for p in params.tolist()]
+    scale = rng.uniform(0, cfg.planned_perturbation, (n, 1, 1)) / COLORED_NOISE_SCALE
+    perturbation = colored_noise_actions(rng, n_steps, (n,)) * scale
+    traj = np.empty((n, n_steps + 1, OBS_DIM), dtype=np.float32)
+    acts = np.empty((n, n_steps, ACTION_DIM), dtype=np.float32)
+    state = np.column_stack([rng.uniform(START_LOW, START_HIGH, (n, 2)), np.zeros(n), rng.uniform(0, 2 * np.pi, n)])
+    t = 0
+    while t < n_steps:
+        steps = min(PLANNED_EPISODE_STEPS, n_steps - t)
+        options = {
+            "state": state,
+            "robot": robots,
+            "terrain": terrain.tolist(),
+            "goal": rng.uniform(START_LOW, START_HIGH, (n, 2)),
+        }
+        obs, _ = env.reset(seed=int(rng.integers(2**31)), options=options)
+        if t == 0:
+            traj[:, 0] = obs[:, :OBS_DIM]
+        policy = OraclePolicy.from_env(env, seed=int(rng.integers(2**31)), episode_length=steps)
+        start = np.ones(n, dtype=bool)
+        for _ in range(steps):
+            planned, _ = policy.predict(obs, episode_start=start)
+            start[:] = False
+            acts[:, t] = np.clip(planned + perturbation[:, t], -1.0, 1.0)
+            obs, *_ = env.step(acts[:, t])
+            traj[:, t + 1] = obs[:, :OBS_DIM]
+            t += 1
+        # The next episode starts where this one ended (near its goal, usually at rest).
+        state = env.states.copy()
+    env.close()
+    return traj, acts
 
 
 def _shared_noisy_maps(layouts: np.ndarray, sigma: float, seed: int) -> tuple[TerrainStack | None, np.ndarray]:

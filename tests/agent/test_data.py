@@ -155,3 +155,43 @@ def test_rest_starts_and_small_actions():
     for bad in ({"rest_fraction": 1.5}, {"rest_fraction": float("nan")}, {"action_scale_min": 0.0}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             DataConfig(**bad)
+
+
+def test_planned_settings():
+    """Planned settings start at rest, follow the true dynamics, and leave the other settings alone."""
+    base_cfg = dict(n_train=8, n_val=2, n_steps=60, seed=4)
+    base = generate_dataset(DataConfig(**base_cfg), progress=False)
+    data = generate_dataset(DataConfig(**base_cfg, planned_fraction=0.5, planned_perturbation=0.0), progress=False)
+    assert np.array_equal(data.train.params, base.train.params)
+    assert np.array_equal(data.train.terrain, base.train.terrain)
+    planned = np.any(data.train.obs != base.train.obs, axis=(1, 2, 3))
+    assert 0 < planned.sum() < 8
+    obs, acts = data.train.obs[planned], data.train.actions[planned]
+    assert np.all(obs[:, :, 0, 2] == 0)  # every planning episode starts from rest
+    assert np.all((obs[:, :, 0, :2] >= 0.1) & (obs[:, :, 0, :2] < 0.9))
+    assert np.all(np.abs(acts) <= 1)
+    # The planner brakes for its goal: far slower at the end of its first episode (step 50)
+    # than the paper-style trajectories, and its throttle is much smaller than theirs.
+    assert np.abs(obs[:, :, 50, 2]).mean() < 0.5 * np.abs(base.train.obs[:, :, 50, 2]).mean()
+    assert np.abs(acts[..., 0]).mean() < 0.5 * np.abs(base.train.actions[..., 0]).mean()
+    # One step of the single env from a stored state with the stored action gives the stored next state.
+    k = int(np.flatnonzero(planned)[0])
+    env = gym.make("TerrainUnicycle-v0", max_episode_steps=1000)
+    o = data.train.obs[k, 0, 0]
+    env.reset(
+        seed=0,
+        options={
+            "state": [o[0], o[1], o[2], np.arctan2(o[4], o[3])],
+            "robot": tradyn_env.RobotParams(*data.train.params[k]),
+            "terrain": int(data.train.terrain[k]),
+        },
+    )
+    for t in range(5):
+        nxt, *_ = env.step(data.train.actions[k, 0, t])
+        np.testing.assert_allclose(nxt[:8], data.train.obs[k, 0, t + 1], atol=1e-5)
+    noisy = generate_dataset(DataConfig(**base_cfg, planned_fraction=0.5, planned_perturbation=0.3), progress=False)
+    assert not np.array_equal(noisy.train.actions[planned], acts)
+    assert data.metadata["planned_fraction"] == 0.5
+    for bad in ({"planned_fraction": 1.5}, {"planned_fraction": -0.1}, {"planned_perturbation": float("inf")}):
+        with pytest.raises(ValueError, match=next(iter(bad))):
+            DataConfig(**bad)
