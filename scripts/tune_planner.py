@@ -36,6 +36,7 @@ def main() -> None:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--model", default="", help="model weights for +T+C (default: the shipped lookup model)")
+    p.add_argument("--fp32", action="store_true", help="plan +T+C in float32 instead of bf16")
     p.add_argument("--dump", default="", help="write per-task energy and final distance to this .npz")
     args = p.parse_args()
     if args.seed == 0:
@@ -48,7 +49,7 @@ def main() -> None:
         factory, cal = oracle_factory(cfg, args.seed), False
     else:
         model = TradynModel.load(args.model) if args.model else load_pretrained("tradyn")
-        factory, cal = model_policy_factory(model, True, cfg, args.seed, bf16=True), True
+        factory, cal = model_policy_factory(model, True, cfg, args.seed, bf16=not args.fp32), True
     r = run_planning(factory, tasks, calibrate=cal, progress=False)
     out = {
         "variant": args.variant,
@@ -56,6 +57,7 @@ def main() -> None:
         "tasks": args.tasks,
         "overrides": overrides,
         "model": args.model or "shipped",
+        "fp32": args.fp32,
         "rollouts": cfg.evaluations(),
         "energy": round(float(np.mean(r["energy"])), 4),
         "failures": failure_counts(r["final_distance"]),
