@@ -1,6 +1,7 @@
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 
 from tradyn_agent.cli import main
@@ -94,3 +95,16 @@ def test_planning_variants_are_a_comma_list(capsys):
     with pytest.raises(SystemExit):
         main(["evaluate", "planning", "--variants=+T+C,+T"])
     assert "unknown variants ['+T']" in capsys.readouterr().err
+
+
+def test_generate_planned_data(tmp_path, capsys):
+    from tradyn_agent.data import load_dataset
+
+    data = tmp_path / "p.npz"
+    args = ["generate-data", "--out", str(data), "--n-train", "4", "--n-val", "1", "--n-steps", "20", "--quiet"]
+    assert main([*args, "--planned-fraction", "1", "--planned-perturbation", "0.1"]) == 0
+    ds = load_dataset(data)
+    assert ds.metadata["planned_fraction"] == 1.0 and ds.metadata["planned_perturbation"] == 0.1
+    assert np.all(ds.train.obs[:, :, 0, 2] == 0)  # planned trajectories start from rest
+    assert main([*args, "--planned-fraction", "2"]) != 0
+    assert "planned_fraction must be in [0, 1], got 2.0" in capsys.readouterr().err
