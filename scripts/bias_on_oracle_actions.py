@@ -7,7 +7,7 @@ calibrated with the first 10 transitions of the setting's other trajectory and p
 open loop from the true state at each start step. Prints, per start step, the ratio of predicted
 travel (along the true direction) to true travel, and the mean true travel.
 
-    python scripts/bias_on_oracle_actions.py [--seed 99] [--settings 60] tradyn runs/x/best.safetensors
+    python scripts/bias_on_oracle_actions.py [--seed 99] [--settings 300] tradyn runs/x/best.safetensors
 """
 
 from __future__ import annotations
@@ -32,7 +32,7 @@ def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("models", nargs="+", help="shipped names or .safetensors files")
     p.add_argument("--seed", type=int, default=99)
-    p.add_argument("--settings", type=int, default=60)
+    p.add_argument("--settings", type=int, default=300)
     args = p.parse_args()
     torch.set_num_threads(1)
     cfg = DataConfig(
@@ -44,14 +44,10 @@ def main() -> None:
     print("model | " + " | ".join(f"start {t}" for t in STARTS))
     for name in args.models:
         m = (TradynModel.load(name) if name.endswith(".safetensors") else load_pretrained(name)).eval()
-        ctx = slice(0, N_CONTEXT)
-        o = torch.as_tensor(ds.obs[:, 1, ctx])
-        a = torch.as_tensor(ds.actions[:, 1, ctx])
-        no = torch.as_tensor(ds.obs[:, 1, 1 : N_CONTEXT + 1])
         cells = []
         with torch.inference_mode():
-            mask = torch.ones(len(ds), N_CONTEXT, dtype=torch.bool)
-            beta = m.belief_from_code(m.aggregate(m.transition_codes(o, a, no), mask))[0]
+            ctx = ds.obs[:, 1, :N_CONTEXT], ds.actions[:, 1, :N_CONTEXT], ds.obs[:, 1, 1 : N_CONTEXT + 1]
+            beta = m.context_belief(*ctx)[0]
             for t0 in STARTS:
                 x0 = torch.as_tensor(ds.obs[:, 0, t0])
                 u = torch.as_tensor(ds.actions[:, 0, t0 : t0 + STEPS])

@@ -26,7 +26,7 @@ from tqdm.auto import tqdm
 
 import tradyn_env
 from tradyn_env.noise import COLORED_NOISE_SCALE, colored_noise_actions
-from tradyn_env.task import START_HIGH, START_LOW, noisy_map
+from tradyn_env.task import noisy_map
 from tradyn_env.terrain import N_BUILTIN, TRAIN_TERRAINS, TerrainStack, builtin_terrain
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
@@ -73,8 +73,9 @@ class DataConfig:
     planned_fraction: float = 0.0
     """Fraction of settings whose two trajectories are driven by the oracle planner (the ``fast``
     preset on the true simulator) to random goals instead of by colored noise: each trajectory is a
-    sequence of planning episodes of up to ``PLANNED_EPISODE_STEPS`` steps from rest at a random
-    start, as the evaluation tasks are, on the setting's own training layout and robot. This is
+    sequence of planning episodes of up to ``PLANNED_EPISODE_STEPS`` steps on the setting's own
+    training layout and robot, the first from rest at a start drawn as the env draws evaluation
+    tasks, each later one from where the previous ended. This is
     the state distribution planning visits (starts from rest, slow final approaches), which the
     paper's data rarely shows. 0 = the paper's data."""
     planned_perturbation: float = 0.2
@@ -227,16 +228,12 @@ def _planned_trajectories(
     perturbation = colored_noise_actions(rng, n_steps, (n,)) * scale
     traj = np.empty((n, n_steps + 1, OBS_DIM), dtype=np.float32)
     acts = np.empty((n, n_steps, ACTION_DIM), dtype=np.float32)
-    state = np.column_stack([rng.uniform(START_LOW, START_HIGH, (n, 2)), np.zeros(n), rng.uniform(0, 2 * np.pi, n)])
+    # Without "state" and "goal" options the env draws them as it draws evaluation tasks
+    # (start at rest, start and goal uniform in [0.1, 0.9)^2 m, heading uniform).
+    options = {"robot": robots, "terrain": terrain.tolist()}
     t = 0
     while t < n_steps:
         steps = min(PLANNED_EPISODE_STEPS, n_steps - t)
-        options = {
-            "state": state,
-            "robot": robots,
-            "terrain": terrain.tolist(),
-            "goal": rng.uniform(START_LOW, START_HIGH, (n, 2)),
-        }
         obs, _ = env.reset(seed=int(rng.integers(2**31)), options=options)
         if t == 0:
             traj[:, 0] = obs[:, :OBS_DIM]
@@ -250,7 +247,7 @@ def _planned_trajectories(
             traj[:, t + 1] = obs[:, :OBS_DIM]
             t += 1
         # The next episode starts where this one ended (near its goal, usually at rest).
-        state = env.states.copy()
+        options = {**options, "state": env.states.copy()}
     env.close()
     return traj, acts
 

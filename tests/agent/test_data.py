@@ -167,7 +167,7 @@ def test_planned_settings():
     planned = np.any(data.train.obs != base.train.obs, axis=(1, 2, 3))
     assert 0 < planned.sum() < 8
     obs, acts = data.train.obs[planned], data.train.actions[planned]
-    assert np.all(obs[:, :, 0, 2] == 0)  # every planning episode starts from rest
+    assert np.all(obs[:, :, 0, 2] == 0)  # the first planning episode starts from rest
     assert np.all((obs[:, :, 0, :2] >= 0.1) & (obs[:, :, 0, :2] < 0.9))
     assert np.all(np.abs(acts) <= 1)
     # The planner brakes for its goal: far slower at the end of its first episode (step 50)
