@@ -35,11 +35,21 @@ def cmd_generate_data(args: argparse.Namespace) -> None:
         action_scale_min=args.action_scale_min,
         planned_fraction=args.planned_fraction,
         planned_perturbation=args.planned_perturbation,
+        planned_model=args.planned_model,
     )
     t0 = time.time()
     ds = generate_dataset(cfg, progress=not args.quiet)
     path = save_dataset(ds, args.out)
     print(f"wrote {path}: {len(ds.train)} train + {len(ds.val)} val settings in {time.time() - t0:.1f} s")
+
+
+def cmd_merge_data(args: argparse.Namespace) -> None:
+    from tradyn_agent.data import load_dataset, merge_datasets, save_dataset
+
+    repeats = args.repeat or [1] * len(args.inputs)
+    ds = merge_datasets([load_dataset(p) for p in args.inputs], repeats)
+    path = save_dataset(ds, args.out)
+    print(f"wrote {path}: {len(ds.train)} train + {len(ds.val)} val settings")
 
 
 def cmd_train(args: argparse.Namespace) -> None:
@@ -273,7 +283,7 @@ def build_parser() -> argparse.ArgumentParser:
         "--planned-fraction",
         type=_nonneg_float,
         default=0.0,
-        help="fraction of settings driven by the oracle planner to random goals (default: 0)",
+        help="fraction of settings driven by a planner to random goals (default: 0)",
     )
     p.add_argument(
         "--planned-perturbation",
@@ -281,8 +291,25 @@ def build_parser() -> argparse.ArgumentParser:
         default=0.2,
         help="max std of the colored noise added to planned actions (default: %(default)s)",
     )
+    p.add_argument(
+        "--planned-model",
+        default="",
+        help="plan the planned settings with this model (shipped name or .safetensors) instead of the oracle",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_generate_data)
+
+    p = sub.add_parser("merge-data", help="concatenate datasets, optionally repeating some training splits")
+    p.add_argument("inputs", nargs="+", help="datasets from generate-data")
+    p.add_argument("--out", required=True, help="output .npz file")
+    p.add_argument(
+        "--repeat",
+        type=_positive_int,
+        nargs="+",
+        default=None,
+        help="times each input's training settings appear (default: 1 each)",
+    )
+    p.set_defaults(func=cmd_merge_data)
 
     p = sub.add_parser("train", help="train a TRADYN model (resumable)")
     p.add_argument("--data", default="data/tradyn-data.npz", help="dataset from generate-data (default: %(default)s)")

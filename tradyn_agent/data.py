@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field
 from os import PathLike
 from pathlib import Path
@@ -36,6 +37,8 @@ STATE_DIM = 5
 ACTION_DIM = 2
 PLANNED_EPISODE_STEPS = 50
 """Length of one planning episode in planned trajectories (the evaluation's episode length)."""
+N_CALIBRATION = 10
+"""Calibration transitions per planning episode when a model plans (the evaluation's number)."""
 SPLITS = ("train", "val")
 
 
@@ -71,8 +74,8 @@ class DataConfig:
     multiplied by a factor drawn uniformly from [action_scale_min, 1]; below 1, more of the data
     lies at the small throttles that planning uses. 1 = the paper's data."""
     planned_fraction: float = 0.0
-    """Fraction of settings whose two trajectories are driven by the oracle planner (the ``fast``
-    preset on the true simulator) to random goals instead of by colored noise: each trajectory is a
+    """Fraction of settings whose two trajectories are driven by a planner (the ``fast`` preset; the
+    oracle on the true simulator unless ``planned_model`` is set) to random goals instead of by colored noise: each trajectory is a
     sequence of planning episodes of up to ``PLANNED_EPISODE_STEPS`` steps on the setting's own
     training layout and robot, the first from rest at a start drawn as the env draws evaluation
     tasks, each later one from where the previous ended. This is
@@ -82,6 +85,12 @@ class DataConfig:
     """Each planned trajectory adds colored noise of std drawn uniformly from [0, this] to the
     planner's actions (clipped to [-1, 1]), so the data also shows throttles near the planned
     ones and the planner's reactions to them."""
+    planned_model: str = ""
+    """Who plans the planned trajectories: "" = the oracle (true simulator); otherwise a shipped
+    model name (``"tradyn"``) or a ``.safetensors`` path, planned on by ``MPCPolicy`` (``fast``
+    preset, bf16) calibrated at each episode start with 10 colored-noise transitions, as in the
+    evaluation. Such on-policy data shows the model its errors where its planner exploits them
+    (the usual iteration of model-based RL). The planner reads the true terrain map."""
 
     def __post_init__(self) -> None:
         for name in ("n_train", "n_val", "n_steps"):
@@ -106,6 +115,8 @@ class DataConfig:
             or self.planned_perturbation < 0
         ):
             raise ValueError(f"planned_perturbation must be finite and >= 0, got {self.planned_perturbation!r}")
+        if not isinstance(self.planned_model, str):
+            raise TypeError(f"planned_model must be a str (model name or path), got {self.planned_model!r}")
         if len(self.terrains) == 0 or any(not 0 <= int(t) < 100 for t in self.terrains):
             raise ValueError(f"terrains must be built-in indices in 0..99, got {self.terrains!r}")
 
@@ -214,8 +225,11 @@ def _planned_trajectories(
     Returns:
         observations (n, n_steps + 1, 8) float32 and actions (n, n_steps, 2) float32.
     """
-    from tradyn_agent.policy import OraclePolicy  # policy imports torch; paper-style data needs neither
+    # These import torch; paper-style data needs neither.
+    from tradyn_agent.evaluation import record_calibration
+    from tradyn_agent.policy import MPCPolicy, OraclePolicy
 
+    model = _planning_model(cfg.planned_model) if cfg.planned_model else None
     n, n_steps = len(params), cfg.n_steps
     env = TerrainUnicycleVectorEnv(
         num_envs=n,
@@ -237,7 +251,13 @@ def _planned_trajectories(
         obs, _ = env.reset(seed=int(rng.integers(2**31)), options=options)
         if t == 0:
             traj[:, 0] = obs[:, :OBS_DIM]
-        policy = OraclePolicy.from_env(env, seed=int(rng.integers(2**31)), episode_length=steps)
+        plan_seed = int(rng.integers(2**31))
+        if model is None:
+            policy = OraclePolicy.from_env(env, seed=plan_seed, episode_length=steps)
+        else:
+            policy = MPCPolicy(model, lambda: env.agent_terrains, seed=plan_seed, episode_length=steps, bf16=True)
+            cal_actions = colored_noise_actions(rng, N_CALIBRATION, (n,)).astype(np.float32)
+            policy.calibrate(*record_calibration(env, obs, cal_actions))
         start = np.ones(n, dtype=bool)
         for _ in range(steps):
             planned, _ = policy.predict(obs, episode_start=start)
@@ -250,6 +270,18 @@ def _planned_trajectories(
         options = {**options, "state": env.states.copy()}
     env.close()
     return traj, acts
+
+
+def _planning_model(name: str):
+    """A shipped model by name or a model file (for ``DataConfig.planned_model``)."""
+    from tradyn_agent.model import TradynModel
+    from tradyn_agent.pretrained import PRETRAINED, load_pretrained
+
+    if name in PRETRAINED:
+        return load_pretrained(name)
+    if not Path(name).is_file():
+        raise FileNotFoundError(f"planned_model {name!r} is neither a shipped model {sorted(PRETRAINED)} nor a file")
+    return TradynModel.load(name)
 
 
 def _shared_noisy_maps(layouts: np.ndarray, sigma: float, seed: int) -> tuple[TerrainStack | None, np.ndarray]:
@@ -275,6 +307,44 @@ def generate_dataset(config: DataConfig | None = None, progress: bool = True) ->
         **{k: (list(v) if isinstance(v, tuple) else v) for k, v in asdict(cfg).items()},
     }
     return Dataset(train=train, val=val, metadata=meta)
+
+
+def merge_datasets(parts: Sequence[Dataset], repeats: Sequence[int] | None = None) -> Dataset:
+    """Concatenate datasets setting-wise, training settings of ``parts[i]`` repeated ``repeats[i]``
+    times (weights a small dataset, e.g. on-policy data, in the uniform training batches).
+
+    The parts must share ``n_steps`` and the noise levels. Validation splits are concatenated once.
+    The metadata is the first part's plus ``merged_from``: each part's metadata and repeat.
+    """
+    parts = list(parts)
+    repeats = [1] * len(parts) if repeats is None else list(repeats)
+    if not parts:
+        raise ValueError("merge_datasets needs at least one dataset")
+    if len(repeats) != len(parts):
+        raise ValueError(f"got {len(repeats)} repeats for {len(parts)} datasets")
+    for r in repeats:
+        if isinstance(r, bool) or not isinstance(r, (int, np.integer)) or r < 1:
+            raise ValueError(f"repeats must be positive integers, got {r!r}")
+    keys = ("n_steps", "action_noise", "observation_noise", "map_noise")
+    first = parts[0].metadata
+    for d in parts[1:]:
+        differ = {k: (first.get(k), d.metadata.get(k)) for k in keys if first.get(k) != d.metadata.get(k)}
+        if differ:
+            raise ValueError(f"datasets differ in {differ} (first vs other); they cannot be merged")
+
+    def cat(name: str, reps: Sequence[int]) -> Split:
+        splits = [getattr(d, name) for d in parts]
+        return Split(
+            **{
+                key: np.concatenate(
+                    [np.concatenate([getattr(sp, key)] * r) for sp, r in zip(splits, reps, strict=True)]
+                )
+                for key in ("obs", "actions", "params", "terrain")
+            }
+        )
+
+    meta = {**first, "merged_from": [{"repeat": int(r), **d.metadata} for d, r in zip(parts, repeats, strict=True)]}
+    return Dataset(train=cat("train", repeats), val=cat("val", [1] * len(parts)), metadata=meta)
 
 
 def save_dataset(dataset: Dataset, path: str | PathLike) -> Path:

@@ -81,13 +81,28 @@ def make_tasks(n_tasks: int = 150, seed: int = 0, n_calibration: int = 10, **env
     tasks = env.tasks
     obs, _ = env.reset(options=task_options(tasks))
     actions = colored_noise_actions(np.random.default_rng([seed, 5]), n_calibration, (n_tasks,)).astype(np.float32)
+    return TaskSet(tasks=tasks, calibration=record_calibration(env, obs, actions))
+
+
+def record_calibration(
+    env: TerrainUnicycleVectorEnv, obs: np.ndarray, actions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Apply ``actions`` (n, K, 2) from the env's current tasks, then reset it into the same tasks.
+
+    Call it right after a reset, with the observations (n, 10) that reset returned. Returns ``(obs (n, K, 10), actions (n, K, 2), next_obs (n, K, 10))``
+    for :meth:`MPCPolicy.calibrate` (the paper's protocol: calibration from the task's start).
+    """
+    if env.steps.any():
+        raise ValueError("record_calibration must be called right after reset (some robots have moved)")
+    tasks = env.tasks
     o_list, n_list = [], []
-    for k in range(n_calibration):
+    for k in range(actions.shape[1]):
         nxt, *_ = env.step(actions[:, k])
         o_list.append(obs)
         n_list.append(nxt)
         obs = nxt
-    return TaskSet(tasks=tasks, calibration=(np.stack(o_list, 1), actions, np.stack(n_list, 1)))
+    env.reset(options=task_options(tasks))
+    return np.stack(o_list, 1), actions, np.stack(n_list, 1)
 
 
 # ---------------------------------------------------------------------------------------------

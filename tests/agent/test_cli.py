@@ -108,3 +108,20 @@ def test_generate_planned_data(tmp_path, capsys):
     assert np.all(ds.train.obs[:, :, 0, 2] == 0)  # planned trajectories start from rest
     assert main([*args, "--planned-fraction", "2"]) != 0
     assert "planned_fraction must be in [0, 1], got 2.0" in capsys.readouterr().err
+
+
+def test_merge_data(tmp_path, capsys):
+    from tradyn_agent.data import load_dataset
+
+    parts = []
+    for seed in (1, 2):
+        parts.append(str(tmp_path / f"d{seed}.npz"))
+        args = ["generate-data", "--out", parts[-1], "--n-train", "2", "--n-val", "1", "--n-steps", "10"]
+        assert main([*args, "--seed", str(seed), "--quiet"]) == 0
+    out = tmp_path / "m.npz"
+    assert main(["merge-data", *parts, "--repeat", "1", "4", "--out", str(out)]) == 0
+    assert "wrote" in capsys.readouterr().out
+    merged = load_dataset(out)
+    assert len(merged.train) == 2 + 2 * 4 and len(merged.val) == 2
+    assert main(["merge-data", *parts, "--repeat", "1", "--out", str(out)]) != 0
+    assert "got 1 repeats for 2 datasets" in capsys.readouterr().err

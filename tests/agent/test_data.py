@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 
 import tradyn_env
-from tradyn_agent.data import DataConfig, generate_dataset, load_dataset, sample_batch, save_dataset
+from tradyn_agent.data import DataConfig, generate_dataset, load_dataset, merge_datasets, sample_batch, save_dataset
 from tradyn_env.terrain import pixel_index
 
 
@@ -195,3 +195,59 @@ def test_planned_settings():
     for bad in ({"planned_fraction": 1.5}, {"planned_fraction": -0.1}, {"planned_perturbation": float("inf")}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             DataConfig(**bad)
+
+
+def test_model_planned_settings():
+    """With ``planned_model`` the learned model's MPC drives the planned settings (on-policy data)."""
+    cfg = dict(n_train=2, n_val=0, n_steps=20, seed=3, planned_fraction=1.0, planned_perturbation=0.0)
+    oracle = generate_dataset(DataConfig(**cfg), progress=False)
+    data = generate_dataset(DataConfig(**cfg, planned_model="tradyn"), progress=False)
+    assert data.metadata["planned_model"] == "tradyn"
+    obs = data.train.obs
+    np.testing.assert_array_equal(obs[:, :, 0], oracle.train.obs[:, :, 0])  # same tasks ...
+    assert not np.array_equal(data.train.actions, oracle.train.actions)  # ... other planner
+    assert np.all(obs[:, :, 0, 2] == 0)
+    assert np.linalg.norm(obs[:, :, -1, :2] - obs[:, :, 0, :2], axis=-1).min() > 0.01  # it drives
+    assert np.all(np.abs(data.train.actions) <= 1)
+    env = gym.make("TerrainUnicycle-v0", max_episode_steps=1000)
+    o = obs[1, 1, 0]
+    env.reset(
+        seed=0,
+        options={
+            "state": [o[0], o[1], o[2], np.arctan2(o[4], o[3])],
+            "robot": tradyn_env.RobotParams(*data.train.params[1]),
+            "terrain": int(data.train.terrain[1]),
+        },
+    )
+    for t in range(5):  # the calibration transitions are not part of the trajectory
+        nxt, *_ = env.step(data.train.actions[1, 1, t])
+        np.testing.assert_allclose(nxt[:8], obs[1, 1, t + 1], atol=1e-5)
+    with pytest.raises(TypeError, match="planned_model"):
+        DataConfig(planned_model=3)
+    with pytest.raises(FileNotFoundError, match="no-such.safetensors"):
+        generate_dataset(DataConfig(**{**cfg, "n_train": 1}, planned_model="no-such.safetensors"), progress=False)
+
+
+def test_merge_datasets(tmp_path):
+    a = generate_dataset(DataConfig(n_train=3, n_val=2, n_steps=10, seed=1), progress=False)
+    b = generate_dataset(DataConfig(n_train=2, n_val=1, n_steps=10, seed=2, rest_fraction=1.0), progress=False)
+    m = merge_datasets([a, b], [1, 3])
+    assert len(m.train) == 3 + 2 * 3 and len(m.val) == 2 + 1
+    np.testing.assert_array_equal(m.train.obs[:3], a.train.obs)
+    for r in range(3):
+        np.testing.assert_array_equal(m.train.obs[3 + 2 * r : 5 + 2 * r], b.train.obs)
+        np.testing.assert_array_equal(m.train.params[3 + 2 * r : 5 + 2 * r], b.train.params)
+    np.testing.assert_array_equal(m.val.actions[2:], b.val.actions)
+    assert [p["repeat"] for p in m.metadata["merged_from"]] == [1, 3]
+    assert m.metadata["merged_from"][1]["rest_fraction"] == 1.0
+    again = load_dataset(save_dataset(m, tmp_path / "m.npz"))  # a merged file loads like any other
+    np.testing.assert_array_equal(again.train.obs, m.train.obs)
+    c = generate_dataset(DataConfig(n_train=1, n_val=1, n_steps=12), progress=False)
+    with pytest.raises(ValueError, match="n_steps"):
+        merge_datasets([a, c])
+    with pytest.raises(ValueError, match="repeats must be positive integers, got 0"):
+        merge_datasets([a, b], [1, 0])
+    with pytest.raises(ValueError, match="2 datasets"):
+        merge_datasets([a, b], [1])
+    with pytest.raises(ValueError, match="at least one"):
+        merge_datasets([])

@@ -6,7 +6,15 @@ import pytest
 from conftest import TINY_PLANNER
 
 from tradyn_agent import load_pretrained
-from tradyn_agent.evaluation import compare_energies, evaluate_planning, evaluate_prediction, failure_counts, make_tasks
+from tradyn_agent.evaluation import (
+    compare_energies,
+    evaluate_planning,
+    evaluate_prediction,
+    failure_counts,
+    make_env,
+    make_tasks,
+    record_calibration,
+)
 
 
 def test_tasks_follow_the_protocol():
@@ -20,6 +28,23 @@ def test_tasks_follow_the_protocol():
     np.testing.assert_allclose(o[:, 0, :2], np.stack([t.state[:2] for t in ts.tasks]), atol=1e-6)
     again = make_tasks(8, seed=1)
     assert np.array_equal(again.calibration[0], o)
+
+
+def test_record_calibration_puts_the_env_back():
+    env = make_env(3)
+    obs, _ = env.reset(seed=2)
+    starts = env.states.copy()
+    actions = np.full((3, 4, 2), 0.5, dtype=np.float32)
+    o, a, n = record_calibration(env, obs, actions)
+    assert o.shape == n.shape == (3, 4, 10) and a is actions
+    np.testing.assert_array_equal(o[:, 0], obs)
+    np.testing.assert_array_equal(o[:, 1:], n[:, :-1])  # consecutive transitions
+    assert np.linalg.norm(n[:, -1, :2] - obs[:, :2], axis=1).min() > 0  # the robots moved ...
+    np.testing.assert_array_equal(env.states, starts)  # ... and are back at their starts
+    assert not env.steps.any()
+    env.step(actions[:, 0])
+    with pytest.raises(ValueError, match="right after reset"):
+        record_calibration(env, obs, actions)
 
 
 def test_failure_counts_and_comparison():
