@@ -1,9 +1,11 @@
 """Calibrated and uncalibrated 50-step final-position error of models on a dataset's validation split.
 
-    python scripts/validation_error.py data/tradyn-data.npz tradyn runs/x/best.safetensors
+    python scripts/validation_error.py data/tradyn-data.npz tradyn runs/x/best.safetensors [--split train]
 
 Models are shipped names (``tradyn``, ``tradyn-no-lookup``) or ``.safetensors`` files; 2,000
-validation settings (fixed draw), 10 calibration transitions from each setting's other trajectory.
+validation settings (fixed draw; all if fewer), 10 calibration transitions from each setting's
+other trajectory. ``--split train`` reads the training split instead (e.g. of a small on-policy
+dataset, to see how well a model fits what it was fine-tuned on).
 """
 
 import sys
@@ -20,13 +22,19 @@ from tradyn_env import builtin_terrain
 
 
 def main() -> None:
-    if len(sys.argv) < 3:
+    args = sys.argv[1:]
+    split = "val"
+    if "--split" in args:
+        i = args.index("--split")
+        split = args[i + 1]
+        del args[i : i + 2]
+    if len(args) < 2 or split not in ("train", "val"):
         raise SystemExit(__doc__)
     torch.set_num_threads(1)
-    val = load_dataset(sys.argv[1]).val
+    val = getattr(load_dataset(args[0]), split)
     table = TerrainTable([builtin_terrain(t) for t in range(int(val.terrain.max()) + 1)])
     settings = np.random.default_rng(11).choice(len(val), min(2000, len(val)), replace=False)
-    for name in sys.argv[2:]:
+    for name in args[1:]:
         model = TradynModel.load(name) if name.endswith(".safetensors") else load_pretrained(name)
         errs = prediction_errors(model, val, table, settings, 50, 10, seed=1)
         print(name, {k: round(v, 4) for k, v in errs.items()})
