@@ -74,13 +74,13 @@ class DataConfig:
     multiplied by a factor drawn uniformly from [action_scale_min, 1]; below 1, more of the data
     lies at the small throttles that planning uses. 1 = the paper's data."""
     planned_fraction: float = 0.0
-    """Fraction of settings whose two trajectories are driven by a planner (the ``fast`` preset; the
-    oracle on the true simulator unless ``planned_model`` is set) to random goals instead of by colored noise: each trajectory is a
-    sequence of planning episodes of up to ``PLANNED_EPISODE_STEPS`` steps on the setting's own
-    training layout and robot, the first from rest at a start drawn as the env draws evaluation
-    tasks, each later one from where the previous ended. This is
-    the state distribution planning visits (starts from rest, slow final approaches), which the
-    paper's data rarely shows. 0 = the paper's data."""
+    """Fraction of settings whose two trajectories are driven by a planner (the ``fast`` preset;
+    the oracle on the true simulator unless ``planned_model`` is set) to random goals instead of
+    by colored noise: each trajectory is a sequence of planning episodes of up to
+    ``PLANNED_EPISODE_STEPS`` steps on the setting's own training layout and robot, the first
+    from rest at a start drawn as the env draws evaluation tasks, each later one from where the
+    previous ended. This is the state distribution planning visits (starts from rest, slow final
+    approaches), which the paper's data rarely shows. 0 = the paper's data."""
     planned_perturbation: float = 0.2
     """Each planned trajectory adds colored noise of std drawn uniformly from [0, this] to the
     planner's actions (clipped to [-1, 1]), so the data also shows throttles near the planned
@@ -117,6 +117,8 @@ class DataConfig:
             raise ValueError(f"planned_perturbation must be finite and >= 0, got {self.planned_perturbation!r}")
         if not isinstance(self.planned_model, str):
             raise TypeError(f"planned_model must be a str (model name or path), got {self.planned_model!r}")
+        if self.planned_model and self.planned_fraction == 0:
+            raise ValueError(f"planned_model={self.planned_model!r} has no effect with planned_fraction 0")
         if len(self.terrains) == 0 or any(not 0 <= int(t) < 100 for t in self.terrains):
             raise ValueError(f"terrains must be built-in indices in 0..99, got {self.terrains!r}")
 

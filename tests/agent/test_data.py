@@ -224,6 +224,8 @@ def test_model_planned_settings():
         np.testing.assert_allclose(nxt[:8], obs[1, 1, t + 1], atol=1e-5)
     with pytest.raises(TypeError, match="planned_model"):
         DataConfig(planned_model=3)
+    with pytest.raises(ValueError, match="no effect with planned_fraction 0"):
+        DataConfig(planned_model="tradyn")
     with pytest.raises(FileNotFoundError, match="no-such.safetensors"):
         generate_dataset(DataConfig(**{**cfg, "n_train": 1}, planned_model="no-such.safetensors"), progress=False)
 
