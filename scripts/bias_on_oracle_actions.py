@@ -19,8 +19,7 @@ import torch
 
 from tradyn_agent.data import DataConfig, generate_dataset
 from tradyn_agent.lookup import TerrainTable
-from tradyn_agent.model import TradynModel
-from tradyn_agent.pretrained import load_pretrained
+from tradyn_agent.pretrained import load_model
 from tradyn_env import builtin_terrain
 
 STARTS = (0, 5, 10, 20, 30, 35, 40)
@@ -43,7 +42,7 @@ def main() -> None:
     ids = torch.as_tensor(ds.terrain)
     print("model | " + " | ".join(f"start {t}" for t in STARTS))
     for name in args.models:
-        m = (TradynModel.load(name) if name.endswith(".safetensors") else load_pretrained(name)).eval()
+        m = load_model(name)
         cells = []
         with torch.inference_mode():
             ctx = ds.obs[:, 1, :N_CONTEXT], ds.actions[:, 1, :N_CONTEXT], ds.obs[:, 1, 1 : N_CONTEXT + 1]

@@ -24,12 +24,8 @@ import tradyn_env  # noqa: F401  (registers the env)
 from tradyn_agent import collect_calibration
 from tradyn_agent.data import load_dataset
 from tradyn_agent.model import TradynModel
-from tradyn_agent.pretrained import PRETRAINED, load_pretrained
+from tradyn_agent.pretrained import PRETRAINED, load_model
 from tradyn_env.dynamics import RobotParams
-
-
-def load(name: str) -> TradynModel:
-    return load_pretrained(name) if name in PRETRAINED else TradynModel.load(name)
 
 
 def probe(model: TradynModel, split, n: int = 3000, k: int = 10, seed: int = 0) -> dict[str, dict[str, float]]:
@@ -87,7 +83,7 @@ def main() -> None:
     names = sys.argv[1:] or list(PRETRAINED)
     val = load_dataset("data/tradyn-data.npz").val
     for name in names:
-        model = load(name)
+        model = load_model(name)
         for feature, scores in probe(model, val).items():
             print(f"{name}: probe R^2 from the {feature}: " + ", ".join(f"{k} {v:.2f}" for k, v in scores.items()))
         if model.config.terrain_lookup:

@@ -15,46 +15,22 @@ import argparse
 import numpy as np
 import torch
 
-from tradyn_agent.evaluation import make_env, make_tasks, model_policy_factory, oracle_factory
-from tradyn_agent.model import TradynModel
-from tradyn_agent.pretrained import load_pretrained
+from tradyn_agent.evaluation import make_tasks, model_policy_factory, oracle_factory, run_planning
+from tradyn_agent.pretrained import load_model
 
 RADII_M = (0.01, 0.02, 0.05)
 
 
-def episode(factory, taskset, calibrate: bool, steps: int = 50) -> tuple[np.ndarray, np.ndarray]:
+def throttle_and_distance(result: dict, goals: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Per-step throttle (n, steps) and distance to the goal before each step (n, steps), in m."""
-    n = len(taskset.tasks)
-    env = make_env(n, max_episode_steps=steps)
-    obs, _ = env.reset(seed=0, options=taskset.options())
-    policy = factory(env)
-    if calibrate:
-        policy.calibrate(*taskset.calibration)
-    start = np.ones(n, dtype=bool)
-    throttle, dist = np.zeros((n, steps)), np.zeros((n, steps))
-    for t in range(steps):
-        dist[:, t] = env.distance()
-        actions, _ = policy.predict(obs, episode_start=start)
-        start[:] = False
-        throttle[:, t] = actions[:, 0]
-        obs, *_ = env.step(actions)
-    return throttle, dist
-
-
-def _online(factory):
-    def with_online(env):
-        policy = factory(env)
-        policy.online_calibration = True
-        return policy
-
-    return with_online
+    return result["actions"][..., 0], np.linalg.norm(result["positions"][:, :-1] - goals[:, None], axis=-1)
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--seed", type=int, default=8)
     p.add_argument("--tasks", type=int, default=40)
-    p.add_argument("--model", default="")
+    p.add_argument("--model", default="tradyn", help="shipped name or .safetensors file")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--n-calibration", type=int, default=10, help="calibration transitions per task")
     p.add_argument("--online", action="store_true", help="also add the episode's own transitions to the context")
@@ -63,13 +39,13 @@ def main() -> None:
         raise ValueError("seed 0 holds the test tasks; use a tuning seed")
     torch.set_num_threads(args.threads)
     taskset = make_tasks(args.tasks, seed=args.seed, n_calibration=args.n_calibration)
-    model = TradynModel.load(args.model) if args.model else load_pretrained("tradyn")
-    factory = model_policy_factory(model, True, "fast", args.seed, bf16=True)
-    if args.online:
-        factory = _online(factory)
+    goals = np.stack([t.goal for t in taskset.tasks])
+    factory = model_policy_factory(
+        load_model(args.model), True, "fast", args.seed, bf16=True, online_calibration=args.online
+    )
     runs = {
-        "+T+C": episode(factory, taskset, True),
-        "oracle": episode(oracle_factory("fast", args.seed), taskset, False),
+        "+T+C": run_planning(factory, taskset, calibrate=True, progress=False),
+        "oracle": run_planning(oracle_factory("fast", args.seed), taskset, calibrate=False, progress=False),
     }
     head = " | ".join(f"within {r * 100:.0f} cm" for r in RADII_M)
     print(
@@ -77,7 +53,8 @@ def main() -> None:
         f"{' + online' if args.online else ''}; mean throttle energy per task"
     )
     print(f"variant | total | {head} | farther than 5 cm | steps within 1 cm")
-    for name, (u, d) in runs.items():
+    for name, result in runs.items():
+        u, d = throttle_and_distance(result, goals)
         e = u**2
         near = [float((e * (d < r)).sum(1).mean()) for r in RADII_M]
         far = float((e * (d >= RADII_M[-1])).sum(1).mean())

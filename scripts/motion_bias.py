@@ -16,8 +16,7 @@ import numpy as np
 import torch
 
 from tradyn_agent.evaluation import make_env, make_tasks, model_policy_factory
-from tradyn_agent.model import TradynModel
-from tradyn_agent.pretrained import load_pretrained
+from tradyn_agent.pretrained import load_model
 
 
 def main() -> None:
@@ -30,7 +29,7 @@ def main() -> None:
     if args.seed == 0:
         raise ValueError("seed 0 holds the test tasks; diagnose on another seed")
     torch.set_num_threads(1)
-    model = TradynModel.load(args.model) if args.model else load_pretrained("tradyn")
+    model = load_model(args.model or "tradyn")
     n, k, steps = args.tasks, args.window, 50
     tasks = make_tasks(n, seed=args.seed)
     env = make_env(n, max_episode_steps=steps)

@@ -16,8 +16,7 @@ import numpy as np
 import torch
 
 from tradyn_agent.evaluation import make_env, make_tasks, model_policy_factory
-from tradyn_agent.model import TradynModel
-from tradyn_agent.pretrained import load_pretrained
+from tradyn_agent.pretrained import load_model
 
 
 def main() -> None:
@@ -28,7 +27,7 @@ def main() -> None:
     p.add_argument("--model", default="")
     args = p.parse_args()
     torch.set_num_threads(1)
-    model = TradynModel.load(args.model) if args.model else load_pretrained("tradyn")
+    model = load_model(args.model or "tradyn")
     tasks = make_tasks(args.tasks, seed=args.seed)
     n = args.tasks
     print(f"model {args.model or 'shipped'}; {n} tasks of seed {args.seed}, {args.steps} steps from rest")

@@ -15,9 +15,8 @@ import numpy as np
 import torch
 
 from tradyn_agent.evaluation import failure_counts, make_tasks, model_policy_factory, oracle_factory, run_planning
-from tradyn_agent.model import TradynModel
 from tradyn_agent.planning import get_preset
-from tradyn_agent.pretrained import load_pretrained
+from tradyn_agent.pretrained import load_model
 
 
 def _value(text: str):
@@ -48,7 +47,7 @@ def main() -> None:
     if args.variant == "oracle":
         factory, cal = oracle_factory(cfg, args.seed), False
     else:
-        model = TradynModel.load(args.model) if args.model else load_pretrained("tradyn")
+        model = load_model(args.model or "tradyn")
         factory, cal = model_policy_factory(model, True, cfg, args.seed, bf16=not args.fp32), True
     r = run_planning(factory, tasks, calibrate=cal, progress=False)
     out = {

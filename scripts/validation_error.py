@@ -8,34 +8,30 @@ other trajectory. ``--split train`` reads the training split instead (e.g. of a 
 dataset, to see how well a model fits what it was fine-tuned on).
 """
 
-import sys
+import argparse
 
 import numpy as np
 import torch
 
 from tradyn_agent.data import load_dataset
 from tradyn_agent.lookup import TerrainTable
-from tradyn_agent.model import TradynModel
-from tradyn_agent.pretrained import load_pretrained
+from tradyn_agent.pretrained import load_model
 from tradyn_agent.train import prediction_errors
 from tradyn_env import builtin_terrain
 
 
 def main() -> None:
-    args = sys.argv[1:]
-    split = "val"
-    if "--split" in args:
-        i = args.index("--split")
-        split = args[i + 1]
-        del args[i : i + 2]
-    if len(args) < 2 or split not in ("train", "val"):
-        raise SystemExit(__doc__)
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("data", help="dataset .npz")
+    p.add_argument("models", nargs="+", help="shipped names or .safetensors files")
+    p.add_argument("--split", choices=["train", "val"], default="val")
+    args = p.parse_args()
     torch.set_num_threads(1)
-    val = getattr(load_dataset(args[0]), split)
+    val = getattr(load_dataset(args.data), args.split)
     table = TerrainTable([builtin_terrain(t) for t in range(int(val.terrain.max()) + 1)])
     settings = np.random.default_rng(11).choice(len(val), min(2000, len(val)), replace=False)
-    for name in args[1:]:
-        model = TradynModel.load(name) if name.endswith(".safetensors") else load_pretrained(name)
+    for name in args.models:
+        model = load_model(name)
         errs = prediction_errors(model, val, table, settings, 50, 10, seed=1)
         print(name, {k: round(v, 4) for k, v in errs.items()})
 

@@ -219,7 +219,7 @@ def _generate_split(n_settings: int, cfg: DataConfig, seed: int, desc: str, prog
 def _planned_trajectories(
     params: np.ndarray, terrain: np.ndarray, cfg: DataConfig, rng: np.random.Generator
 ) -> tuple[np.ndarray, np.ndarray]:
-    """Trajectories of the oracle planner (see ``DataConfig.planned_fraction``).
+    """Trajectories of the oracle or of ``cfg.planned_model``'s MPC (see ``DataConfig.planned_fraction``).
 
     Args:
         params: (n, 3) robot parameters, one trajectory each.
@@ -230,8 +230,9 @@ def _planned_trajectories(
     # These import torch; paper-style data needs neither.
     from tradyn_agent.evaluation import record_calibration
     from tradyn_agent.policy import MPCPolicy, OraclePolicy
+    from tradyn_agent.pretrained import load_model
 
-    model = _planning_model(cfg.planned_model) if cfg.planned_model else None
+    model = load_model(cfg.planned_model) if cfg.planned_model else None
     n, n_steps = len(params), cfg.n_steps
     env = TerrainUnicycleVectorEnv(
         num_envs=n,
@@ -272,18 +273,6 @@ def _planned_trajectories(
         options = {**options, "state": env.states.copy()}
     env.close()
     return traj, acts
-
-
-def _planning_model(name: str):
-    """A shipped model by name or a model file (for ``DataConfig.planned_model``)."""
-    from tradyn_agent.model import TradynModel
-    from tradyn_agent.pretrained import PRETRAINED, load_pretrained
-
-    if name in PRETRAINED:
-        return load_pretrained(name)
-    if not Path(name).is_file():
-        raise FileNotFoundError(f"planned_model {name!r} is neither a shipped model {sorted(PRETRAINED)} nor a file")
-    return TradynModel.load(name)
 
 
 def _shared_noisy_maps(layouts: np.ndarray, sigma: float, seed: int) -> tuple[TerrainStack | None, np.ndarray]:

@@ -89,8 +89,9 @@ def record_calibration(
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Apply ``actions`` (n, K, 2) from the env's current tasks, then reset it into the same tasks.
 
-    Call it right after a reset, with the observations (n, 10) that reset returned. Returns ``(obs (n, K, 10), actions (n, K, 2), next_obs (n, K, 10))``
-    for :meth:`MPCPolicy.calibrate` (the paper's protocol: calibration from the task's start).
+    Call it right after a reset, with the observations (n, 10) that reset returned. Returns
+    ``(obs (n, K, 10), actions (n, K, 2), next_obs (n, K, 10))`` for :meth:`MPCPolicy.calibrate`
+    (the paper's protocol: calibration from the task's start).
     """
     if env.steps.any():
         raise ValueError("record_calibration must be called right after reset (some robots have moved)")
@@ -122,7 +123,8 @@ def run_planning(
     """Run every task for ``episode_steps`` steps (no early stop) with one batched policy.
 
     Returns arrays over tasks: ``final_distance`` (m), ``energy`` (sum of throttle^2),
-    ``positions`` (n, steps + 1, 2), ``seconds`` (wall time), ``evaluations`` per control step.
+    ``positions`` (n, steps + 1, 2), executed ``actions`` (n, steps, 2), ``seconds`` (wall time),
+    ``evaluations_per_step``.
     """
     n = len(taskset.tasks)
     env = make_env(n, max_episode_steps=episode_steps, **env_kwargs)
@@ -131,6 +133,7 @@ def run_planning(
     if calibrate and isinstance(policy, MPCPolicy):
         policy.calibrate(*taskset.calibration)
     positions = [env.states[:, :2].copy()]
+    executed = []
     start = np.ones(n, dtype=bool)
     t0 = time.time()
     for _ in tqdm(range(episode_steps), desc=desc, unit="step", disable=not progress, leave=False):
@@ -138,10 +141,12 @@ def run_planning(
         start[:] = False
         obs, _, _, _, info = env.step(actions)
         positions.append(env.states[:, :2].copy())
+        executed.append(actions)
     return {
         "final_distance": info["distance"].copy(),
         "energy": info["throttle_energy"].copy(),
         "positions": np.stack(positions, 1),
+        "actions": np.stack(executed, 1).astype(np.float32),
         "seconds": np.array(time.time() - t0),
         "evaluations_per_step": np.array(policy.evaluations / (n * episode_steps)),
     }
@@ -175,13 +180,26 @@ def compare_energies(energies: dict[str, np.ndarray], solved: np.ndarray) -> dic
 
 
 def model_policy_factory(
-    model: TradynModel, calibrate: bool, preset: str | PlannerConfig, seed: int, bf16: bool = False
+    model: TradynModel,
+    calibrate: bool,
+    preset: str | PlannerConfig,
+    seed: int,
+    bf16: bool = False,
+    online_calibration: bool = False,
 ):
-    """A factory for :func:`run_planning` that plans with ``model`` on each sub-env's agent map."""
+    """A factory for :func:`run_planning` that plans with ``model`` on each sub-env's agent map
+    (``online_calibration``: see :class:`MPCPolicy`)."""
 
     def factory(env: TerrainUnicycleVectorEnv) -> MPCPolicy:
-        policy = MPCPolicy(model, lambda: env.agent_terrains, preset=preset, seed=seed, calibrate=calibrate, bf16=bf16)
-        return policy
+        return MPCPolicy(
+            model,
+            lambda: env.agent_terrains,
+            preset=preset,
+            seed=seed,
+            calibrate=calibrate,
+            online_calibration=online_calibration,
+            bf16=bf16,
+        )
 
     return factory
 

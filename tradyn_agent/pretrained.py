@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from importlib import resources
+from pathlib import Path
 
 import torch
 
@@ -26,3 +27,12 @@ def load_pretrained(name: str = "tradyn", device: torch.device | str = "cpu") ->
         )
     with resources.as_file(path) as p:
         return TradynModel.load(p, device=device)
+
+
+def load_model(name_or_path: str, device: torch.device | str = "cpu") -> TradynModel:
+    """A shipped model by name (see :data:`PRETRAINED`) or a model file written by ``TradynModel.save``."""
+    if name_or_path in PRETRAINED:
+        return load_pretrained(name_or_path, device)
+    if not Path(name_or_path).is_file():
+        raise FileNotFoundError(f"{name_or_path!r} is neither a shipped model {sorted(PRETRAINED)} nor a model file")
+    return TradynModel.load(name_or_path, device)

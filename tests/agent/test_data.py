@@ -226,7 +226,7 @@ def test_model_planned_settings():
         DataConfig(planned_model=3)
     with pytest.raises(ValueError, match="no effect with planned_fraction 0"):
         DataConfig(planned_model="tradyn")
-    with pytest.raises(FileNotFoundError, match="no-such.safetensors"):
+    with pytest.raises(FileNotFoundError, match="no-such.safetensors. is neither a shipped model"):
         generate_dataset(DataConfig(**{**cfg, "n_train": 1}, planned_model="no-such.safetensors"), progress=False)
 
 

@@ -13,7 +13,9 @@ from tradyn_agent.evaluation import (
     failure_counts,
     make_env,
     make_tasks,
+    oracle_factory,
     record_calibration,
+    run_planning,
 )
 
 
@@ -45,6 +47,14 @@ def test_record_calibration_puts_the_env_back():
     env.step(actions[:, 0])
     with pytest.raises(ValueError, match="right after reset"):
         record_calibration(env, obs, actions)
+
+
+def test_run_planning_records_the_executed_actions():
+    ts = make_tasks(3, seed=4)
+    r = run_planning(oracle_factory(TINY_PLANNER, 0), ts, calibrate=False, episode_steps=4, progress=False)
+    assert r["actions"].shape == (3, 4, 2) and r["positions"].shape == (3, 5, 2)
+    assert np.all(np.abs(r["actions"]) <= 1)
+    np.testing.assert_allclose(r["energy"], (r["actions"][..., 0].astype(np.float64) ** 2).sum(1), rtol=1e-5)
 
 
 def test_failure_counts_and_comparison():

@@ -3,7 +3,7 @@ import pytest
 import torch
 
 import tradyn_env
-from tradyn_agent import TradynModel, load_pretrained
+from tradyn_agent import TradynModel, load_model, load_pretrained
 from tradyn_agent import model as model_module
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import interpolate_weights, kl_diag
@@ -138,6 +138,19 @@ def test_pretrained_models_load():
     assert a.config.terrain_lookup and not b.config.terrain_lookup
     with pytest.raises(ValueError, match="unknown pretrained"):
         load_pretrained("nope")
+
+
+def test_load_model_takes_names_and_files(tmp_path):
+    shipped = load_pretrained("tradyn")
+    by_name = load_model("tradyn")
+    path = tmp_path / "m.safetensors"
+    shipped.save(path)
+    by_file = load_model(str(path))
+    for a, b in ((shipped, by_name), (shipped, by_file)):
+        for (k, x), (_, y) in zip(a.state_dict().items(), b.state_dict().items(), strict=True):
+            assert torch.equal(x, y), k
+    with pytest.raises(FileNotFoundError, match="'nope' is neither a shipped model"):
+        load_model("nope")
 
 
 def test_kl_is_zero_for_equal_gaussians():
