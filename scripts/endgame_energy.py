@@ -3,7 +3,9 @@
 Plans tasks of a tuning seed with lookup + calibration (``fast``, bf16) and with the oracle,
 records each step's throttle and distance to the goal, and prints the mean energy per task spent
 while the robot was within 1 / 2 / 5 cm of its goal (before the step), the rest, and the mean
-number of steps spent within 1 cm.
+number of steps spent within 1 cm. A second table splits the energy by time (5-step blocks) and
+gives the part spent on steps where the robot was at rest before and after the step (throttle
+below the friction threshold, which moves nothing).
 
     python scripts/endgame_energy.py --seed 8 --tasks 40 [--model runs/x/best.safetensors]
 """
@@ -60,6 +62,15 @@ def main() -> None:
         far = float((e * (d >= RADII_M[-1])).sum(1).mean())
         cells = " | ".join(f"{x:.3f}" for x in near)
         print(f"{name} | {e.sum(1).mean():.3f} | {cells} | {far:.3f} | {(d < RADII_M[0]).sum(1).mean():.1f}")
+    print("variant | energy per 5-step block | travel per block (cm) | energy at rest that moved nothing")
+    for name, result in runs.items():
+        e = result["actions"][..., 0] ** 2
+        step = np.linalg.norm(np.diff(result["positions"], axis=1), axis=-1)  # (n, steps) m
+        before = np.concatenate([np.zeros_like(step[:, :1]), step[:, :-1]], axis=1)
+        stuck = (step < 1e-6) & (before < 1e-6)
+        blocks = " ".join(f"{x:.3f}" for x in e.mean(0).reshape(-1, 5).sum(1))
+        travel = " ".join(f"{100 * x:.1f}" for x in step.mean(0).reshape(-1, 5).sum(1))
+        print(f"{name} | {blocks} | {travel} | {(e * stuck).sum(1).mean():.3f}")
 
 
 if __name__ == "__main__":

@@ -93,7 +93,7 @@ def cmd_interpolate(args: argparse.Namespace) -> None:
 
 def _load_models(args: argparse.Namespace) -> dict:
     from tradyn_agent.model import TradynModel
-    from tradyn_agent.pretrained import load_pretrained
+    from tradyn_agent.pretrained import load_ensemble, load_pretrained
 
     lookup = [TradynModel.load(p) for p in args.lookup_models] if args.lookup_models else [load_pretrained("tradyn")]
     no_lookup = (
@@ -107,6 +107,9 @@ def _load_models(args: argparse.Namespace) -> dict:
     for m in no_lookup:
         if m.config.terrain_lookup:
             raise ValueError("a --no-lookup-models file holds a model with terrain lookup")
+    if getattr(args, "ensemble", False):
+        # one ensemble of the given lookup models, or the shipped one
+        lookup = [lookup if args.lookup_models else load_ensemble("tradyn-ensemble")]
     return {"lookup": lookup, "no-lookup": no_lookup}
 
 
@@ -391,6 +394,11 @@ def build_parser() -> argparse.ArgumentParser:
         "(e.g. --variants=-T+C,oracle; default: all); processes with disjoint sets can share one --out",
     )
     p.add_argument("--bf16", action="store_true", help="bfloat16 matrix products in planning")
+    p.add_argument(
+        "--ensemble",
+        action="store_true",
+        help="plan the lookup variants with one ensemble: the --lookup-models files, or the shipped 'tradyn-ensemble'",
+    )
     p.add_argument("--out", default="results/planning")
     p.add_argument("--json", action="store_true", help="print the whole summary")
     p.add_argument("--quiet", action="store_true")

@@ -227,7 +227,8 @@ def evaluate_planning(
     resuming with anything else is an error, not a silent reuse.
 
     Args:
-        models: ``{"lookup": [models...], "no-lookup": [models...]}`` (one per model seed).
+        models: ``{"lookup": [models...], "no-lookup": [models...]}`` (one per model seed; an
+            entry may be a list of models, planned with as one ensemble).
         out: folder for ``runs/*.npz``, ``planning.csv``, ``planning.json`` and figures.
         variants: plan only these (e.g. ``["+T+C", "oracle"]``; None: all); runs of the others
             already in ``out`` are still summarised, so several processes can share one folder.
@@ -275,8 +276,11 @@ def evaluate_planning(
     return summarize_planning(results, out, taskset)
 
 
-def model_fingerprint(model: TradynModel) -> str:
-    """SHA-256 of a model's config and weights (identifies the model a stored run used)."""
+def model_fingerprint(model: TradynModel | Sequence[TradynModel]) -> str:
+    """SHA-256 of a model's config and weights, or of an ensemble's members in order (identifies
+    the model a stored run used)."""
+    if isinstance(model, (list, tuple)):
+        return hashlib.sha256(" ".join(model_fingerprint(m) for m in model).encode()).hexdigest()
     digest = hashlib.sha256(json.dumps(dataclasses.asdict(model.config), sort_keys=True).encode())
     for name, tensor in sorted(model.state_dict().items()):
         digest.update(name.encode())

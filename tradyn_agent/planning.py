@@ -157,14 +157,22 @@ def planning_cost(actions: torch.Tensor, terminal_xy: torch.Tensor, goal: torch.
 
     Args:
         actions: (tasks, candidates, horizon, 2).
-        terminal_xy: predicted final positions (tasks, candidates, 2).
+        terminal_xy: predicted final positions (tasks, candidates, 2), or (members, tasks,
+            candidates, 2) from an ensemble, whose squared distances are averaged over the members
+            (the expected terminal cost under the ensemble).
         goal: (tasks, 2).
 
     Returns:
         costs (tasks, candidates); the distance term is z-scored over each task's candidates.
     """
+    if terminal_xy.ndim not in (3, 4) or terminal_xy.shape[-3:] != (*actions.shape[:2], 2):
+        raise ValueError(
+            f"terminal_xy must be ({actions.shape[0]}, {actions.shape[1]}, 2) or (members, ...) of it, got {tuple(terminal_xy.shape)}"
+        )
     energy = 0.5 * (actions[..., 0] ** 2).sum(-1)
     d2 = ((terminal_xy - goal[:, None, :]) ** 2).sum(-1)
+    if d2.ndim == 3:
+        d2 = d2.mean(0)
     if d2.shape[1] > 1:
         d2 = (d2 - d2.mean(1, keepdim=True)) / d2.std(1, keepdim=True).clamp_min(1e-12)
     else:

@@ -1,6 +1,7 @@
 """Model-predictive control with Stable-Baselines3's ``predict()`` contract.
 
-- :class:`MPCPolicy` plans with a :class:`TradynModel` (calibrated or not) on the agent's map.
+- :class:`MPCPolicy` plans with a :class:`TradynModel` (calibrated or not) on the agent's map, or
+  with an ensemble of them (the expected terminal cost over the members).
 - :class:`OraclePolicy` plans with the true simulator, robot parameters and friction: the upper
   bound any learned model can reach.
 - :func:`collect_calibration` records calibration transitions from a task's start state and puts
@@ -175,7 +176,9 @@ class MPCPolicy(_RecedingHorizonPolicy):
     """MPC with a TRADYN model (``predict`` follows Stable-Baselines3).
 
     Args:
-        model: a trained :class:`TradynModel`.
+        model: a trained :class:`TradynModel`, or a sequence of them (an ensemble: each member
+            infers its own belief from the same context, and the planner minimises the members'
+            mean squared terminal distance, so a plan must look good to all of them).
         terrain: the agent's map: a ``Terrain`` for all envs, one per env, or a callable returning
             either (re-read at every episode start, e.g. ``lambda: env.unwrapped.agent_terrain``).
         preset: ``"fast"`` (iCEM, default), ``"paper"`` (the authors' CEM) or a ``PlannerConfig``.
@@ -200,7 +203,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
 
     def __init__(
         self,
-        model: TradynModel,
+        model: TradynModel | Sequence[TradynModel],
         terrain: TerrainSource,
         preset: str | PlannerConfig = "fast",
         device: str | torch.device = "cpu",
@@ -210,10 +213,18 @@ class MPCPolicy(_RecedingHorizonPolicy):
         episode_length: int = 50,
         bf16: bool = False,
     ) -> None:
-        if not isinstance(model, TradynModel):
-            raise TypeError(f"model must be a TradynModel, got {type(model).__name__}")
+        members = list(model) if isinstance(model, (list, tuple)) else [model]
+        bad = [type(m).__name__ for m in members if not isinstance(m, TradynModel)]
+        if bad or not members:
+            raise TypeError(
+                f"model must be a TradynModel or a non-empty sequence of them, got {bad or 'an empty sequence'}"
+            )
+        if len({m.config.terrain_lookup for m in members}) > 1:
+            raise ValueError("an ensemble must not mix models with and without terrain lookup")
         super().__init__(preset, episode_length, seed, device)
-        self.model = model.to(self.device).eval()
+        self.models = [m.to(self.device).eval() for m in members]
+        """The ensemble's members (one for a single model)."""
+        self.model = self.models[0]
         self.terrain_source = terrain
         self.use_context = bool(calibrate)
         self.online_calibration = bool(online_calibration) and self.use_context
@@ -232,16 +243,18 @@ class MPCPolicy(_RecedingHorizonPolicy):
         preset: str | PlannerConfig = "fast",
         **kwargs,
     ) -> MPCPolicy:
-        """A policy with a shipped model that reads the agent's (possibly noisy) map from ``env``.
+        """A policy with a shipped model or ensemble (``"tradyn-ensemble"``) that reads the agent's
+        (possibly noisy) map from ``env``.
 
         With ``calibrate=True`` the policy also calibrates online from its own transitions
         (call :meth:`calibrate` with :func:`collect_calibration` for the paper's protocol).
         """
-        from tradyn_agent.pretrained import load_pretrained
+        from tradyn_agent.pretrained import ENSEMBLES, load_ensemble, load_pretrained
 
         source, clock = _env_views(env)
         kwargs.setdefault("online_calibration", calibrate)
-        policy = cls(load_pretrained(name), source, preset=preset, calibrate=calibrate, **kwargs)
+        model = load_ensemble(name) if name in ENSEMBLES else load_pretrained(name)
+        policy = cls(model, source, preset=preset, calibrate=calibrate, **kwargs)
         policy.clock = clock
         return policy
 
@@ -308,9 +321,10 @@ class MPCPolicy(_RecedingHorizonPolicy):
         self._prev_obs = obs.copy()
 
     @torch.inference_mode()
-    def belief(self, rows: np.ndarray) -> torch.Tensor:
-        """Posterior mean of beta for envs ``rows`` from calibration + online transitions, (len(rows), beta)."""
-        m = self.model
+    def belief(self, rows: np.ndarray, member: int = 0) -> torch.Tensor:
+        """Posterior mean of beta for envs ``rows`` from calibration + online transitions, (len(rows), beta),
+        as inferred by the ensemble's ``member``."""
+        m = self.models[member]
         dev = self.device
         if not self.use_context:
             empty = torch.zeros(len(rows), 0, OBS_DIM, device=dev)
@@ -347,7 +361,8 @@ class MPCPolicy(_RecedingHorizonPolicy):
     def predicted_positions(self, observation, actions) -> np.ndarray:
         """Positions (m) the model expects after each of ``actions``, with the policy's belief and maps.
 
-        Uses what planning uses: each env's calibration and online context and its map.
+        Uses what planning uses: each env's calibration and online context and its map; for an
+        ensemble, the mean of the members' predictions.
 
         Args:
             observation: (10,) or (n, 10) current observations of the policy's envs (or a dict).
@@ -371,28 +386,30 @@ class MPCPolicy(_RecedingHorizonPolicy):
             self.reset(n)
         elif callable(self.terrain_source):
             self._refresh_maps()
-        m = self.model
-        with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-            mean, _ = m.predict(
-                torch.as_tensor(obs, device=self.device),
-                torch.as_tensor(u, device=self.device),
-                self.belief(np.arange(n)),
-                self._table,
-                torch.as_tensor(self._map_ids, device=self.device),
-                return_var=False,
-            )
-        xy = (mean[..., :2].float() * m.state_scale[:2] + m.state_offset[:2]).cpu().numpy()
+        x0 = torch.as_tensor(obs, device=self.device)
+        ids = torch.as_tensor(self._map_ids, device=self.device)
+        xy = 0.0
+        for i, m in enumerate(self.models):
+            with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+                mean, _ = m.predict(
+                    x0,
+                    torch.as_tensor(u, device=self.device),
+                    self.belief(np.arange(n), i),
+                    self._table,
+                    ids,
+                    return_var=False,
+                )
+            xy = xy + (mean[..., :2].float() * m.state_scale[:2] + m.state_offset[:2]).cpu().numpy()
+        xy = xy / len(self.models)
         return xy[0] if single else xy
 
     def _objective(self, rows, obs, goal, horizon):
-        m = self.model
         dev = self.device
-        beta = self.belief(rows)
+        betas = [self.belief(rows, i) for i in range(len(self.models))]
         x0 = torch.as_tensor(obs, device=dev)
         g = torch.as_tensor(goal, device=dev)
         ids = torch.as_tensor(self._map_ids[rows], device=dev)
         table = self._table
-        scale, offset = m.state_scale[:2], m.state_offset[:2]
 
         def objective(cand: torch.Tensor) -> torch.Tensor:
             t, c, h, _ = cand.shape
@@ -400,24 +417,26 @@ class MPCPolicy(_RecedingHorizonPolicy):
             rows_x0 = x0[:, None].expand(t, c, OBS_DIM).reshape(t * c, OBS_DIM)
             rows_task = torch.arange(t, device=dev).repeat_interleave(c)  # each row's beta: its task's
             rows_ids = ids[rows_task]
-            finals = []
-            for s in range(0, t * c, MAX_ROWS):
-                sl = slice(s, s + MAX_ROWS)
-                first, last = int(rows_task[sl][0]), int(rows_task[sl][-1])  # the chunk's tasks
-                with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=self.bf16):
-                    mean, _ = m.predict(
-                        rows_x0[sl],
-                        flat[sl],
-                        beta[first : last + 1],
-                        table,
-                        rows_ids[sl],
-                        return_var=False,
-                        final_only=True,
-                        beta_index=rows_task[sl] - first,
-                    )
-                finals.append(mean[:, -1, :2].float())
-            final = torch.cat(finals) * scale + offset
-            return planning_cost(cand, final.reshape(t, c, 2), g)
+            finals = []  # per member: (t, c, 2)
+            for m, beta in zip(self.models, betas, strict=True):
+                member = []
+                for s in range(0, t * c, MAX_ROWS):
+                    sl = slice(s, s + MAX_ROWS)
+                    first, last = int(rows_task[sl][0]), int(rows_task[sl][-1])  # the chunk's tasks
+                    with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=self.bf16):
+                        mean, _ = m.predict(
+                            rows_x0[sl],
+                            flat[sl],
+                            beta[first : last + 1],
+                            table,
+                            rows_ids[sl],
+                            return_var=False,
+                            final_only=True,
+                            beta_index=rows_task[sl] - first,
+                        )
+                    member.append(mean[:, -1, :2].float())
+                finals.append((torch.cat(member) * m.state_scale[:2] + m.state_offset[:2]).reshape(t, c, 2))
+            return planning_cost(cand, torch.stack(finals) if len(finals) > 1 else finals[0], g)
 
         return objective
 

@@ -91,6 +91,15 @@ def test_bad_arguments_are_rejected(capsys):
         main(["demo", "--terrain", "mars"])
 
 
+def test_planning_with_the_shipped_ensemble(tmp_path, capsys):
+    out = tmp_path / "p"
+    assert (
+        main(["evaluate", "planning", "--ensemble", "--tasks", "1", "--variants=+T+C", "--out", str(out), "--quiet"])
+        == 0
+    )
+    assert "+T+C" in capsys.readouterr().out and (out / "planning.json").exists()
+
+
 def test_planning_variants_are_a_comma_list(capsys):
     with pytest.raises(SystemExit):
         main(["evaluate", "planning", "--variants=+T+C,+T"])

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from conftest import TINY_PLANNER
 
-from tradyn_agent import load_pretrained
+from tradyn_agent import load_ensemble, load_pretrained
 from tradyn_agent.evaluation import (
     compare_energies,
     evaluate_planning,
@@ -13,6 +13,7 @@ from tradyn_agent.evaluation import (
     failure_counts,
     make_env,
     make_tasks,
+    model_fingerprint,
     oracle_factory,
     record_calibration,
     run_planning,
@@ -91,6 +92,17 @@ def test_planning_variants_subset_shares_a_folder(tmp_path):
     assert set(s["variants"]) == {"+T+C", "-T-C", "oracle"}
     with pytest.raises(ValueError, match="unknown variants"):
         evaluate_planning(models, tmp_path, variants=["+T"], **kw)
+
+
+def test_planning_with_an_ensemble(tmp_path):
+    ensemble = load_ensemble("tradyn-ensemble")
+    kw = dict(n_tasks=2, preset=TINY_PLANNER, progress=False, variants=["+T+C"])
+    s = evaluate_planning({"lookup": [ensemble]}, tmp_path, **kw)
+    assert s["variants"]["+T+C"]["runs"] == 2
+    assert model_fingerprint(ensemble) != model_fingerprint(ensemble[::-1]) != model_fingerprint(ensemble[0])
+    # the stored run belongs to the ensemble: the single model may not reuse it
+    with pytest.raises(ValueError, match="another model"):
+        evaluate_planning({"lookup": [ensemble[0]]}, tmp_path, **kw)
 
 
 def test_prediction_protocol(tmp_path):

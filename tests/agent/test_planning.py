@@ -80,6 +80,21 @@ def test_planning_cost_zscores_distance():
     assert torch.allclose(cost[0], z + torch.tensor([0.0, 2.0, 0.0]))
 
 
+def test_planning_cost_averages_an_ensembles_distances():
+    actions = torch.zeros(1, 3, 4, 2)
+    a = torch.tensor([[[0.0, 0.0], [0.5, 0.0], [1.0, 0.0]]])
+    b = torch.tensor([[[0.2, 0.0], [0.0, 0.3], [1.0, 1.0]]])
+    cost = planning_cost(actions, torch.stack([a, b]), torch.zeros(1, 2))
+    d2 = torch.tensor([(0.0 + 0.04) / 2, (0.25 + 0.09) / 2, (1.0 + 2.0) / 2])
+    assert torch.allclose(cost[0], (d2 - d2.mean()) / d2.std())
+    # equal members are the single model
+    assert torch.allclose(
+        planning_cost(actions, torch.stack([a, a]), torch.zeros(1, 2)), planning_cost(actions, a, torch.zeros(1, 2))
+    )
+    with pytest.raises(ValueError, match="terminal_xy"):
+        planning_cost(actions, torch.zeros(1, 2, 2), torch.zeros(1, 2))
+
+
 def test_shift_warm_start():
     plan = torch.arange(12.0).reshape(1, 6, 2)
     s = shift_warm_start(plan, 4)

@@ -4,7 +4,7 @@ import pytest
 from conftest import TINY_PLANNER
 
 import tradyn_env
-from tradyn_agent import MPCPolicy, OraclePolicy, collect_calibration, load_pretrained
+from tradyn_agent import MPCPolicy, OraclePolicy, collect_calibration, load_ensemble, load_pretrained
 
 
 @pytest.fixture
@@ -161,3 +161,44 @@ def test_predicted_positions_reject_bad_actions(env):
         policy.predicted_positions(obs, np.full((5, 2), 2.0))
     with pytest.raises(ValueError, match="shape"):
         policy.predicted_positions(np.stack([obs, obs]), np.zeros((3, 5, 2)))
+
+
+def test_ensemble_of_equal_members_plans_like_the_single_model(env):
+    model = load_pretrained("tradyn")
+    obs, _ = env.reset(seed=4)
+    calibration = collect_calibration(env, n=10, seed=4)
+    actions, predictions = [], []
+    for members in (model, [model, model]):
+        policy = MPCPolicy(members, env.unwrapped.agent_terrain, preset=TINY_PLANNER, seed=1)
+        policy.calibrate(*calibration)
+        actions.append(policy.predict(obs, episode_start=[True])[0])
+        predictions.append(policy.predicted_positions(obs, np.full((5, 2), 0.5, np.float32)))
+    np.testing.assert_allclose(actions[0], actions[1], atol=1e-6)
+    np.testing.assert_allclose(predictions[0], predictions[1], atol=1e-6)
+
+
+def test_shipped_ensemble(env):
+    members = load_ensemble("tradyn-ensemble")
+    assert len(members) == 3 and all(m.config.terrain_lookup for m in members)
+    policy = MPCPolicy.from_pretrained(env, name="tradyn-ensemble", preset=TINY_PLANNER)
+    assert len(policy.models) == 3
+    obs, _ = env.reset(seed=0)
+    assert env.action_space.contains(policy.predict(obs)[0])
+    # the members disagree, and the ensemble's prediction is their mean
+    u = np.full((8, 2), 0.4, np.float32)
+    each = [MPCPolicy(m, env.unwrapped.agent_terrain, preset=TINY_PLANNER).predicted_positions(obs, u) for m in members]
+    assert np.ptp(np.stack(each)[:, -1], axis=0).max() > 1e-4
+    np.testing.assert_allclose(policy.predicted_positions(obs, u), np.mean(each, axis=0), atol=1e-5)
+
+
+def test_bad_ensembles(env):
+    model = load_pretrained("tradyn")
+    env.reset(seed=0)
+    with pytest.raises(TypeError, match="empty"):
+        MPCPolicy([], env.unwrapped.agent_terrain)
+    with pytest.raises(TypeError, match="str"):
+        MPCPolicy([model, "tradyn"], env.unwrapped.agent_terrain)
+    with pytest.raises(ValueError, match="terrain lookup"):
+        MPCPolicy([model, load_pretrained("tradyn-no-lookup")], env.unwrapped.agent_terrain)
+    with pytest.raises(ValueError, match="unknown pretrained ensemble"):
+        load_ensemble("tradyn")
