@@ -138,30 +138,33 @@ def bench_training_memory(batch_size: int = 512) -> dict:
 
 
 def bench_planning(presets: tuple[str, ...] = ("fast", "paper"), steps: int = 3) -> dict:
-    """Latency of one control step for one task and model evaluations per step, per preset."""
+    """Latency of one control step for one task and model evaluations per step, per preset (and
+    for the shipped three-model ensemble with ``fast`` in bf16)."""
     import gymnasium as gym
 
     import tradyn_env  # noqa: F401
     from tradyn_agent.policy import MPCPolicy
 
+    runs = [(f"{p}{'_bf16' if bf16 else ''}", p, bf16, "tradyn") for p in presets for bf16 in (False, True)]
+    if "fast" in presets:
+        runs.append(("fast_bf16_ensemble", "fast", True, "tradyn-ensemble"))
     out = {}
-    for preset in presets:
-        for bf16 in (False, True):
-            env = gym.make("TerrainUnicycle-v0", terrain="test")
-            policy = MPCPolicy.from_pretrained(env, preset=preset, bf16=bf16)
-            obs, _ = env.reset(seed=0)
-            policy.predict(obs)  # warm-up (terrain table, kernels)
-            times = []
-            n = steps if preset == "paper" else 5 * steps
-            for _ in range(n):
-                t = time.time()
-                action, _ = policy.predict(obs)
-                times.append(time.time() - t)
-                obs, *_ = env.step(action)
-            out[f"{preset}{'_bf16' if bf16 else ''}"] = {
-                "ms_per_step": 1000 * float(np.median(times)),
-                "evaluations_per_step": policy.planner.evaluations(),
-            }
+    for key, preset, bf16, name in runs:
+        env = gym.make("TerrainUnicycle-v0", terrain="test")
+        policy = MPCPolicy.from_pretrained(env, name=name, preset=preset, bf16=bf16)
+        obs, _ = env.reset(seed=0)
+        policy.predict(obs)  # warm-up (terrain table, kernels)
+        times = []
+        n = steps if preset == "paper" else 5 * steps
+        for _ in range(n):
+            t = time.time()
+            action, _ = policy.predict(obs)
+            times.append(time.time() - t)
+            obs, *_ = env.step(action)
+        out[key] = {
+            "ms_per_step": 1000 * float(np.median(times)),
+            "evaluations_per_step": policy.planner.evaluations() * len(policy.models),
+        }
     return out
 
 
