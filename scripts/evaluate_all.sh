@@ -13,6 +13,9 @@ wait
 tradyn evaluate planning --out results/planning --threads 2 --bf16 --quiet > results/planning.log 2>&1
 # The 15-minute target: one variant alone on the idle machine (same results, task by task).
 tradyn evaluate planning --out results/planning-alone --threads 2 --bf16 --quiet --variants=+T+C > results/planning-alone.log 2>&1
+# The shipped ensemble, +T+C beside the oracle (docs/results.md, "Ensemble of three lookup models").
+tradyn evaluate planning --ensemble --out results/planning-ensemble --threads 2 --bf16 --quiet --variants=+T+C,oracle \
+  > results/planning-ensemble.log 2>&1
 tradyn evaluate prediction --out results/prediction --threads 2 > results/prediction.log 2>&1
 tradyn evaluate noise --action 0.1 --observation 0.05 --map 0.1 --bf16 --finetune-steps 250 --param-weight 1000 --n-train 2000 --n-val 300 \
   --tasks 30 --out results/noise --threads 1 --quiet > results/noise.log 2>&1
