@@ -53,7 +53,7 @@ class AdaptiveMPC(MPCPolicy):
                 self._seen[r].append(obs[r, :8].astype(np.float32).copy())
 
     def belief(self, rows: np.ndarray, member: int = 0) -> torch.Tensor:
-        prior = super().belief(rows, member)
+        prior, var = self.belief_distribution(rows, member)
         steps = min(len(self._done[r]) for r in rows)
         length = min(self.window, steps)
         if length < 3 or self._calibration is None:
@@ -65,11 +65,7 @@ class AdaptiveMPC(MPCPolicy):
         n_rows, n_starts = x0.shape[:2]
         m = self.model
         with torch.inference_mode(False), torch.enable_grad():
-            mean = prior.clone()
-            c = self._calibration
-            k = 0 if c[0].shape[0] == 1 else rows
-            _, var = m.belief_from_code(m.aggregate(m.transition_codes(*(torch.as_tensor(x[k]) for x in c))))
-            var = var.detach().expand(n_rows, -1)
+            mean, var = prior.clone(), var.clone()
             init = torch.stack(
                 [mean[i] if self._estimate[r] is None else self._estimate[r] for i, r in enumerate(rows)]
             )

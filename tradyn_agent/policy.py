@@ -323,12 +323,17 @@ class MPCPolicy(_RecedingHorizonPolicy):
     @torch.inference_mode()
     def belief(self, rows: np.ndarray, member: int = 0) -> torch.Tensor:
         """Posterior mean of beta for envs ``rows`` from calibration + online transitions, (len(rows), beta),
-        as inferred by the ensemble's ``member``."""
+        as inferred by the ensemble's ``member`` (what planning uses)."""
+        return self.belief_distribution(rows, member)[0]
+
+    @torch.inference_mode()
+    def belief_distribution(self, rows: np.ndarray, member: int = 0) -> tuple[torch.Tensor, torch.Tensor]:
+        """Gaussian belief over beta for envs ``rows``: ``(mean, var)``, each (len(rows), beta)."""
         m = self.models[member]
         dev = self.device
         if not self.use_context:
             empty = torch.zeros(len(rows), 0, OBS_DIM, device=dev)
-            return m.context_belief(empty, torch.zeros(len(rows), 0, 2, device=dev), empty)[0]
+            return m.context_belief(empty, torch.zeros(len(rows), 0, 2, device=dev), empty)
         sets = []
         for r in rows:
             parts = []
@@ -355,7 +360,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         a = torch.as_tensor(np.stack([pad(s[1], 2) for s in sets]), device=dev)
         no = torch.as_tensor(np.stack([pad(s[2], OBS_DIM) for s in sets]), device=dev)
         mask = torch.as_tensor(np.stack([np.arange(k_max) < s[0].shape[0] for s in sets]), device=dev)
-        return m.belief_from_code(m.aggregate(m.transition_codes(o, a, no), mask))[0]
+        return m.belief_from_code(m.aggregate(m.transition_codes(o, a, no), mask))
 
     @torch.inference_mode()
     def predicted_positions(self, observation, actions) -> np.ndarray:
@@ -387,18 +392,12 @@ class MPCPolicy(_RecedingHorizonPolicy):
         elif callable(self.terrain_source):
             self._refresh_maps()
         x0 = torch.as_tensor(obs, device=self.device)
+        u_t = torch.as_tensor(u, device=self.device)
         ids = torch.as_tensor(self._map_ids, device=self.device)
         xy = 0.0
         for i, m in enumerate(self.models):
             with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-                mean, _ = m.predict(
-                    x0,
-                    torch.as_tensor(u, device=self.device),
-                    self.belief(np.arange(n), i),
-                    self._table,
-                    ids,
-                    return_var=False,
-                )
+                mean, _ = m.predict(x0, u_t, self.belief(np.arange(n), i), self._table, ids, return_var=False)
             xy = xy + (mean[..., :2].float() * m.state_scale[:2] + m.state_offset[:2]).cpu().numpy()
         xy = xy / len(self.models)
         return xy[0] if single else xy
@@ -436,7 +435,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
                         )
                     member.append(mean[:, -1, :2].float())
                 finals.append((torch.cat(member) * m.state_scale[:2] + m.state_offset[:2]).reshape(t, c, 2))
-            return planning_cost(cand, torch.stack(finals) if len(finals) > 1 else finals[0], g)
+            return planning_cost(cand, torch.stack(finals), g)  # (members, t, c, 2)
 
         return objective
 
