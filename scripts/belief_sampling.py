@@ -17,6 +17,7 @@ import json
 import numpy as np
 import torch
 
+from tradyn_agent.argtypes import tuning_seed
 from tradyn_agent.evaluation import failure_counts, make_tasks, run_planning
 from tradyn_agent.policy import MPCPolicy
 from tradyn_agent.pretrained import load_model
@@ -38,13 +39,11 @@ class BeliefSamplingMPC(MPCPolicy):
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--seed", type=tuning_seed, required=True)
     p.add_argument("--tasks", type=int, default=40)
     p.add_argument("--members", type=int, default=3)
     p.add_argument("--scale", type=float, default=1.0, help="offset in belief standard deviations")
     args = p.parse_args()
-    if args.seed == 0:
-        raise ValueError("seed 0 holds the test tasks; experiment on another seed")
     torch.set_num_threads(1)
     tasks = make_tasks(args.tasks, seed=args.seed)
     model = load_model("tradyn")

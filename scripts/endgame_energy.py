@@ -17,6 +17,7 @@ import argparse
 import numpy as np
 import torch
 
+from tradyn_agent.argtypes import tuning_seed
 from tradyn_agent.evaluation import make_tasks, model_policy_factory, oracle_factory, run_planning
 from tradyn_agent.pretrained import load_model
 
@@ -30,15 +31,13 @@ def throttle_and_distance(result: dict, goals: np.ndarray) -> tuple[np.ndarray, 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--seed", type=int, default=8)
+    p.add_argument("--seed", type=tuning_seed, default=8)
     p.add_argument("--tasks", type=int, default=40)
     p.add_argument("--model", default="tradyn", help="shipped name or .safetensors file")
     p.add_argument("--threads", type=int, default=1)
     p.add_argument("--n-calibration", type=int, default=10, help="calibration transitions per task")
     p.add_argument("--online", action="store_true", help="also add the episode's own transitions to the context")
     args = p.parse_args()
-    if args.seed == 0:
-        raise ValueError("seed 0 holds the test tasks; use a tuning seed")
     torch.set_num_threads(args.threads)
     taskset = make_tasks(args.tasks, seed=args.seed, n_calibration=args.n_calibration)
     goals = np.stack([t.goal for t in taskset.tasks])

@@ -15,19 +15,18 @@ import argparse
 import numpy as np
 import torch
 
+from tradyn_agent.argtypes import tuning_seed
 from tradyn_agent.evaluation import make_env, make_tasks, model_policy_factory
 from tradyn_agent.pretrained import load_model
 
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--seed", type=int, default=8)
+    p.add_argument("--seed", type=tuning_seed, default=8)
     p.add_argument("--tasks", type=int, default=40)
     p.add_argument("--window", type=int, default=10, help="open-loop steps K")
     p.add_argument("--model", default="")
     args = p.parse_args()
-    if args.seed == 0:
-        raise ValueError("seed 0 holds the test tasks; diagnose on another seed")
     torch.set_num_threads(1)
     model = load_model(args.model or "tradyn")
     n, k, steps = args.tasks, args.window, 50

@@ -18,6 +18,7 @@ import argparse
 import numpy as np
 import torch
 
+from tradyn_agent.argtypes import tuning_seed
 from tradyn_agent.evaluation import failure_counts, make_tasks, model_policy_factory, run_planning
 from tradyn_agent.policy import MPCPolicy
 from tradyn_agent.pretrained import load_model
@@ -91,15 +92,13 @@ class AdaptiveMPC(MPCPolicy):
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--seed", type=int, default=8)
+    p.add_argument("--seed", type=tuning_seed, default=8)
     p.add_argument("--tasks", type=int, default=40)
     p.add_argument("--model", default="tradyn", help="shipped name or .safetensors file")
     p.add_argument("--window", type=int, default=5)
     p.add_argument("--prior-weight", type=float, default=1.0)
     p.add_argument("--iters", type=int, default=20)
     args = p.parse_args()
-    if args.seed == 0:
-        raise ValueError("seed 0 holds the test tasks; use a tuning seed")
     torch.set_num_threads(1)
     model = load_model(args.model)
     for w in model.parameters():
@@ -108,11 +107,15 @@ def main() -> None:
     plain = model_policy_factory(model, True, "fast", args.seed, bf16=True)
 
     def adaptive(env):
-        ref = plain(env)
         return AdaptiveMPC(
-            model, ref.terrain_source, preset="fast", seed=args.seed, bf16=True,
-            window=args.window, prior_weight=args.prior_weight, iters=args.iters,
-        )  # fmt: skip
+            model,
+            lambda: env.agent_terrains,
+            seed=args.seed,
+            bf16=True,
+            window=args.window,
+            prior_weight=args.prior_weight,
+            iters=args.iters,
+        )
 
     print(f"{args.tasks} tasks of seed {args.seed}; +T+C, fast, bf16")
     print("belief | mean energy | energy in steps 25-50 | failures 10 / 5 / 1 cm | wall s")

@@ -15,6 +15,7 @@ import copy
 
 import numpy as np
 
+from tradyn_agent.argtypes import tuning_seed
 from tradyn_agent.evaluation import THRESHOLDS_M, failure_counts, make_tasks, run_planning
 from tradyn_agent.policy import OraclePolicy
 from tradyn_env.terrain import Terrain
@@ -48,12 +49,10 @@ def misinformed_oracle(k_throttle_scale: float, friction_scale: float, seed: int
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--seed", type=int, default=8)
+    p.add_argument("--seed", type=tuning_seed, default=8)
     p.add_argument("--tasks", type=int, default=100)
     p.add_argument("--scales", type=float, nargs="+", default=[0.9, 0.95, 1.05, 1.1])
     args = p.parse_args()
-    if args.seed == 0:
-        raise ValueError("seed 0 holds the test tasks; use a tuning seed")
     if any(not np.isfinite(s) or s <= 0 for s in args.scales):
         raise ValueError(f"scales must be positive, got {args.scales}")
     taskset = make_tasks(args.tasks, seed=args.seed)

@@ -14,6 +14,7 @@ import json
 import numpy as np
 import torch
 
+from tradyn_agent.argtypes import tuning_seed
 from tradyn_agent.evaluation import failure_counts, make_tasks, model_policy_factory, oracle_factory, run_planning
 from tradyn_agent.planning import get_preset
 from tradyn_agent.pretrained import load_model
@@ -28,7 +29,7 @@ def _value(text: str):
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--seed", type=int, required=True)
+    p.add_argument("--seed", type=tuning_seed, required=True)
     p.add_argument("--tasks", type=int, default=150)
     p.add_argument("--variant", choices=["oracle", "+T+C"], default="oracle")
     p.add_argument("--base", default="fast")
@@ -38,8 +39,6 @@ def main() -> None:
     p.add_argument("--fp32", action="store_true", help="plan +T+C in float32 instead of bf16")
     p.add_argument("--dump", default="", help="write per-task energy and final distance to this .npz")
     args = p.parse_args()
-    if args.seed == 0:
-        raise ValueError("seed 0 holds the test tasks; tune on another seed")
     torch.set_num_threads(args.threads)
     overrides = dict(kv.split("=", 1) for kv in args.set)
     cfg = dataclasses.replace(get_preset(args.base), **{k: _value(v) for k, v in overrides.items()})

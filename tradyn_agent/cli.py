@@ -95,7 +95,11 @@ def _load_models(args: argparse.Namespace) -> dict:
     from tradyn_agent.model import TradynModel
     from tradyn_agent.pretrained import load_ensemble, load_pretrained
 
-    lookup = [TradynModel.load(p) for p in args.lookup_models] if args.lookup_models else [load_pretrained("tradyn")]
+    ensemble = getattr(args, "ensemble", False)
+    if args.lookup_models:
+        lookup = [TradynModel.load(p) for p in args.lookup_models]
+    else:
+        lookup = load_ensemble("tradyn-ensemble") if ensemble else [load_pretrained("tradyn")]
     no_lookup = (
         [TradynModel.load(p) for p in args.no_lookup_models]
         if args.no_lookup_models
@@ -107,9 +111,8 @@ def _load_models(args: argparse.Namespace) -> dict:
     for m in no_lookup:
         if m.config.terrain_lookup:
             raise ValueError("a --no-lookup-models file holds a model with terrain lookup")
-    if getattr(args, "ensemble", False):
-        # one ensemble of the given lookup models, or the shipped one
-        lookup = [lookup if args.lookup_models else load_ensemble("tradyn-ensemble")]
+    if ensemble:
+        lookup = [lookup]  # one ensemble of the given lookup models, or the shipped one
     return {"lookup": lookup, "no-lookup": no_lookup}
 
 

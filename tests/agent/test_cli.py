@@ -134,3 +134,15 @@ def test_merge_data(tmp_path, capsys):
     assert len(merged.train) == 2 + 2 * 4 and len(merged.val) == 2
     assert main(["merge-data", *parts, "--repeat", "1", "--out", str(out)]) != 0
     assert "got 1 repeats for 2 datasets" in capsys.readouterr().err
+
+
+def test_tuning_seed_refuses_the_test_seed():
+    import argparse
+
+    from tradyn_agent.argtypes import tuning_seed
+
+    assert tuning_seed("8") == 8
+    with pytest.raises(argparse.ArgumentTypeError, match="seed 0 holds the test tasks"):
+        tuning_seed("0")
+    with pytest.raises(argparse.ArgumentTypeError, match="'x'"):
+        tuning_seed("x")
