@@ -17,20 +17,28 @@ import torch
 
 from tradyn_agent import load_pretrained
 from tradyn_agent.benchmarking import write_section
-from tradyn_agent.evaluation import failure_counts, make_tasks, model_policy_factory, oracle_factory, run_planning
+from tradyn_agent.evaluation import (
+    SPLITS,
+    failure_counts,
+    make_tasks,
+    model_policy_factory,
+    oracle_factory,
+    run_planning,
+)
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", type=int, default=10)
-    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--seed", type=int, default=0, help="task-set seed")
+    parser.add_argument("--split", choices=SPLITS, default="test", help="task-set split")
     parser.add_argument("--bf16", action="store_true")
     parser.add_argument("--dynamics", choices=["model", "oracle"], default="model")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
     oracle = args.dynamics == "oracle"
     model = None if oracle else load_pretrained("tradyn")
-    tasks = make_tasks(args.tasks, args.seed)
+    tasks = make_tasks(args.tasks, args.seed, args.split)
     rows = {}
     for preset in ("fast", "paper"):
         t = time.time()
@@ -53,7 +61,7 @@ def main() -> None:
     body = [
         f"Measured {time.strftime('%Y-%m-%d')} with `python benchmarks/bench_presets.py --tasks {args.tasks}"
         f"{' --bf16' if args.bf16 else ''}{' --dynamics oracle' if oracle else ''}` ({torch.get_num_threads()} threads), "
-        f"{'the oracle (exact dynamics)' if oracle else 'lookup + calibration'}, the same {args.tasks} test tasks (seed {args.seed}).",
+        f"{'the oracle (exact dynamics)' if oracle else 'lookup + calibration'}, the same {args.tasks} tasks of task set {args.split}/{args.seed}.",
         "",
         "| preset | model evaluations / control step | failures at 5 cm | failures at 1 cm | mean energy | wall time (s) |",
         "|---|---|---|---|---|---|",

@@ -25,6 +25,7 @@ from tradyn_agent import collect_calibration
 from tradyn_agent.data import load_dataset
 from tradyn_agent.model import TradynModel
 from tradyn_agent.pretrained import PRETRAINED, load_model
+from tradyn_agent.tasksets import draw_tasks
 from tradyn_env.dynamics import RobotParams
 
 
@@ -60,10 +61,9 @@ def throttle_test(model: TradynModel, n_tasks: int = 30, throttle: float = 0.3, 
     robots = {125: RobotParams(4.0, 500.0, 0.5), 333: RobotParams(2.4, 800.0, 0.5), 1000: RobotParams(1.0, 1000.0, 0.5)}
     rows = {r: {"true": [], "calibrated": [], "empty": []} for r in robots}
     u = np.tile(np.array([throttle, 0.0], np.float32), (1, steps, 1))
-    for task in range(n_tasks):
-        env.reset(seed=100 + task)
+    for task, drawn in enumerate(draw_tasks(n_tasks, seed=0, split="tuning")):
+        start = dict(state=drawn.state, goal=drawn.goal, terrain=drawn.terrain_index)
         base = env.unwrapped
-        start = dict(state=base.start, goal=base.goal, terrain=base.terrain_index)
         for ratio, robot in robots.items():
             env.reset(options=dict(start, robot=robot))
             ctx = collect_calibration(env, 10, seed=task)

@@ -1,4 +1,4 @@
-"""Score planner settings on tuning tasks (never the test seed 0): energy and failures.
+"""Score planner settings on the tuning split (the test split is never used): energy and failures.
 
 Usage: python scripts/tune_planner.py --seed 7 --tasks 150 --variant oracle \
     --set warm_std=0.05 --set explore_fraction=0.1
@@ -14,7 +14,7 @@ import json
 import numpy as np
 import torch
 
-from tradyn_agent.argtypes import tuning_seed
+from tradyn_agent.argtypes import nonneg_int
 from tradyn_agent.evaluation import failure_counts, make_tasks, model_policy_factory, oracle_factory, run_planning
 from tradyn_agent.planning import get_preset
 from tradyn_agent.pretrained import load_model
@@ -29,7 +29,7 @@ def _value(text: str):
 
 def main() -> None:
     p = argparse.ArgumentParser(description=__doc__)
-    p.add_argument("--seed", type=tuning_seed, required=True)
+    p.add_argument("--seed", type=nonneg_int, required=True, help="tuning-split task-set seed")
     p.add_argument("--tasks", type=int, default=150)
     p.add_argument("--variant", choices=["oracle", "+T+C"], default="oracle")
     p.add_argument("--base", default="fast")
@@ -42,7 +42,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     overrides = dict(kv.split("=", 1) for kv in args.set)
     cfg = dataclasses.replace(get_preset(args.base), **{k: _value(v) for k, v in overrides.items()})
-    tasks = make_tasks(args.tasks, seed=args.seed)
+    tasks = make_tasks(args.tasks, seed=args.seed, split="tuning")
     if args.variant == "oracle":
         factory, cal = oracle_factory(cfg, args.seed), False
     else:
@@ -51,6 +51,7 @@ def main() -> None:
     r = run_planning(factory, tasks, calibrate=cal, progress=False)
     out = {
         "variant": args.variant,
+        "split": "tuning",
         "seed": args.seed,
         "tasks": args.tasks,
         "overrides": overrides,

@@ -15,6 +15,16 @@ def positive_int(text: str) -> int:
     return value
 
 
+def nonneg_int(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"expected an integer >= 0, got {value}")
+    return value
+
+
 def nonneg_float(text: str) -> float:
     try:
         value = float(text)
@@ -32,14 +42,3 @@ def terrain_arg(text: str) -> int | str:
         return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected 'train', 'test' or a built-in index 0..99, got {text!r}") from None
-
-
-def tuning_seed(text: str) -> int:
-    """A task seed for tuning and diagnostics: any integer but 0, the seed of the test tasks."""
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected an integer seed, got {text!r}") from None
-    if value == 0:
-        raise argparse.ArgumentTypeError("seed 0 holds the test tasks; tune and diagnose on another seed")
-    return value

@@ -35,6 +35,7 @@ from gymnasium import spaces
 
 import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0
 from tradyn_agent.argtypes import positive_int
+from tradyn_agent.tasksets import SPLITS, TaskSet, make_tasks, single_task_options
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -45,12 +46,6 @@ if TYPE_CHECKING:
 ENV_ID = "TerrainUnicycle-v0"
 EPISODE_STEPS = 50
 """Steps per evaluation episode (the env's time limit; no early termination)."""
-CALIBRATION_TRANSITIONS = 10
-"""Calibration transitions per episode for the calibrated MPC agent (paper protocol)."""
-CALIBRATION_SEED_OFFSET = 1_000_003
-"""Calibration noise of episode seed ``s`` uses seed ``s + offset``: numpy's ``default_rng(s)`` would
-otherwise replay the very stream gymnasium drew the task from."""
-
 # Starting points (rl-zoo3 2.9.2, hyperparams/*.yml): SAC Pendulum-v1 / FetchReach-v1, TD3
 # Pendulum-v1, PPO Pendulum-v1, HER parking-v0 (tqc.yml) / FetchReach-v1 (sac.yml). Common changes
 # for this task: gamma 0.98 (1 / (1 - gamma) = 50 = the episode length, as in parking-v0 and TD3
@@ -409,8 +404,10 @@ class Agent:
 
     Attributes:
         make: builds the policy from the evaluation env (MPC and the oracle read the env's map).
-        on_reset: optional hook ``(policy, env, episode_seed)`` run right after each reset; it may
-            step and reset the env (the loop re-reads ``env.unwrapped.last_obs``).
+        on_reset: optional hook ``(policy, env, calibration)`` run right after each reset, with the
+            task's calibration transitions ``(obs (K, 10), actions (K, 2), next_obs (K, 10))``
+            from its task set; it may step and reset the env (the loop re-reads
+            ``env.unwrapped.last_obs``).
         goal_conditioned: evaluate on ``goal_conditioned=True`` (dict observations), same tasks.
         train_env_steps, train_wall_time_s: training cost for the report (None: not applicable).
     """
@@ -422,11 +419,9 @@ class Agent:
     train_wall_time_s: float | None = None
 
 
-def calibrate_on_reset(policy, env: gym.Env, episode_seed: int) -> None:
-    """Paper protocol: calibrate an MPC policy with 10 colored-noise transitions from the start state."""
-    from tradyn_agent.policy import collect_calibration
-
-    policy.calibrate(*collect_calibration(env, CALIBRATION_TRANSITIONS, seed=episode_seed + CALIBRATION_SEED_OFFSET))
+def calibrate_on_reset(policy, env: gym.Env, calibration: tuple[np.ndarray, np.ndarray, np.ndarray]) -> None:
+    """Paper protocol: calibrate an MPC policy with the task's calibration transitions from its start."""
+    policy.calibrate(*calibration)
 
 
 def mpc_agent(calibrate: bool, preset: str | PlannerConfig = "fast", name: str = "tradyn") -> Agent:
@@ -496,15 +491,15 @@ def _as_agent(name: str, agent: Agent | PolicyLike) -> Agent:
     return Agent(make=lambda env: agent, goal_conditioned=goal_conditioned)
 
 
-def _run_agent(agent: Agent, n_episodes: int, seed: int) -> dict[str, Any]:
+def _run_agent(agent: Agent, taskset: TaskSet) -> dict[str, Any]:
     env = gym.make(ENV_ID, terrain="test", goal_conditioned=agent.goal_conditioned)
     policy = agent.make(env)
     success, energy, distance, seconds = [], [], [], []
     steps = 0
-    for k in range(n_episodes):
-        obs, info = env.reset(seed=seed + k)
+    for k, task in enumerate(taskset.tasks):
+        obs, info = env.reset(seed=taskset.env_seed + k, options=single_task_options(task))
         if agent.on_reset is not None:
-            agent.on_reset(policy, env, seed + k)
+            agent.on_reset(policy, env, tuple(c[k] for c in taskset.calibration))
             obs = env.unwrapped.last_obs
         start, done = True, False
         while not done:
@@ -519,8 +514,9 @@ def _run_agent(agent: Agent, n_episodes: int, seed: int) -> dict[str, Any]:
         distance.append(float(info["distance"]))
     env.close()
     return {
-        "episodes": n_episodes,
-        "seed": seed,
+        "episodes": len(taskset.tasks),
+        "split": taskset.split,
+        "seed": taskset.seed,
         "success_rate": float(np.mean(success)),
         "energy": float(np.mean(energy)),
         "final_distance": float(np.mean(distance)),
@@ -532,15 +528,19 @@ def _run_agent(agent: Agent, n_episodes: int, seed: int) -> dict[str, Any]:
     }
 
 
-def evaluate_agents(agents: Mapping[str, Agent | PolicyLike], n_episodes: int, seed: int) -> dict[str, dict[str, Any]]:
-    """Run every agent on the same test tasks: episode ``k`` is ``reset(seed=seed + k)``, 50 steps.
+def evaluate_agents(
+    agents: Mapping[str, Agent | PolicyLike], n_episodes: int, seed: int = 0, split: str = "test"
+) -> dict[str, dict[str, Any]]:
+    """Run every agent on the same tasks: the first ``n_episodes`` tasks of the task set
+    ``split``/``seed`` (:func:`tradyn_agent.evaluation.make_tasks`, the planning evaluation's
+    tasks), 50 steps each, calibrated agents with the set's calibration transitions.
 
     Args:
         agents: name -> a policy-like object (SB3 model, :class:`RandomPolicy`; SB3 models with a
             dict observation space get the goal-conditioned env) or an :class:`Agent` (see
             :func:`mpc_agent`, :func:`oracle_agent`, :func:`load_sb3_agents`).
-        n_episodes: episodes per agent.
-        seed: seed of the first task.
+        n_episodes: episodes (tasks) per agent.
+        seed, split: the task set.
 
     Returns:
         name -> ``success_rate`` (final distance < 5 cm), ``energy`` (mean final sum of squared
@@ -550,10 +550,9 @@ def evaluate_agents(agents: Mapping[str, Agent | PolicyLike], n_episodes: int, s
     if not isinstance(agents, Mapping) or not agents:
         raise ValueError(f"agents must be a non-empty mapping of name -> agent, got {agents!r}")
     n_episodes = _check_positive_int("n_episodes", n_episodes)
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
-        raise ValueError(f"seed must be an integer, got {seed!r}")
     specs = {str(name): _as_agent(str(name), agent) for name, agent in agents.items()}
-    return {name: _run_agent(spec, n_episodes, int(seed)) for name, spec in specs.items()}
+    taskset = make_tasks(n_episodes, seed, split)
+    return {name: _run_agent(spec, taskset) for name, spec in specs.items()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -613,8 +612,9 @@ def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
     first = next(iter(results.values()))
     lines = [
         MARKER_START,
-        f"Test terrains, {first.get('episodes', '?')} tasks per agent (seeds {first.get('seed', '?')}.., the same for "
-        f"every agent), {EPISODE_STEPS} steps, no early termination. Energy: sum of squared throttle per episode.",
+        f"Task set {first.get('split', '?')}/{first.get('seed', '?')} (test terrains), {first.get('episodes', '?')} "
+        f"tasks per agent (the same for every agent), {EPISODE_STEPS} steps, no early termination. "
+        "Energy: sum of squared throttle per episode.",
         "",
         "| agent | success@5cm | energy | final distance | training env steps | training wall time | decision time/step |",
         "|---|---:|---:|---:|---:|---:|---:|",
@@ -673,7 +673,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
         agents["mpc (uncalibrated)"] = mpc_agent(calibrate=False, preset=args.preset)
         agents["oracle"] = oracle_agent(preset=args.preset)
     agents["random"] = RandomPolicy(gym.make(ENV_ID).action_space, seed=args.seed)
-    results = evaluate_agents(agents, args.episodes, args.seed)
+    results = evaluate_agents(agents, args.episodes, args.seed, args.split)
     md, png = write_report(results, args.out_md)
     if args.out_json:
         Path(args.out_json).parent.mkdir(parents=True, exist_ok=True)
@@ -708,7 +708,8 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
         "--agents-dir", default="runs/baselines", help="folder of <algo>_seed<seed>.zip (default: %(default)s)"
     )
     e.add_argument("--episodes", type=positive_int, default=50, help="test tasks per agent (default: %(default)s)")
-    e.add_argument("--seed", type=int, default=0, help="seed of the first task")
+    e.add_argument("--seed", type=int, default=0, help="task-set seed (default: %(default)s)")
+    e.add_argument("--split", choices=SPLITS, default="test", help="task-set split (default: %(default)s)")
     e.add_argument("--out-md", default="docs/benchmarks.md", help="markdown report (default: %(default)s)")
     e.add_argument("--out-json", default=None, help="also write the raw results to this JSON file")
     e.add_argument("--no-mpc", action="store_true", help="skip the MPC agents (calibrated, uncalibrated, oracle)")

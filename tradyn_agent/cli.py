@@ -8,6 +8,7 @@ import time
 from collections.abc import Callable, Sequence
 
 from tradyn_agent.argtypes import nonneg_float as _nonneg_float
+from tradyn_agent.argtypes import nonneg_int as _nonneg_int
 from tradyn_agent.argtypes import positive_int as _positive_int
 from tradyn_agent.argtypes import terrain_arg as _terrain_arg
 from tradyn_agent.planning import PRESETS
@@ -127,7 +128,13 @@ def cmd_evaluate_prediction(args: argparse.Namespace) -> None:
 
     _set_threads(args.threads)
     summary = evaluate_prediction(
-        _load_models(args), args.out, n_tasks=args.tasks, horizon=args.horizon, seed=args.seed, **_noise_kwargs(args)
+        _load_models(args),
+        args.out,
+        n_tasks=args.tasks,
+        horizon=args.horizon,
+        seed=args.seed,
+        split=args.split,
+        **_noise_kwargs(args),
     )
     print(json.dumps(summary, indent=2))
     print(f"wrote {args.out}/prediction.png, prediction.csv, prediction.json")
@@ -156,6 +163,7 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
         args.out,
         n_tasks=args.tasks,
         seed=args.seed,
+        split=args.split,
         preset=args.preset,
         include_oracle=not args.no_oracle,
         progress=not args.quiet,
@@ -196,6 +204,7 @@ def cmd_evaluate_noise(args: argparse.Namespace) -> None:
         n_val=args.n_val,
         n_tasks=args.tasks,
         seed=args.seed,
+        split=args.split,
         progress=not args.quiet,
         bf16=args.bf16,
         param_weight=args.param_weight,
@@ -238,6 +247,18 @@ def cmd_demo(args: argparse.Namespace) -> None:
     print(f"planning took {time.time() - t0:.1f} s; wrote {out / 'demo.gif'} and {out / 'demo.png'}")
 
 
+def _add_task_set_args(p: argparse.ArgumentParser) -> None:
+    from tradyn_agent.tasksets import SPLITS
+
+    p.add_argument(
+        "--split",
+        choices=SPLITS,
+        default="test",
+        help="task-set split: 'test' for final numbers, 'tuning' for choices (default: %(default)s)",
+    )
+    p.add_argument("--seed", type=_nonneg_int, default=0, help="task-set seed (default: %(default)s)")
+
+
 def _add_model_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--lookup-models", nargs="*", default=None, help="model files with terrain lookup (default: shipped 'tradyn')"
@@ -251,7 +272,7 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--tasks", type=_positive_int, default=150, help="evaluation tasks on the test terrains (default: %(default)s)"
     )
-    p.add_argument("--seed", type=int, default=0, help="task seed")
+    _add_task_set_args(p)
     p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
     p.add_argument("--action-noise", type=_nonneg_float, default=0.0)
     p.add_argument("--observation-noise", type=_nonneg_float, default=0.0)
@@ -418,7 +439,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-train", type=_positive_int, default=2000)
     p.add_argument("--n-val", type=_positive_int, default=500)
     p.add_argument("--tasks", type=_positive_int, default=50)
-    p.add_argument("--seed", type=int, default=0)
+    _add_task_set_args(p)
     p.add_argument("--threads", type=_positive_int, default=None)
     p.add_argument("--bf16", action="store_true", help="bfloat16 matrix products in planning")
     p.add_argument("--out", default="results/noise")

@@ -228,9 +228,9 @@ def _planned_trajectories(
         observations (n, n_steps + 1, 8) float32 and actions (n, n_steps, 2) float32.
     """
     # These import torch; paper-style data needs neither.
-    from tradyn_agent.evaluation import record_calibration
     from tradyn_agent.policy import MPCPolicy, OraclePolicy
     from tradyn_agent.pretrained import load_model
+    from tradyn_agent.tasksets import record_calibration
 
     model = load_model(cfg.planned_model) if cfg.planned_model else None
     n, n_steps = len(params), cfg.n_steps

@@ -14,7 +14,6 @@ import json
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -25,9 +24,39 @@ from tqdm.auto import tqdm
 from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset
 from tradyn_agent.policy import MPCPolicy, OraclePolicy
+from tradyn_agent.tasksets import (
+    SPLITS,
+    TaskSet,
+    check_split,
+    make_env,
+    make_tasks,
+    record_calibration,
+    task_options,
+    task_stream,
+)
 from tradyn_env.noise import colored_noise_actions
-from tradyn_env.task import Task
 from tradyn_env.vector import TerrainUnicycleVectorEnv
+
+__all__ = [
+    "PLANNING_VARIANTS",
+    "SPLITS",
+    "THRESHOLDS_M",
+    "VARIANTS",
+    "TaskSet",
+    "compare_energies",
+    "evaluate_planning",
+    "evaluate_prediction",
+    "failure_counts",
+    "make_env",
+    "make_tasks",
+    "model_fingerprint",
+    "model_policy_factory",
+    "noise_study",
+    "oracle_factory",
+    "record_calibration",
+    "run_planning",
+    "task_options",
+]
 
 THRESHOLDS_M = (0.10, 0.05, 0.01)
 
@@ -45,65 +74,6 @@ VARIANTS = ("-T-C", "-T+C", "+T-C", "+T+C")
 PLANNING_VARIANTS = VARIANTS + ("oracle",)
 """What ``evaluate_planning(variants=...)`` accepts: the model variants and the oracle."""
 """Model variants: with/without terrain lookup (T) and calibration (C)."""
-
-
-@dataclass
-class TaskSet:
-    """Evaluation tasks and their calibration transitions, all arrays with a leading task axis."""
-
-    tasks: list[Task]
-    calibration: tuple[np.ndarray, np.ndarray, np.ndarray]  # (n, K, 10), (n, K, 2), (n, K, 10)
-
-    def options(self) -> dict:
-        """Reset options that put a vector env of ``len(tasks)`` sub-envs into these tasks."""
-        return task_options(self.tasks)
-
-
-def task_options(tasks: Sequence[Task]) -> dict:
-    """Vector-env reset options that reproduce ``tasks`` (one per sub-env)."""
-    return {
-        "state": np.stack([t.state for t in tasks]),
-        "goal": np.stack([t.goal for t in tasks]),
-        "robot": [t.robot for t in tasks],
-        "terrain": [t.terrain if t.terrain_index is None else t.terrain_index for t in tasks],
-    }
-
-
-def make_env(n: int, **env_kwargs) -> TerrainUnicycleVectorEnv:
-    """A vector env of ``n`` test-terrain tasks (extra kwargs: noise levels)."""
-    return TerrainUnicycleVectorEnv(num_envs=n, terrain="test", **env_kwargs)
-
-
-def make_tasks(n_tasks: int = 150, seed: int = 0, n_calibration: int = 10, **env_kwargs) -> TaskSet:
-    """Draw ``n_tasks`` evaluation tasks and record their calibration transitions."""
-    env = make_env(n_tasks, **env_kwargs)
-    env.reset(seed=seed)
-    tasks = env.tasks
-    obs, _ = env.reset(options=task_options(tasks))
-    actions = colored_noise_actions(np.random.default_rng([seed, 5]), n_calibration, (n_tasks,)).astype(np.float32)
-    return TaskSet(tasks=tasks, calibration=record_calibration(env, obs, actions))
-
-
-def record_calibration(
-    env: TerrainUnicycleVectorEnv, obs: np.ndarray, actions: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Apply ``actions`` (n, K, 2) from the env's current tasks, then reset it into the same tasks.
-
-    Call it right after a reset, with the observations (n, 10) that reset returned. Returns
-    ``(obs (n, K, 10), actions (n, K, 2), next_obs (n, K, 10))`` for :meth:`MPCPolicy.calibrate`
-    (the paper's protocol: calibration from the task's start).
-    """
-    if env.steps.any():
-        raise ValueError("record_calibration must be called right after reset (some robots have moved)")
-    tasks = env.tasks
-    o_list, n_list = [], []
-    for k in range(actions.shape[1]):
-        nxt, *_ = env.step(actions[:, k])
-        o_list.append(obs)
-        n_list.append(nxt)
-        obs = nxt
-    env.reset(options=task_options(tasks))
-    return np.stack(o_list, 1), actions, np.stack(n_list, 1)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -128,7 +98,7 @@ def run_planning(
     """
     n = len(taskset.tasks)
     env = make_env(n, max_episode_steps=episode_steps, **env_kwargs)
-    obs, _ = env.reset(seed=0, options=taskset.options())
+    obs, _ = env.reset(seed=taskset.env_seed, options=taskset.options())
     policy = policy_factory(env)
     if calibrate and isinstance(policy, MPCPolicy):
         policy.calibrate(*taskset.calibration)
@@ -214,6 +184,7 @@ def evaluate_planning(
     out: str | Path,
     n_tasks: int = 150,
     seed: int = 0,
+    split: str = "test",
     preset: str | PlannerConfig = "fast",
     include_oracle: bool = True,
     progress: bool = True,
@@ -230,6 +201,7 @@ def evaluate_planning(
         models: ``{"lookup": [models...], "no-lookup": [models...]}`` (one per model seed; an
             entry may be a list of models, planned with as one ensemble).
         out: folder for ``runs/*.npz``, ``planning.csv``, ``planning.json`` and figures.
+        n_tasks, seed, split: the task set (:func:`make_tasks`); final numbers on ``split="test"``.
         variants: plan only these (e.g. ``["+T+C", "oracle"]``; None: all); runs of the others
             already in ``out`` are still summarised, so several processes can share one folder.
 
@@ -242,9 +214,9 @@ def evaluate_planning(
             raise ValueError(f"unknown variants {unknown}; choose from {list(PLANNING_VARIANTS)}")
     out = Path(out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
-    taskset = make_tasks(n_tasks, seed, **env_kwargs)
+    taskset = make_tasks(n_tasks, seed, split, **env_kwargs)
     cfg = get_preset(preset)
-    common = {"n_tasks": n_tasks, "seed": seed, "preset": dataclasses.asdict(cfg), "env": env_kwargs}
+    common = {**taskset.describe(), "preset": dataclasses.asdict(cfg), "env": env_kwargs}
     jobs: list[tuple[str, int, Callable, bool, dict]] = []
     for key, tag in (("no-lookup", "-T"), ("lookup", "+T")):
         for i, model in enumerate(models.get(key, [])):
@@ -301,7 +273,7 @@ def summarize_planning(results: dict[tuple[str, int], dict[str, np.ndarray]], ou
         for (v, i), r in sorted(results.items()):
             for k, (d, e) in enumerate(zip(r["final_distance"], r["energy"], strict=True)):
                 w.writerow([v, i, k, f"{d:.6f}", f"{e:.6f}"])
-    summary: dict = {"n_tasks": len(taskset.tasks), "variants": {}}
+    summary: dict = {**taskset.describe(), "variants": {}}
     energies, distances = {}, {}
     for v in variants:
         runs = [r for (vv, _), r in sorted(results.items()) if vv == v]
@@ -342,13 +314,15 @@ def summarize_planning(results: dict[tuple[str, int], dict[str, np.ndarray]], ou
 
 
 def prediction_trajectories(
-    n_tasks: int = 150, horizon: int = 150, seed: int = 0, **env_kwargs
+    n_tasks: int = 150, horizon: int = 150, seed: int = 0, split: str = "test", **env_kwargs
 ) -> tuple[TaskSet, np.ndarray, np.ndarray]:
-    """Test trajectories: tasks (with calibration), observations (n, T + 1, 10) and actions (n, T, 2)."""
-    taskset = make_tasks(n_tasks, seed, **env_kwargs)
+    """Trajectories from the tasks of ``split``/``seed``: the task set (with calibration),
+    observations (n, T + 1, 10) and colored-noise actions (n, T, 2)."""
+    taskset = make_tasks(n_tasks, seed, split, **env_kwargs)
     env = make_env(n_tasks, max_episode_steps=horizon + 1, **env_kwargs)
-    obs, _ = env.reset(seed=seed + 1, options=taskset.options())
-    actions = colored_noise_actions(np.random.default_rng([seed, 7]), horizon, (n_tasks,)).astype(np.float32)
+    obs, _ = env.reset(seed=taskset.env_seed + n_tasks, options=taskset.options())
+    rng = np.random.default_rng(task_stream(split, seed, "prediction"))
+    actions = colored_noise_actions(rng, horizon, (n_tasks,)).astype(np.float32)
     traj = [obs]
     for t in range(horizon):
         obs, *_ = env.step(actions[:, t])
@@ -380,14 +354,16 @@ def evaluate_prediction(
     n_tasks: int = 150,
     horizon: int = 150,
     seed: int = 0,
+    split: str = "test",
     **env_kwargs,
 ) -> dict:
-    """The prediction protocol for the four variants; writes ``prediction.csv``/``.json``/``.png``."""
+    """The prediction protocol for the four variants on the tasks of ``split``/``seed``; writes
+    ``prediction.csv``/``.json``/``.png``."""
     import csv
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    taskset, obs, actions = prediction_trajectories(n_tasks, horizon, seed, **env_kwargs)
+    taskset, obs, actions = prediction_trajectories(n_tasks, horizon, seed, split, **env_kwargs)
     curves: dict[str, dict[str, np.ndarray]] = {}
     for key, tag in (("no-lookup", "-T"), ("lookup", "+T")):
         for cal in (False, True):
@@ -432,6 +408,7 @@ def noise_study(
     n_val: int = 500,
     n_tasks: int = 50,
     seed: int = 0,
+    split: str = "test",
     preset: str | PlannerConfig = "fast",
     progress: bool = True,
     bf16: bool = False,
@@ -442,13 +419,15 @@ def noise_study(
     For each noise kind (``"action"``, ``"observation"``, ``"map"``) and level, a dataset is
     generated at that noise level and a model is fine-tuned from ``init_from`` for
     ``finetune_steps`` steps (a smaller budget than the shipped models'; resumable), then
-    evaluated with the planning protocol on ``n_tasks`` tasks. ``param_weight`` is the fine-tuning's
+    evaluated with the planning protocol on the first ``n_tasks`` tasks of ``split``/``seed``
+    (``seed`` also seeds the data). ``param_weight`` is the fine-tuning's
     auxiliary robot-parameter loss weight (``TrainConfig.param_weight``). Writes ``noise.json`` and
     ``noise.png``; returns the summary ``{kind: {level: {"+T+C": success, "+T-C": success}}}``.
     """
     from tradyn_agent.data import DataConfig, generate_dataset
     from tradyn_agent.train import TrainConfig, train
 
+    check_split(split)
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary: dict = {}
@@ -484,6 +463,7 @@ def noise_study(
                 out / tag,
                 n_tasks=n_tasks,
                 seed=seed,
+                split=split,
                 preset=preset,
                 include_oracle=False,
                 progress=progress,

@@ -35,6 +35,7 @@ from tradyn_agent.baselines import (  # noqa: E402
     train_baseline,
     write_report,
 )
+from tradyn_agent.evaluation import make_tasks  # noqa: E402
 from tradyn_agent.planning import PlannerConfig  # noqa: E402
 
 TINY = {"learning_starts": 50, "batch_size": 32, "buffer_size": 1000, "policy_kwargs": {"net_arch": [32, 32]}}
@@ -179,8 +180,8 @@ def test_goal_conditioned_agents_get_the_same_tasks(tmp_path):
     seen = {}
 
     def spy(goal_conditioned):
-        def on_reset(policy, env, episode_seed):
-            seen.setdefault(goal_conditioned, []).append((episode_seed, env.unwrapped.goal, env.unwrapped.start))
+        def on_reset(policy, env, calibration):
+            seen.setdefault(goal_conditioned, []).append((calibration[0], env.unwrapped.goal, env.unwrapped.start))
 
         return on_reset
 
@@ -189,7 +190,10 @@ def test_goal_conditioned_agents_get_the_same_tasks(tmp_path):
     flat = Agent(make=lambda env: RandomPolicy(env.action_space, 0), on_reset=spy(False))
     results = evaluate_agents({"her": her, "random": flat}, 2, seed=7)
     for (s1, g1, x1), (s2, g2, x2) in zip(seen[True], seen[False], strict=True):
-        assert s1 == s2 and np.array_equal(g1, g2) and np.array_equal(x1, x2)
+        assert np.array_equal(s1, s2) and np.array_equal(g1, g2) and np.array_equal(x1, x2)
+    tasks = make_tasks(2, seed=7).tasks  # the planning evaluation's task set test/7
+    for (_, goal, start), task in zip(seen[True], tasks, strict=True):
+        assert np.array_equal(goal, task.goal) and np.array_equal(start, task.state)
     _check_metrics(results["her"], 2)
     assert results["her"]["train_env_steps"] == 100 and path.is_file()
 
@@ -198,8 +202,8 @@ def test_evaluate_runs_the_mpc_agents():
     calibrated = mpc_agent(calibrate=True, preset=TINY_PLANNER)
     calls = []
 
-    def counting_hook(policy, env, episode_seed):
-        calibrate_on_reset(policy, env, episode_seed)
+    def counting_hook(policy, env, calibration):
+        calibrate_on_reset(policy, env, calibration)
         calls.append(policy._calibration[0].shape)
 
     calibrated.on_reset = counting_hook

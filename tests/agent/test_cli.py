@@ -4,7 +4,7 @@ import sys
 import numpy as np
 import pytest
 
-from tradyn_agent.cli import main
+from tradyn_agent.cli import build_parser, main
 
 COMMANDS = [
     [],
@@ -136,13 +136,21 @@ def test_merge_data(tmp_path, capsys):
     assert "got 1 repeats for 2 datasets" in capsys.readouterr().err
 
 
-def test_tuning_seed_refuses_the_test_seed():
+def test_nonneg_int_names_the_bad_value():
     import argparse
 
-    from tradyn_agent.argtypes import tuning_seed
+    from tradyn_agent.argtypes import nonneg_int
 
-    assert tuning_seed("8") == 8
-    with pytest.raises(argparse.ArgumentTypeError, match="seed 0 holds the test tasks"):
-        tuning_seed("0")
+    assert nonneg_int("8") == 8 and nonneg_int("0") == 0
+    with pytest.raises(argparse.ArgumentTypeError, match="-1"):
+        nonneg_int("-1")
     with pytest.raises(argparse.ArgumentTypeError, match="'x'"):
-        tuning_seed("x")
+        nonneg_int("x")
+
+
+def test_evaluate_takes_a_split(capsys):
+    assert build_parser().parse_args(["evaluate", "planning", "--split", "tuning"]).split == "tuning"
+    assert build_parser().parse_args(["evaluate", "prediction"]).split == "test"
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["evaluate", "planning", "--split", "train"])
+    assert "invalid choice: 'train'" in capsys.readouterr().err
