@@ -3,7 +3,7 @@
 from tradyn_agent.model import TradynModel
 from tradyn_agent.planning import PRESETS, PlannerConfig
 from tradyn_agent.policy import MPCPolicy, OraclePolicy, collect_calibration
-from tradyn_agent.pretrained import load_ensemble, load_model, load_pretrained
+from tradyn_agent.pretrained import load_model, load_pretrained
 
 __all__ = [
     "PRESETS",
@@ -12,7 +12,6 @@ __all__ = [
     "PlannerConfig",
     "TradynModel",
     "collect_calibration",
-    "load_ensemble",
     "load_model",
     "load_pretrained",
 ]

@@ -138,16 +138,13 @@ def bench_training_memory(batch_size: int = 512) -> dict:
 
 
 def bench_planning(presets: tuple[str, ...] = ("fast", "paper"), steps: int = 3) -> dict:
-    """Latency of one control step for one task and model evaluations per step, per preset (and
-    for the shipped three-model ensemble with ``fast`` in bf16)."""
+    """Latency of one control step for one task and model evaluations per step, per preset."""
     import gymnasium as gym
 
     import tradyn_env  # noqa: F401
     from tradyn_agent.policy import MPCPolicy
 
     runs = [(f"{p}{'_bf16' if bf16 else ''}", p, bf16, "tradyn") for p in presets for bf16 in (False, True)]
-    if "fast" in presets:
-        runs.append(("fast_bf16_ensemble", "fast", True, "tradyn-ensemble"))
     out = {}
     for key, preset, bf16, name in runs:
         env = gym.make("TerrainUnicycle-v0", terrain="test")

@@ -94,13 +94,12 @@ def cmd_interpolate(args: argparse.Namespace) -> None:
 
 def _load_models(args: argparse.Namespace) -> dict:
     from tradyn_agent.model import TradynModel
-    from tradyn_agent.pretrained import load_ensemble, load_pretrained
+    from tradyn_agent.pretrained import load_pretrained
 
     ensemble = getattr(args, "ensemble", False)
-    if args.lookup_models:
-        lookup = [TradynModel.load(p) for p in args.lookup_models]
-    else:
-        lookup = load_ensemble("tradyn-ensemble") if ensemble else [load_pretrained("tradyn")]
+    if ensemble and not args.lookup_models:
+        raise ValueError("--ensemble needs the members' files in --lookup-models (no ensemble ships)")
+    lookup = [TradynModel.load(p) for p in args.lookup_models] if args.lookup_models else [load_pretrained("tradyn")]
     no_lookup = (
         [TradynModel.load(p) for p in args.no_lookup_models]
         if args.no_lookup_models
@@ -113,7 +112,7 @@ def _load_models(args: argparse.Namespace) -> dict:
         if m.config.terrain_lookup:
             raise ValueError("a --no-lookup-models file holds a model with terrain lookup")
     if ensemble:
-        lookup = [lookup]  # one ensemble of the given lookup models, or the shipped one
+        lookup = [lookup]  # one ensemble of the given lookup models
     return {"lookup": lookup, "no-lookup": no_lookup}
 
 
@@ -421,7 +420,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--ensemble",
         action="store_true",
-        help="plan the lookup variants with one ensemble: the --lookup-models files, or the shipped 'tradyn-ensemble'",
+        help="plan the lookup variants with one ensemble of the --lookup-models files",
     )
     p.add_argument("--out", default="results/planning")
     p.add_argument("--json", action="store_true", help="print the whole summary")

@@ -243,17 +243,17 @@ class MPCPolicy(_RecedingHorizonPolicy):
         preset: str | PlannerConfig = "fast",
         **kwargs,
     ) -> MPCPolicy:
-        """A policy with a shipped model or ensemble (``"tradyn-ensemble"``) that reads the agent's
-        (possibly noisy) map from ``env``.
+        """A policy with a shipped model (``"tradyn"`` or ``"tradyn-no-lookup"``) that reads the
+        agent's (possibly noisy) map from ``env``.
 
         With ``calibrate=True`` the policy also calibrates online from its own transitions
         (call :meth:`calibrate` with :func:`collect_calibration` for the paper's protocol).
         """
-        from tradyn_agent.pretrained import ENSEMBLES, load_ensemble, load_pretrained
+        from tradyn_agent.pretrained import load_pretrained
 
         source, clock = _env_views(env)
         kwargs.setdefault("online_calibration", calibrate)
-        model = load_ensemble(name) if name in ENSEMBLES else load_pretrained(name)
+        model = load_pretrained(name)
         policy = cls(model, source, preset=preset, calibrate=calibrate, **kwargs)
         policy.clock = clock
         return policy

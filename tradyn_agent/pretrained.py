@@ -12,20 +12,25 @@ from tradyn_agent.model import TradynModel
 PRETRAINED: dict[str, str] = {
     "tradyn": "tradyn.safetensors",
     "tradyn-no-lookup": "tradyn-no-lookup.safetensors",
-    "tradyn-onpolicy": "tradyn-onpolicy.safetensors",
-    "tradyn-planned": "tradyn-planned.safetensors",
 }
 """Shipped model names and their files in ``tradyn_agent/pretrained/``."""
 
-ENSEMBLES: dict[str, tuple[str, ...]] = {
-    "tradyn-ensemble": ("tradyn", "tradyn-onpolicy", "tradyn-planned"),
+REMOVED: dict[str, str] = {
+    name: (
+        f"the shipped model {name!r} was removed in tradyn 0.2.0: the ensemble's members were fine-tunes of one "
+        "model rather than independent recipe runs, and it was not significantly cheaper than the single model on "
+        "held-out tasks; plan with an ensemble of your own model files instead, "
+        "MPCPolicy([TradynModel.load(f) for f in files], terrain)"
+    )
+    for name in ("tradyn-ensemble", "tradyn-onpolicy", "tradyn-planned")
 }
-"""Shipped ensembles: names of their members in :data:`PRETRAINED` (all with terrain lookup)."""
+"""Names that were shipped before, with the reason they are gone (named in the error)."""
 
 
 def load_pretrained(name: str = "tradyn", device: torch.device | str = "cpu") -> TradynModel:
-    """Load a shipped model: ``"tradyn"`` (terrain lookup), ``"tradyn-no-lookup"`` (ablation), or
-    one of the fine-tuned members of ``"tradyn-ensemble"``."""
+    """Load a shipped model: ``"tradyn"`` (terrain lookup) or ``"tradyn-no-lookup"`` (ablation)."""
+    if name in REMOVED:
+        raise ValueError(REMOVED[name])
     if name not in PRETRAINED:
         raise ValueError(f"unknown pretrained model {name!r}; available: {sorted(PRETRAINED)}")
     path = resources.files("tradyn_agent") / "pretrained" / PRETRAINED[name]
@@ -37,16 +42,9 @@ def load_pretrained(name: str = "tradyn", device: torch.device | str = "cpu") ->
         return TradynModel.load(p, device=device)
 
 
-def load_ensemble(name: str = "tradyn-ensemble", device: torch.device | str = "cpu") -> list[TradynModel]:
-    """Load a shipped ensemble's members (see :data:`ENSEMBLES`), for ``MPCPolicy(models, ...)``."""
-    if name not in ENSEMBLES:
-        raise ValueError(f"unknown pretrained ensemble {name!r}; available: {sorted(ENSEMBLES)}")
-    return [load_pretrained(member, device) for member in ENSEMBLES[name]]
-
-
 def load_model(name_or_path: str, device: torch.device | str = "cpu") -> TradynModel:
     """A shipped model by name (see :data:`PRETRAINED`) or a model file written by ``TradynModel.save``."""
-    if name_or_path in PRETRAINED:
+    if name_or_path in PRETRAINED or name_or_path in REMOVED:
         return load_pretrained(name_or_path, device)
     if not Path(name_or_path).is_file():
         raise FileNotFoundError(f"{name_or_path!r} is neither a shipped model {sorted(PRETRAINED)} nor a model file")

@@ -3,6 +3,7 @@ import pytest
 import torch
 
 from tradyn_agent.data import DataConfig, generate_dataset
+from tradyn_agent.model import TradynModel
 from tradyn_agent.planning import PlannerConfig
 
 TINY_PLANNER = PlannerConfig(
@@ -27,3 +28,14 @@ def tiny_dataset():
 @pytest.fixture
 def rng():
     return np.random.default_rng(0)
+
+
+def perturbed(model: TradynModel, scale: float = 0.02, seed: int = 0) -> TradynModel:
+    """A copy of ``model`` with Gaussian noise of std ``scale`` on every weight (a distinct member)."""
+    other = TradynModel(**vars(model.config))
+    other.load_state_dict(model.state_dict())
+    gen = torch.Generator().manual_seed(seed)
+    with torch.no_grad():
+        for p in other.parameters():
+            p.add_(scale * torch.randn(p.shape, generator=gen))
+    return other.eval()

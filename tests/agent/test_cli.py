@@ -91,13 +91,19 @@ def test_bad_arguments_are_rejected(capsys):
         main(["demo", "--terrain", "mars"])
 
 
-def test_planning_with_the_shipped_ensemble(tmp_path, capsys):
+def test_planning_with_an_ensemble_of_files(tmp_path, capsys):
+    from conftest import perturbed
+
+    from tradyn_agent import load_pretrained
+
+    files = [str(load_pretrained("tradyn").save(tmp_path / "a.safetensors"))]
+    files.append(str(perturbed(load_pretrained("tradyn")).save(tmp_path / "b.safetensors")))
     out = tmp_path / "p"
-    assert (
-        main(["evaluate", "planning", "--ensemble", "--tasks", "1", "--variants=+T+C", "--out", str(out), "--quiet"])
-        == 0
-    )
+    args = ["evaluate", "planning", "--ensemble", "--tasks", "1", "--variants=+T+C", "--out", str(out), "--quiet"]
+    assert main([*args, "--lookup-models", *files]) == 0
     assert "+T+C" in capsys.readouterr().out and (out / "planning.json").exists()
+    assert main(args) == 2
+    assert "--ensemble needs the members' files" in capsys.readouterr().err
 
 
 def test_planning_variants_are_a_comma_list(capsys):

@@ -3,9 +3,9 @@ import json
 
 import numpy as np
 import pytest
-from conftest import TINY_PLANNER
+from conftest import TINY_PLANNER, perturbed
 
-from tradyn_agent import load_ensemble, load_pretrained
+from tradyn_agent import load_pretrained
 from tradyn_agent.evaluation import (
     compare_energies,
     evaluate_planning,
@@ -95,7 +95,8 @@ def test_planning_variants_subset_shares_a_folder(tmp_path):
 
 
 def test_planning_with_an_ensemble(tmp_path):
-    ensemble = load_ensemble("tradyn-ensemble")
+    base = load_pretrained("tradyn")
+    ensemble = [base, perturbed(base, seed=1), perturbed(base, seed=2)]
     kw = dict(n_tasks=2, preset=TINY_PLANNER, progress=False, variants=["+T+C"])
     s = evaluate_planning({"lookup": [ensemble]}, tmp_path, **kw)
     assert s["variants"]["+T+C"]["runs"] == 2

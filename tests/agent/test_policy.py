@@ -1,10 +1,10 @@
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import TINY_PLANNER
+from conftest import TINY_PLANNER, perturbed
 
 import tradyn_env
-from tradyn_agent import MPCPolicy, OraclePolicy, collect_calibration, load_ensemble, load_pretrained
+from tradyn_agent import MPCPolicy, OraclePolicy, collect_calibration, load_pretrained
 
 
 @pytest.fixture
@@ -177,18 +177,24 @@ def test_ensemble_of_equal_members_plans_like_the_single_model(env):
     np.testing.assert_allclose(predictions[0], predictions[1], atol=1e-6)
 
 
-def test_shipped_ensemble(env):
-    members = load_ensemble("tradyn-ensemble")
-    assert len(members) == 3 and all(m.config.terrain_lookup for m in members)
-    policy = MPCPolicy.from_pretrained(env, name="tradyn-ensemble", preset=TINY_PLANNER)
-    assert len(policy.models) == 3
+def test_ensemble_prediction_is_the_members_mean(env):
+    base = load_pretrained("tradyn")
+    members = [base, perturbed(base, seed=1), perturbed(base, seed=2)]
     obs, _ = env.reset(seed=0)
+    policy = MPCPolicy(members, env.unwrapped.agent_terrain, preset=TINY_PLANNER)
+    assert len(policy.models) == 3
     assert env.action_space.contains(policy.predict(obs)[0])
     # the members disagree, and the ensemble's prediction is their mean
     u = np.full((8, 2), 0.4, np.float32)
     each = [MPCPolicy(m, env.unwrapped.agent_terrain, preset=TINY_PLANNER).predicted_positions(obs, u) for m in members]
     assert np.ptp(np.stack(each)[:, -1], axis=0).max() > 1e-4
     np.testing.assert_allclose(policy.predicted_positions(obs, u), np.mean(each, axis=0), atol=1e-5)
+
+
+def test_removed_shipped_names_say_why(env):
+    for name in ("tradyn-ensemble", "tradyn-onpolicy"):
+        with pytest.raises(ValueError, match="removed in tradyn 0.2.0.*own model files"):
+            MPCPolicy.from_pretrained(env, name=name)
 
 
 def test_bad_ensembles(env):
@@ -200,5 +206,3 @@ def test_bad_ensembles(env):
         MPCPolicy([model, "tradyn"], env.unwrapped.agent_terrain)
     with pytest.raises(ValueError, match="terrain lookup"):
         MPCPolicy([model, load_pretrained("tradyn-no-lookup")], env.unwrapped.agent_terrain)
-    with pytest.raises(ValueError, match="unknown pretrained ensemble"):
-        load_ensemble("tradyn")
