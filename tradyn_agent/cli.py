@@ -53,13 +53,19 @@ def cmd_merge_data(args: argparse.Namespace) -> None:
     print(f"wrote {path}: {len(ds.train)} train + {len(ds.val)} val settings")
 
 
+_RECIPE_FLAGS = ("out", "seed", "threads", "quiet", "device", "recipe", "command", "func")
+
+
 def cmd_train(args: argparse.Namespace) -> None:
     from tradyn_agent.train import TrainConfig, train
 
     _set_threads(args.threads)
+    if args.recipe:
+        _train_recipe(args)
+        return
     cfg = TrainConfig(
         data=args.data,
-        out=args.out,
+        out=args.out or "runs/tradyn",
         terrain_lookup=not args.no_lookup,
         steps=args.steps,
         batch_size=args.batch_size,
@@ -69,7 +75,6 @@ def cmd_train(args: argparse.Namespace) -> None:
         bf16=args.bf16,
         val_every=args.val_every,
         checkpoint_every=args.checkpoint_every,
-        seed=args.seed,
         device=args.device,
         free_bits=args.free_bits,
         prior_free_bits=args.prior_free_bits,
@@ -80,9 +85,39 @@ def cmd_train(args: argparse.Namespace) -> None:
         kl_warmup_begin=args.kl_warmup_begin,
         time_budget_s=args.time_budget_min * 60.0,
         init_from=args.init_from or "",
+        seed=0 if args.seed is None else args.seed,
     )
     out = train(cfg, resume=args.resume, progress=not args.quiet)
     print(f"run folder: {out} (best weights: {out / 'best.safetensors'})")
+
+
+def _train_recipe(args: argparse.Namespace) -> None:
+    from tradyn_agent.recipes import load_recipe, run_recipe
+
+    defaults = vars(build_parser().parse_args(["train"]))
+    given = sorted(k for k, v in vars(args).items() if k not in _RECIPE_FLAGS and v != defaults.get(k))
+    if given:
+        flags = ", ".join("--" + k.replace("_", "-") for k in given)
+        raise ValueError(f"--recipe sets every training option itself; drop {flags}")
+    recipe = load_recipe(args.recipe)
+    out = args.out if args.out is not None else f"runs/recipe-{recipe.name}"
+    path = run_recipe(recipe, out, seed=args.seed, progress=not args.quiet, device=args.device)
+    print(
+        f"wrote {path} (recipe {recipe.name}, sha256 {recipe.sha256[:12]}, seed {recipe.seed if args.seed is None else args.seed})"
+    )
+
+
+def cmd_info(args: argparse.Namespace) -> None:
+    import dataclasses
+
+    from tradyn_agent.pretrained import load_model
+
+    model = load_model(args.model)
+    rows = {"model": args.model} | {f"config.{k}": v for k, v in dataclasses.asdict(model.config).items()}
+    rows |= model.metadata or {"provenance": "none recorded (the file has no recipe metadata)"}
+    width = max(len(k) for k in rows)
+    for key, value in rows.items():
+        print(f"{key:<{width}}  {value}")
 
 
 def cmd_interpolate(args: argparse.Namespace) -> None:
@@ -337,9 +372,16 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.set_defaults(func=cmd_merge_data)
 
-    p = sub.add_parser("train", help="train a TRADYN model (resumable)")
+    p = sub.add_parser("train", help="train a TRADYN model (resumable), or run a recipe end to end")
+    p.add_argument(
+        "--recipe",
+        default=None,
+        help="run this recipe (a shipped name: tradyn, tradyn-no-lookup; or a .toml file) from nothing into --out "
+        "(default folder runs/recipe-<name>); rerunning into the same folder resumes; only --seed, --out, --threads, "
+        "--device and --quiet apply",
+    )
     p.add_argument("--data", default="data/tradyn-data.npz", help="dataset from generate-data (default: %(default)s)")
-    p.add_argument("--out", default="runs/tradyn", help="run folder (default: %(default)s)")
+    p.add_argument("--out", default=None, help="run folder (default: runs/tradyn, or runs/recipe-<name> with --recipe)")
     p.add_argument("--no-lookup", action="store_true", help="train the ablation without terrain lookup")
     p.add_argument("--steps", type=_positive_int, default=5000)
     p.add_argument("--batch-size", type=_positive_int, default=128)
@@ -382,13 +424,17 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--time-budget-min", type=_nonneg_float, default=0.0, help="stop after this many minutes (0: no limit)"
     )
-    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--seed", type=_nonneg_int, default=None, help="seed (default: 0, or the recipe's seed)")
     p.add_argument("--device", default="cpu")
     p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--init-from", default=None, help="start from these weights (fine-tuning) instead of a random init")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train)
+
+    p = sub.add_parser("info", help="print a model's config and provenance (recipe, seed, version, data, errors)")
+    p.add_argument("model", help="a shipped model name or a .safetensors file")
+    p.set_defaults(func=cmd_info)
 
     p = sub.add_parser("interpolate", help="interpolate the weights of a model and its fine-tuned copy (WiSE-FT)")
     p.add_argument("--base", required=True, help="weights before fine-tuning (.safetensors)")

@@ -128,6 +128,8 @@ class TradynModel(nn.Module):
     def __init__(self, terrain_lookup: bool = True, **kwargs) -> None:
         super().__init__()
         self.config = ModelConfig(terrain_lookup=terrain_lookup, **kwargs)
+        self.metadata: dict[str, str] = {}
+        """Provenance read from the model file's header (recipe, seed, version, ...; empty if none)."""
         c = self.config
         x_in = STATE_DIM if c.terrain_lookup else STATE_DIM + TAU_DIM
         self.e_x = _mlp(x_in, c.embed_dim, c.hidden_dim, nn.Tanh())
@@ -420,13 +422,25 @@ class TradynModel(nn.Module):
         return mean, (torch.stack(variances, dim=1) if return_var else None)
 
     # -- persistence ----------------------------------------------------------------------------
-    def save(self, path: str | PathLike) -> Path:
-        """Write weights (safetensors) with the JSON config and format version in its header."""
+    def save(self, path: str | PathLike, metadata: dict[str, str] | None = None) -> Path:
+        """Write weights (safetensors) with the JSON config and format version in its header.
+
+        ``metadata``: extra header entries (str -> str), e.g. the provenance that
+        :mod:`tradyn_agent.recipes` writes; read back as :attr:`metadata` by :meth:`load`.
+        """
         from safetensors.torch import save_file
 
         path = Path(path)
+        extra = dict(self.metadata if metadata is None else metadata)
+        bad = {k: v for k, v in extra.items() if not (isinstance(k, str) and isinstance(v, str))}
+        if bad:
+            raise TypeError(f"metadata must map str to str, got {bad!r}")
+        reserved = sorted(set(extra) & {"format", "format_version", "config"})
+        if reserved:
+            raise ValueError(f"metadata keys {reserved} are reserved for the file format")
         path.parent.mkdir(parents=True, exist_ok=True)
         meta = {"format": FORMAT_NAME, "format_version": str(FORMAT_VERSION), "config": json.dumps(asdict(self.config))}
+        meta |= extra
         tensors = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
         tmp = path.with_name(path.name + ".tmp")
         save_file(tensors, str(tmp), metadata=meta)
@@ -455,6 +469,7 @@ class TradynModel(nn.Module):
             )
         config = json.loads(meta["config"])
         model = cls(**config)
+        model.metadata = {k: v for k, v in meta.items() if k not in ("format", "format_version", "config")}
         missing, unexpected = model.load_state_dict(tensors, strict=False)
         if missing or unexpected:
             raise ValueError(f"{path}: weights do not match the config (missing {missing}, unexpected {unexpected})")

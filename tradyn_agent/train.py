@@ -400,7 +400,7 @@ class Trainer:
     def _autocast(self):
         return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.cfg.bf16)
 
-    def run(self, resume: bool = False, progress: bool = True) -> Path:
+    def run(self, resume: bool = False, progress: bool = True, desc: str = "train") -> Path:
         cfg = self.cfg
         self.out.mkdir(parents=True, exist_ok=True)
         if resume and self.ckpt_path.exists():
@@ -439,7 +439,7 @@ class Trainer:
         writer = csv.DictWriter(log, fieldnames=fields + val_fields, extrasaction="ignore")
         writer.writeheader()
         writer.writerows(kept)
-        bar = tqdm(total=cfg.steps, initial=self.step, desc="train", unit="step", disable=not progress)
+        bar = tqdm(total=cfg.steps, initial=self.step, desc=desc, unit="step", disable=not progress)
         t_start = time.time()
         try:
             while self.step < cfg.steps:

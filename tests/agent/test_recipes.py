@@ -1,0 +1,148 @@
+import json
+import tomllib
+
+import pytest
+import torch
+
+from tradyn_agent.cli import main
+from tradyn_agent.model import TradynModel
+from tradyn_agent.recipes import SHIPPED_RECIPES, load_recipe, recipe_path, run_recipe
+from tradyn_agent.recipes.spec import parse_recipe
+from tradyn_agent.train import Trainer
+
+
+def tiny(
+    name: str = "tradyn", steps: tuple[int, int] = (12, 8), batch: int = 4, checkpoint_every: int = 4
+) -> tuple[dict, bytes]:
+    """The shipped recipe ``name`` at a tiny scale (same stages and settings, small data and steps)."""
+    raw = tomllib.loads(recipe_path(name).read_text())
+    for ds in raw["datasets"].values():
+        ds.update(n_train=16, n_val=8, n_steps=60)
+    for stage, n in zip((s for s in raw["stages"] if s["kind"] == "train"), steps, strict=True):
+        stage["config"].update(
+            steps=n, batch_size=batch, val_every=max(1, n // 2), checkpoint_every=checkpoint_every, val_size=8
+        )
+    return raw, json.dumps(raw, sort_keys=True).encode()
+
+
+def tiny_recipe(**kw):
+    raw, text = tiny(**kw)
+    return parse_recipe(raw, text, "tiny")
+
+
+def weights(path) -> dict[str, torch.Tensor]:
+    return TradynModel.load(path).state_dict()
+
+
+def assert_same_weights(a, b) -> None:
+    wa, wb = weights(a), weights(b)
+    assert wa.keys() == wb.keys()
+    for k in wa:
+        assert torch.equal(wa[k], wb[k]), k
+
+
+def test_shipped_recipes_parse():
+    for name in SHIPPED_RECIPES:
+        rec = load_recipe(name)
+        assert rec.name == name and len(rec.sha256) == 64
+        assert [s.name for s in rec.stages] == ["base", "rest", "final"] and rec.output == "final"
+        base, rest = rec.stage("base"), rec.stage("rest")
+        assert rec.train_steps() == base.config["steps"] + rest.config["steps"]
+        assert base.config["terrain_lookup"] == (name == "tradyn")
+
+
+def test_recipe_runs_end_to_end_with_provenance(tmp_path, capsys):
+    path = run_recipe(tiny_recipe(), tmp_path / "run", seed=3, progress=False)
+    model = TradynModel.load(path)
+    meta = model.metadata
+    assert meta["recipe"] == "tradyn" and meta["seed"] == "3" and meta["train_steps"] == "20"
+    assert len(meta["recipe_sha256"]) == 64 and len(meta["data_fingerprint"]) == 64
+    assert float(meta["val_pos_err_calibrated_m"]) > 0 and meta["tradyn_version"]
+    state = json.loads((tmp_path / "run" / "run.json").read_text())
+    assert list(state["stages"]) == ["base", "rest", "final"] and set(state["datasets"]) == {"paper", "rest"}
+    assert main(["info", str(path)]) == 0
+    printed = capsys.readouterr().out
+    assert "recipe_sha256" in printed and meta["recipe_sha256"] in printed
+    # a rerun has nothing left to train and rewrites the same weights
+    assert_same_weights(run_recipe(tiny_recipe(), tmp_path / "run", seed=3, progress=False), path)
+
+
+def test_killed_recipe_resumes_at_stage_and_step(tmp_path, monkeypatch):
+    torch.set_num_threads(1)
+    whole = run_recipe(tiny_recipe(), tmp_path / "whole", seed=1, progress=False)
+    save = Trainer.save_checkpoint
+
+    def killed(self):
+        save(self)
+        if "rest" in str(self.out) and self.step == 4:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(Trainer, "save_checkpoint", killed)
+    with pytest.raises(KeyboardInterrupt):
+        run_recipe(tiny_recipe(), tmp_path / "cut", seed=1, progress=False)
+    assert list(json.loads((tmp_path / "cut" / "run.json").read_text())["stages"]) == ["base"]
+    monkeypatch.setattr(Trainer, "save_checkpoint", save)
+    assert_same_weights(run_recipe(tiny_recipe(), tmp_path / "cut", seed=1, progress=False), whole)
+
+
+def test_first_200_steps_are_reproducible(tmp_path):
+    torch.set_num_threads(1)
+    rec = tiny_recipe(steps=(200, 1), batch=8, checkpoint_every=100)
+    runs = []
+    for k in range(2):
+        run_recipe(rec, tmp_path / f"r{k}", seed=0, progress=False)
+        runs.append(tmp_path / f"r{k}" / "stages" / "base" / "last.safetensors")
+    assert_same_weights(*runs)
+
+
+def test_a_folder_of_another_recipe_or_seed_is_refused(tmp_path):
+    run_recipe(tiny_recipe(steps=(2, 2)), tmp_path / "run", seed=0, progress=False)
+    with pytest.raises(ValueError, match="seed 0, not 'tradyn'.*seed 1"):
+        run_recipe(tiny_recipe(steps=(2, 2)), tmp_path / "run", seed=1, progress=False)
+    with pytest.raises(ValueError, match="holds a run of recipe"):
+        run_recipe(tiny_recipe(steps=(2, 3)), tmp_path / "run", seed=0, progress=False)
+    (tmp_path / "other").mkdir()
+    (tmp_path / "other" / "x.txt").write_text("x")
+    with pytest.raises(ValueError, match="not empty"):
+        run_recipe(tiny_recipe(steps=(2, 2)), tmp_path / "other", progress=False)
+
+
+@pytest.mark.parametrize(
+    ("edit", "error", "match"),
+    [
+        (lambda r: r["stages"][0].update(kind="finetune"), ValueError, "stage 'base': unknown kind 'finetune'"),
+        (lambda r: r["stages"][0].pop("data"), ValueError, "stage 'base': missing field 'data'"),
+        (lambda r: r["stages"][0].update(data=3), TypeError, "stage 'base': field 'data' must be a str"),
+        (lambda r: r["stages"][0]["config"].update(stepz=3), ValueError, r"stage 'base': unknown TrainConfig.*stepz"),
+        (lambda r: r["stages"][0]["config"].update(seed=3), ValueError, r"\['seed'\] are set by the runner"),
+        (lambda r: r["stages"][0]["config"].update(steps=0), ValueError, "stage 'base': steps must be a positive"),
+        (lambda r: r["stages"][1].update(init_from="final"), ValueError, "stage 'rest': init_from 'final'"),
+        (lambda r: r["stages"][1].update(data="nope"), ValueError, "stage 'rest': data 'nope' is not a dataset"),
+        (lambda r: r["stages"][2].update(alpha=1.5), ValueError, "stage 'final': alpha must be in"),
+        (lambda r: r["stages"][2].update(alpha="x"), TypeError, "stage 'final': field 'alpha' must be a float"),
+        (lambda r: r["datasets"]["rest"].update(n_trains=3), ValueError, r"datasets.rest has unknown.*n_trains"),
+        (lambda r: r["datasets"]["rest"].update(n_train=-3), ValueError, "datasets.rest: n_train"),
+        (lambda r: r["stages"][1]["config"].update(terrain_lookup=False), ValueError, "mix models"),
+        (lambda r: r.update(output="nope"), ValueError, "output 'nope' is not a stage"),
+        (lambda r: r.update(extra=1), ValueError, r"unknown top-level keys \['extra'\]"),
+        (lambda r: r.update(seed=True), TypeError, "field 'seed' must be a int"),
+    ],
+)
+def test_bad_recipes_name_the_stage_and_field(edit, error, match):
+    raw, text = tiny()
+    edit(raw)
+    with pytest.raises(error, match=match):
+        parse_recipe(raw, text, "tiny")
+
+
+def test_recipe_files_and_names(tmp_path, capsys):
+    with pytest.raises(FileNotFoundError, match="neither a shipped recipe"):
+        load_recipe("nope")
+    with pytest.raises(ValueError, match="is a folder"):
+        load_recipe(tmp_path)
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = ")
+    with pytest.raises(ValueError, match="not valid TOML"):
+        load_recipe(bad)
+    assert main(["train", "--recipe", "tradyn", "--steps", "5"]) == 2
+    assert "drop --steps" in capsys.readouterr().err

@@ -1,0 +1,223 @@
+"""Run a recipe end to end from nothing, resumably, and write the model with its provenance.
+
+Run folder layout (``out``)::
+
+    recipe.toml              the recipe's bytes (its sha256 names the run with the seed)
+    run.json                 recipe name, sha256, seed, and each finished stage
+    data/<dataset>.npz       generated datasets
+    stages/<stage>/          a training stage's run folder (see tradyn_agent.train.Trainer)
+    stages/<stage>.safetensors  an interpolation stage's weights
+    model.safetensors        the recipe's model, with provenance in its header
+
+A killed run resumes where it stopped: finished datasets and stages are kept, an unfinished
+training stage continues from its last checkpoint (same batches and random draws). A folder made by
+another recipe or seed is refused.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import subprocess
+from pathlib import Path
+
+import numpy as np
+import torch
+
+import tradyn_env
+from tradyn_agent.data import Dataset, generate_dataset, load_dataset, save_dataset
+from tradyn_agent.lookup import TerrainTable
+from tradyn_agent.model import TradynModel, interpolate_weights
+from tradyn_agent.recipes.spec import InterpolateStage, Recipe, TrainStage, load_recipe
+from tradyn_agent.train import Trainer, prediction_errors
+from tradyn_env.terrain import builtin_terrain
+
+VALIDATION_SETTINGS = 2000
+"""Validation settings of the recipe's first dataset on which the model's errors are recorded."""
+
+
+def run_recipe(
+    recipe: str | Path | Recipe,
+    out: str | Path,
+    seed: int | None = None,
+    progress: bool = True,
+    device: str = "cpu",
+) -> Path:
+    """Train the model of ``recipe`` (a shipped name, a TOML file or a parsed :class:`Recipe`).
+
+    Args:
+        recipe: the recipe.
+        out: the run folder (created; an existing run of the same recipe and seed is resumed).
+        seed: run seed (default: the recipe's); seeds the datasets (unless a dataset fixes its
+            own) and every training stage.
+        progress: a progress bar per stage.
+        device: torch device of the training stages.
+
+    Returns:
+        The path of ``out/model.safetensors``, whose header holds the provenance
+        (:func:`provenance`).
+    """
+    rec = recipe if isinstance(recipe, Recipe) else load_recipe(recipe)
+    run_seed = rec.seed if seed is None else seed
+    if isinstance(run_seed, bool) or not isinstance(run_seed, int) or run_seed < 0:
+        raise ValueError(f"seed must be an integer >= 0, got {run_seed!r}")
+    out = Path(out).resolve()
+    state = _open_run(rec, out, run_seed)
+    datasets: dict[str, Dataset] = {}
+    outputs: dict[str, Path] = {}
+    for stage in rec.stages:
+        if isinstance(stage, TrainStage):
+            data_path = _dataset(rec, stage.data, out, run_seed, state, progress, datasets)
+            outputs[stage.name] = _train_stage(
+                rec, stage, out, run_seed, data_path, datasets, outputs, progress, device
+            )
+        else:
+            outputs[stage.name] = _interpolate_stage(stage, out, outputs)
+        state["stages"][stage.name] = {"output": str(outputs[stage.name].relative_to(out))}
+        _write_state(out, state)
+    for name in rec.datasets:  # every dataset enters the fingerprint, also one no stage used
+        _dataset(rec, name, out, run_seed, state, progress, datasets)
+    final = TradynModel.load(outputs[rec.output])
+    return final.save(out / "model.safetensors", metadata=provenance(rec, run_seed, final, datasets))
+
+
+def provenance(rec: Recipe, seed: int, model: TradynModel, datasets: dict[str, Dataset]) -> dict[str, str]:
+    """Header entries of a recipe's model: recipe name and sha256, seed, versions, steps, data
+    fingerprint and validation errors (m) on the first dataset's validation split."""
+    errors = validation_errors(model, datasets[next(iter(rec.datasets))])
+    return {
+        "recipe": rec.name,
+        "recipe_sha256": rec.sha256,
+        "seed": str(seed),
+        "tradyn_version": tradyn_env.__version__,
+        "git_commit": git_commit() or "unknown",
+        "train_steps": str(rec.train_steps()),
+        "data_fingerprint": data_fingerprint([datasets[n] for n in rec.datasets]),
+        "val_pos_err_calibrated_m": f"{errors['pos_err_calibrated']:.6f}",
+        "val_pos_err_uncalibrated_m": f"{errors['pos_err_uncalibrated']:.6f}",
+        "torch_threads": str(torch.get_num_threads()),
+    }
+
+
+def validation_errors(model: TradynModel, dataset: Dataset, n_settings: int = VALIDATION_SETTINGS) -> dict[str, float]:
+    """Mean 50-step final-position error (m) on the first ``n_settings`` validation settings, with
+    10 context transitions (``pos_err_calibrated``) and without (``pos_err_uncalibrated``)."""
+    val = dataset.val
+    settings = np.arange(min(n_settings, len(val)))
+    terrains = sorted({int(t) for t in val.terrain})
+    table = TerrainTable([builtin_terrain(t) for t in range(max(terrains) + 1)], model.device)
+    return prediction_errors(model, val, table, settings, 50, 10, seed=1)
+
+
+def data_fingerprint(datasets: list[Dataset]) -> str:
+    """SHA-256 of the datasets' arrays (train and val, in order): equal data, equal fingerprint."""
+    digest = hashlib.sha256()
+    for ds in datasets:
+        for split in (ds.train, ds.val):
+            for arr in (split.obs, split.actions, split.params, split.terrain):
+                digest.update(str(arr.dtype).encode() + str(arr.shape).encode())
+                digest.update(np.ascontiguousarray(arr).tobytes())
+    return digest.hexdigest()
+
+
+def git_commit() -> str | None:
+    """The commit of the checkout the package runs from (with ``-dirty`` if it has changes), or None."""
+    root = Path(__file__).resolve().parents[2]
+    if not (root / ".git").exists():
+        return None
+    try:
+        sha = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+    except (OSError, subprocess.CalledProcessError):
+        return None
+    return sha.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+
+
+def _open_run(rec: Recipe, out: Path, seed: int) -> dict:
+    """Create the run folder, or check that it holds a run of the same recipe and seed."""
+    state_path = out / "run.json"
+    if state_path.exists():
+        state = json.loads(state_path.read_text())
+        if state.get("recipe_sha256") != rec.sha256 or state.get("seed") != seed:
+            raise ValueError(
+                f"{out} holds a run of recipe {state.get('recipe')!r} (sha256 {str(state.get('recipe_sha256'))[:12]}) "
+                f"with seed {state.get('seed')}, not {rec.name!r} (sha256 {rec.sha256[:12]}) with seed {seed}; "
+                "choose another output folder"
+            )
+        return state
+    if out.exists() and any(out.iterdir()):
+        raise ValueError(f"{out} is not empty and holds no recipe run; choose another output folder")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "recipe.toml").write_bytes(rec.text)
+    state = {"recipe": rec.name, "recipe_sha256": rec.sha256, "seed": seed, "datasets": {}, "stages": {}}
+    _write_state(out, state)
+    return state
+
+
+def _write_state(out: Path, state: dict) -> None:
+    tmp = out / "run.json.tmp"
+    tmp.write_text(json.dumps(state, indent=2) + "\n")
+    tmp.replace(out / "run.json")
+
+
+def _dataset(
+    rec: Recipe, name: str, out: Path, seed: int, state: dict, progress: bool, cache: dict[str, Dataset]
+) -> Path:
+    """Generate (once) and cache the dataset ``name``; returns its file."""
+    path = out / "data" / f"{name}.npz"
+    if name not in state["datasets"] or not path.is_file():
+        cache[name] = generate_dataset(rec.data_config(name, seed), progress=progress)
+        save_dataset(cache[name], path)
+        state["datasets"][name] = {"file": str(path.relative_to(out)), "fingerprint": data_fingerprint([cache[name]])}
+        _write_state(out, state)
+    elif name not in cache:
+        cache[name] = load_dataset(path)
+    return path
+
+
+def _train_stage(
+    rec: Recipe,
+    stage: TrainStage,
+    out: Path,
+    seed: int,
+    data_path: Path,
+    datasets: dict[str, Dataset],
+    outputs: dict[str, Path],
+    progress: bool,
+    device: str,
+) -> Path:
+    folder = out / "stages" / stage.name
+    result = folder / f"{stage.weights}.safetensors"
+    if stage.name in finished_stages(out) and result.is_file():
+        return result
+    init = str(outputs[stage.init_from]) if stage.init_from else ""
+    cfg = stage.train_config(data=str(data_path), out=str(folder), seed=seed, init_from=init, device=device)
+    trainer = Trainer(cfg, datasets[stage.data])
+    trainer.run(resume=trainer.ckpt_path.exists(), progress=progress, desc=f"{rec.name}: {stage.name}")
+    if trainer.step < cfg.steps:
+        raise RuntimeError(
+            f"stage {stage.name!r} stopped at step {trainer.step} of {cfg.steps}; "
+            "run the same recipe into the same folder again to resume"
+        )
+    return result
+
+
+def _interpolate_stage(stage: InterpolateStage, out: Path, outputs: dict[str, Path]) -> Path:
+    path = out / "stages" / f"{stage.name}.safetensors"
+    if stage.name in finished_stages(out) and path.is_file():
+        return path
+    mixed = interpolate_weights(
+        TradynModel.load(outputs[stage.base]), TradynModel.load(outputs[stage.tuned]), stage.alpha
+    )
+    return mixed.save(path)
+
+
+def finished_stages(out: Path) -> set[str]:
+    """Names of the stages a run folder has finished."""
+    path = out / "run.json"
+    return set(json.loads(path.read_text())["stages"]) if path.exists() else set()
