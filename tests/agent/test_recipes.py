@@ -1,5 +1,4 @@
 import json
-import tomllib
 
 import pytest
 import torch
@@ -7,7 +6,7 @@ import torch
 from tradyn_agent.cli import main
 from tradyn_agent.model import TradynModel
 from tradyn_agent.recipes import SHIPPED_RECIPES, load_recipe, recipe_path, run_recipe
-from tradyn_agent.recipes.spec import parse_recipe
+from tradyn_agent.recipes.spec import parse_recipe, tomllib
 from tradyn_agent.train import Trainer
 
 
