@@ -501,9 +501,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     from tradyn_agent.baselines import register_cli as register_baselines
     from tradyn_agent.benchmarking import register_cli as register_benchmark
+    from tradyn_agent.diagnostics import register_cli as register_diagnose
 
     register_benchmark(sub)
     register_baselines(sub)
+    register_diagnose(sub)
     return parser
 
 

@@ -316,6 +316,22 @@ def prediction_errors(
     return out
 
 
+def validation_errors(
+    model: TradynModel, dataset: Dataset, n_settings: int = 2000, split: str = "val"
+) -> dict[str, float]:
+    """Mean 50-step final-position error (m) on the first ``n_settings`` settings of a dataset split,
+    with 10 context transitions from each setting's other trajectory (``pos_err_calibrated``) and
+    without (``pos_err_uncalibrated``), plus the context diagnostics of :func:`prediction_errors`."""
+    if split not in ("train", "val"):
+        raise ValueError(f"split must be 'train' or 'val', got {split!r}")
+    data = getattr(dataset, split)
+    if len(data) == 0:
+        raise ValueError(f"the dataset's {split} split is empty")
+    settings = np.arange(min(int(n_settings), len(data)))
+    table = TerrainTable([builtin_terrain(t) for t in range(int(data.terrain.max()) + 1)], model.device)
+    return prediction_errors(model, data, table, settings, 50, 10, seed=1)
+
+
 class Trainer:
     """Runs (or resumes) a training run into ``cfg.out``.
 

@@ -5,7 +5,7 @@
   ``model.safetensors`` with its provenance (:func:`provenance`) in the file's header.
 """
 
-from tradyn_agent.recipes.runner import data_fingerprint, git_commit, provenance, run_recipe, validation_errors
+from tradyn_agent.recipes.runner import data_fingerprint, git_commit, provenance, run_recipe
 from tradyn_agent.recipes.spec import SHIPPED_RECIPES, InterpolateStage, Recipe, TrainStage, load_recipe, recipe_path
 
 __all__ = [
@@ -19,5 +19,4 @@ __all__ = [
     "provenance",
     "recipe_path",
     "run_recipe",
-    "validation_errors",
 ]

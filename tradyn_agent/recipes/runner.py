@@ -26,14 +26,9 @@ import torch
 
 import tradyn_env
 from tradyn_agent.data import Dataset, generate_dataset, load_dataset, save_dataset
-from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import TradynModel, interpolate_weights
 from tradyn_agent.recipes.spec import InterpolateStage, Recipe, TrainStage, load_recipe
-from tradyn_agent.train import Trainer, prediction_errors
-from tradyn_env.terrain import builtin_terrain
-
-VALIDATION_SETTINGS = 2000
-"""Validation settings of the recipe's first dataset on which the model's errors are recorded."""
+from tradyn_agent.train import Trainer, validation_errors
 
 
 def run_recipe(
@@ -97,16 +92,6 @@ def provenance(rec: Recipe, seed: int, model: TradynModel, datasets: dict[str, D
         "val_pos_err_uncalibrated_m": f"{errors['pos_err_uncalibrated']:.6f}",
         "torch_threads": str(torch.get_num_threads()),
     }
-
-
-def validation_errors(model: TradynModel, dataset: Dataset, n_settings: int = VALIDATION_SETTINGS) -> dict[str, float]:
-    """Mean 50-step final-position error (m) on the first ``n_settings`` validation settings, with
-    10 context transitions (``pos_err_calibrated``) and without (``pos_err_uncalibrated``)."""
-    val = dataset.val
-    settings = np.arange(min(n_settings, len(val)))
-    terrains = sorted({int(t) for t in val.terrain})
-    table = TerrainTable([builtin_terrain(t) for t in range(max(terrains) + 1)], model.device)
-    return prediction_errors(model, val, table, settings, 50, 10, seed=1)
 
 
 def data_fingerprint(datasets: list[Dataset]) -> str:
