@@ -23,10 +23,10 @@ class PlannerConfig:
     """CEM / iCEM settings.
 
     ``"cem"`` samples ``population`` candidates per iteration, refits mean and std to the
-    ``elites`` best and executes the first action of the final mean. ``"icem"`` (Pinneri et al.
-    2020) adds population decay, elites kept between iterations, a shifted warm start, momentum
-    and the mean as a candidate, and by default executes the best candidate of the last iteration
-    (``execute`` chooses; the ``fast`` preset executes the mean).
+    ``elites`` best. ``"icem"`` (Pinneri et al. 2020) adds population decay, elites kept between
+    iterations, a shifted warm start, momentum and the mean as a candidate. Both execute the
+    first action of the final mean (iCEM's paper executes the best candidate; the mean spends
+    less throttle, since the best candidate carries its sampling noise).
     """
 
     method: str = "icem"
@@ -48,10 +48,6 @@ class PlannerConfig:
     """Start from the previous solution shifted by one step (else from zero mean)."""
     add_mean: bool = False
     """Add the current mean as a candidate in the last iteration."""
-    min_std: float = 0.0
-    execute: str = "auto"
-    """Plan returned for execution: ``"mean"`` (the final mean), ``"best"`` (the best candidate of
-    the last iteration) or ``"auto"`` (mean for CEM, best for iCEM, as in the original papers)."""
     warm_std: float | None = None
     """Initial std when the plan is warm-started (None: ``init_std``); a warm-started mean is
     already close to the optimum, so less exploration wastes less throttle."""
@@ -65,8 +61,6 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         if self.method not in ("cem", "icem"):
             raise ValueError(f"method must be 'cem' or 'icem', got {self.method!r}")
-        if self.execute not in ("auto", "mean", "best"):
-            raise ValueError(f"execute must be 'auto', 'mean' or 'best', got {self.execute!r}")
         if self.warm_std is not None and not (math.isfinite(self.warm_std) and self.warm_std >= 0):
             raise ValueError(f"warm_std must be None or finite and >= 0, got {self.warm_std!r}")
         if self.explore_std is not None and not (math.isfinite(self.explore_std) and self.explore_std >= 0):
@@ -79,7 +73,7 @@ class PlannerConfig:
                 raise ValueError(f"{name} must be a positive integer, got {v!r}")
         if self.elites > self.population:
             raise ValueError(f"elites ({self.elites}) must not exceed population ({self.population})")
-        for name in ("init_std", "noise_beta", "min_std"):
+        for name in ("init_std", "noise_beta"):
             v = getattr(self, name)
             if not math.isfinite(v) or v < 0:
                 raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
@@ -127,7 +121,6 @@ PRESETS: dict[str, PlannerConfig] = {
         momentum=0.1,
         warm_start=True,
         add_mean=True,
-        execute="mean",
         warm_std=0.05,
         explore_fraction=0.05,
         explore_std=0.3,
@@ -206,7 +199,8 @@ def optimize(
         rng: numpy generator for the candidate noise (the only randomness).
 
     Returns:
-        A :class:`PlanResult`; ``actions`` is the final mean or the best candidate (``config.execute``).
+        A :class:`PlanResult`; ``actions`` is the final mean (executing it rather than the best
+        candidate spends less throttle: the best candidate carries its sampling noise).
     """
     dev = torch.device(device)
     mean = (
@@ -216,7 +210,6 @@ def optimize(
     std = torch.full_like(mean, config.warm_std if warm else config.init_std)
     kept: torch.Tensor | None = None
     evaluations = 0
-    best = mean
     icem = config.method == "icem"
     pops = config.populations()
     for it, pop in enumerate(pops):
@@ -246,14 +239,12 @@ def optimize(
             raise FloatingPointError(f"objective returned non-finite costs for tasks {bad[:10]}")
         order = costs.argsort(dim=1)[:, : config.elites]
         elites = torch.gather(cand, 1, order[..., None, None].expand(-1, -1, horizon, 2))
-        best = elites[:, 0]
         new_mean, new_std = elites.mean(1), elites.std(1, unbiased=False)
         mean = config.momentum * mean + (1 - config.momentum) * new_mean
-        std = (config.momentum * std + (1 - config.momentum) * new_std).clamp_min(config.min_std)
+        std = config.momentum * std + (1 - config.momentum) * new_std
         if icem and config.keep_elites > 0:
             kept = elites[:, : max(1, int(config.keep_elites * config.elites))]
-    use_best = config.execute == "best" or (config.execute == "auto" and icem)
-    return PlanResult(actions=best if use_best else mean, mean=mean, evaluations=evaluations)
+    return PlanResult(actions=mean, mean=mean, evaluations=evaluations)
 
 
 def shift_warm_start(previous: torch.Tensor, horizon: int) -> torch.Tensor:

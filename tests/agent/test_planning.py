@@ -102,7 +102,7 @@ def test_shift_warm_start():
     assert torch.equal(shift_warm_start(plan, 8)[0, -3:], torch.zeros(3, 2))
 
 
-def test_execute_and_warm_std():
+def test_executes_the_mean_and_warm_std():
     target = torch.full((1, 4, 2), 0.2)
     seen = []
 
@@ -111,10 +111,9 @@ def test_execute_and_warm_std():
         return ((actions - target[:, None]) ** 2).sum((-1, -2))
 
     base = dict(method="icem", horizon=4, population=64, elites=8, iterations=3, noise_beta=0.0)
-    best = optimize(objective, 1, 4, PlannerConfig(**base, execute="best"), np.random.default_rng(0))
-    mean = optimize(objective, 1, 4, PlannerConfig(**base, execute="mean"), np.random.default_rng(0))
-    assert torch.equal(mean.actions, mean.mean) and torch.equal(best.mean, mean.mean)
-    assert not torch.equal(best.actions, best.mean)  # the best candidate, not the refitted mean
+    result = optimize(objective, 1, 4, PlannerConfig(**base), np.random.default_rng(0))
+    assert torch.equal(result.actions, result.mean)
+    assert (result.mean - target).abs().max() < 0.1  # the refitted mean approaches the optimum
     # warm_std replaces init_std only when a warm start is given
     seen.clear()
     init = torch.zeros(1, 4, 2)
@@ -123,7 +122,7 @@ def test_execute_and_warm_std():
     seen.clear()
     optimize(objective, 1, 4, PlannerConfig(**base, init_std=0.5, warm_std=0.01), np.random.default_rng(0))
     assert seen[0].std() > 0.3
-    for bad in ({"execute": "first"}, {"warm_std": -0.1}, {"warm_std": float("nan")}):
+    for bad in ({"warm_std": -0.1}, {"warm_std": float("nan")}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             PlannerConfig(**bad)
 
