@@ -33,7 +33,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0
+import tradyn_env  # registers TerrainUnicycle-v0
 from tradyn_agent.argtypes import positive_int
 from tradyn_agent.tasksets import SPLITS, TaskSet, make_tasks, single_task_options
 
@@ -44,7 +44,7 @@ if TYPE_CHECKING:
     from tradyn_agent.planning import PlannerConfig
 
 ENV_ID = "TerrainUnicycle-v0"
-EPISODE_STEPS = 50
+EPISODE_STEPS = tradyn_env.MAX_EPISODE_STEPS
 """Steps per evaluation episode (the env's time limit; no early termination)."""
 # Starting points (rl-zoo3 2.9.2, hyperparams/*.yml): SAC Pendulum-v1 / FetchReach-v1, TD3
 # Pendulum-v1, PPO Pendulum-v1, HER parking-v0 (tqc.yml) / FetchReach-v1 (sac.yml). Common changes

@@ -26,19 +26,16 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import tradyn_env
+from tradyn_agent.model import ACTION_DIM, OBS_DIM
+from tradyn_agent.tasksets import N_CALIBRATION, record_calibration
 from tradyn_env.noise import COLORED_NOISE_SCALE, colored_noise_actions
 from tradyn_env.task import noisy_map
 from tradyn_env.terrain import N_BUILTIN, TRAIN_TERRAINS, TerrainStack, builtin_terrain
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
 FORMAT_VERSION = 1
-OBS_DIM = 8
-STATE_DIM = 5
-ACTION_DIM = 2
-PLANNED_EPISODE_STEPS = 50
+PLANNED_EPISODE_STEPS = tradyn_env.MAX_EPISODE_STEPS
 """Length of one planning episode in planned trajectories (the evaluation's episode length)."""
-N_CALIBRATION = 10
-"""Calibration transitions per planning episode when a model plans (the evaluation's number)."""
 SPLITS = ("train", "val")
 
 
@@ -230,7 +227,6 @@ def _planned_trajectories(
     # These import torch; paper-style data needs neither.
     from tradyn_agent.policy import MPCPolicy, OraclePolicy
     from tradyn_agent.pretrained import load_model
-    from tradyn_agent.tasksets import record_calibration
 
     model = load_model(cfg.planned_model) if cfg.planned_model else None
     n, n_steps = len(params), cfg.n_steps

@@ -34,6 +34,7 @@ from tradyn_agent.tasksets import (
     task_options,
     task_stream,
 )
+from tradyn_env import MAX_EPISODE_STEPS
 from tradyn_env.noise import colored_noise_actions
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
@@ -85,7 +86,7 @@ def run_planning(
     policy_factory: Callable[[TerrainUnicycleVectorEnv], MPCPolicy | OraclePolicy],
     taskset: TaskSet,
     calibrate: bool,
-    episode_steps: int = 50,
+    episode_steps: int = MAX_EPISODE_STEPS,
     progress: bool = True,
     desc: str = "plan",
     **env_kwargs,
