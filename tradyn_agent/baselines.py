@@ -43,6 +43,8 @@ if TYPE_CHECKING:
     from tradyn_agent.planning import PlannerConfig
 
 ENV_ID = "TerrainUnicycle-v0"
+GOAL_ENV_ID = "TerrainUnicycleGoal-v0"
+"""The goal-conditioned variant (dict observations, ``compute_reward``) that SAC + HER trains on."""
 EPISODE_STEPS = 50
 """Steps per evaluation episode (the env's time limit; no early termination)."""
 CALIBRATION_TRANSITIONS = 10
@@ -100,7 +102,7 @@ HYPERPARAMS: dict[str, dict[str, Any]] = {
         "policy_kwargs": {"net_arch": [400, 300]},  # td3.yml Pendulum-v1
     },
     "sac-her": {
-        "policy": "MultiInputPolicy",  # dict observations (goal_conditioned=True)
+        "policy": "MultiInputPolicy",  # dict observations (TerrainUnicycleGoal-v0)
         "learning_rate": 1.5e-3,  # tqc.yml parking-v0
         "buffer_size": 200_000,  # parking-v0 uses 1e6; as for SAC
         "learning_starts": 500,  # tqc.yml parking-v0
@@ -182,6 +184,10 @@ def _constructor_kwargs(params: dict[str, Any], action_space: spaces.Box) -> dic
     return kwargs
 
 
+def _env_id(goal_conditioned: bool) -> str:
+    return GOAL_ENV_ID if goal_conditioned else ENV_ID
+
+
 def _train_env(algo: str, n_envs: int, out: Path, prefix: str, append: bool) -> VecEnv:
     """``n_envs`` training envs (train terrains, random robots), each in a Monitor writing to ``out``."""
     from stable_baselines3.common.monitor import Monitor
@@ -189,7 +195,7 @@ def _train_env(algo: str, n_envs: int, out: Path, prefix: str, append: bool) -> 
 
     def factory(rank: int) -> Callable[[], gym.Env]:
         def make() -> gym.Env:
-            env = gym.make(ENV_ID, terrain="train", goal_conditioned=algo in _GOAL_CONDITIONED)
+            env = gym.make(_env_id(algo in _GOAL_CONDITIONED), terrain="train")
             return Monitor(
                 env, str(out / f"{prefix}_env{rank}"), info_keywords=("is_success",), override_existing=not append
             )
@@ -317,8 +323,8 @@ def train_baseline(
         info = {
             "algo": algo,
             "seed": seed,
-            "env_id": ENV_ID,
-            "env_kwargs": {"terrain": "train", "goal_conditioned": algo in _GOAL_CONDITIONED},
+            "env_id": _env_id(algo in _GOAL_CONDITIONED),
+            "env_kwargs": {"terrain": "train"},
             "status": status,
             "env_steps": int(model.num_timesteps),
             "total_timesteps": total_timesteps,
@@ -411,7 +417,7 @@ class Agent:
         make: builds the policy from the evaluation env (MPC and the oracle read the env's map).
         on_reset: optional hook ``(policy, env, episode_seed)`` run right after each reset; it may
             step and reset the env (the loop re-reads ``env.unwrapped.last_obs``).
-        goal_conditioned: evaluate on ``goal_conditioned=True`` (dict observations), same tasks.
+        goal_conditioned: evaluate on ``TerrainUnicycleGoal-v0`` (dict observations), same tasks.
         train_env_steps, train_wall_time_s: training cost for the report (None: not applicable).
     """
 
@@ -476,7 +482,7 @@ def load_sb3_agents(folder: str | Path, device: str = "cpu") -> dict[str, Agent]
 def _sb3_loader(algo: str, path: Path, device: str) -> Callable[[gym.Env], PolicyLike]:
     def make(env: gym.Env) -> PolicyLike:
         # HerReplayBuffer needs an env at load time; a separate one keeps the evaluation env untouched.
-        load_env = gym.make(ENV_ID, goal_conditioned=True) if algo in _GOAL_CONDITIONED else None
+        load_env = gym.make(GOAL_ENV_ID) if algo in _GOAL_CONDITIONED else None
         return _algo_class(algo).load(path, env=load_env, device=device)
 
     return make
@@ -497,7 +503,7 @@ def _as_agent(name: str, agent: Agent | PolicyLike) -> Agent:
 
 
 def _run_agent(agent: Agent, n_episodes: int, seed: int) -> dict[str, Any]:
-    env = gym.make(ENV_ID, terrain="test", goal_conditioned=agent.goal_conditioned)
+    env = gym.make(_env_id(agent.goal_conditioned), terrain="test")
     policy = agent.make(env)
     success, energy, distance, seconds = [], [], [], []
     steps = 0

@@ -1,7 +1,7 @@
 """tradyn_env: the ``TerrainUnicycle-v0`` Gymnasium environment of the TRADYN paper.
 
-Importing the package registers ``TerrainUnicycle-v0`` (safe to import twice). Terrain layouts
-are built lazily on first use.
+Importing the package registers ``TerrainUnicycle-v0`` and its goal-conditioned variant
+``TerrainUnicycleGoal-v0`` (safe to import twice). Terrain layouts are built lazily on first use.
 """
 
 from gymnasium.envs.registration import register, registry
@@ -12,6 +12,7 @@ from tradyn_env.terrain import TEST_TERRAINS, TRAIN_TERRAINS, Terrain, builtin_t
 
 __version__ = "0.1.0"
 ENV_ID = "TerrainUnicycle-v0"
+GOAL_ENV_ID = "TerrainUnicycleGoal-v0"
 MAX_EPISODE_STEPS = 50
 
 if ENV_ID not in registry:
@@ -21,9 +22,17 @@ if ENV_ID not in registry:
         vector_entry_point="tradyn_env.vector:TerrainUnicycleVectorEnv",
         max_episode_steps=MAX_EPISODE_STEPS,
     )
+if GOAL_ENV_ID not in registry:
+    register(
+        id=GOAL_ENV_ID,
+        entry_point="tradyn_env.env:TerrainUnicycleGoalEnv",
+        vector_entry_point="tradyn_env.vector:TerrainUnicycleGoalVectorEnv",
+        max_episode_steps=MAX_EPISODE_STEPS,
+    )
 
 __all__ = [
     "ENV_ID",
+    "GOAL_ENV_ID",
     "MAX_EPISODE_STEPS",
     "PAPER_PARAM_RANGES",
     "TEST_TERRAINS",

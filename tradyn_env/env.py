@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import os
+import warnings
 from typing import Any
 
 import gymnasium as gym
@@ -11,7 +13,7 @@ from gymnasium import spaces
 from gymnasium.error import ResetNeeded
 
 from tradyn_env.dynamics import RobotParams, exact_step_scalar, step
-from tradyn_env.render import draw_frame
+from tradyn_env.render import REAL_TIME_FPS, draw_frame
 from tradyn_env.task import (
     OBS_HIGH,
     OBS_LOW,
@@ -43,88 +45,58 @@ def reward_terms(distance, throttle, config: EnvConfig):
     )
 
 
-class TerrainUnicycleEnv(gym.Env):
+def goal_reward(achieved_goal, desired_goal, info, config: EnvConfig) -> np.ndarray:
+    """The step reward for goals (..., 2) in m, with the throttle from ``info["throttle"]`` (a dict
+    of scalars or arrays, or an array of dicts with the batch shape; 0 where absent)."""
+    d = goal_distance(achieved_goal, desired_goal)
+    if isinstance(info, dict):
+        throttle = np.asarray(info.get("throttle", 0.0), dtype=np.float64)
+    else:
+        throttle = np.array([i.get("throttle", 0.0) for i in np.asarray(info, dtype=object).ravel()])
+        throttle = throttle.reshape(d.shape)
+    return reward_terms(d, throttle, config)
+
+
+class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
     """A unicycle robot with Coulomb friction on a terrain seen only through an RGB map.
 
-    ## Description
+    The robot drives on [0, 1] m x [0, 1] m; the friction coefficient ``mu`` in [0.1, 10] varies
+    over the terrain and is felt by the simulator only, the agent sees the map's colour at its
+    position (and may read the whole map, ``env.unwrapped.agent_terrain``). Robot parameters are
+    drawn per episode from the paper's ranges unless fixed. The task is to reach a goal with little
+    throttle energy. Physics: ``tradyn_env.dynamics``, integrated exactly over each 0.01 s step.
 
-    The robot drives on [0, 1] m x [0, 1] m. The friction coefficient ``mu`` in [0.1, 10] varies
-    over the terrain and is felt by the simulator only; the agent sees the map's colour at its
-    position (and may read the whole map, ``env.unwrapped.agent_terrain``). Robot parameters
-    (mass, throttle gain, steer gain) are drawn per episode from the paper's ranges unless fixed.
-    The task is to reach a goal with little throttle energy. Physics as in Achterhold et al.,
-    *Learning a Terrain- and Robot-Aware Dynamics Model for Autonomous Mobile Robot Navigation*,
-    integrated exactly over each 0.01 s step (see ``tradyn_env.dynamics``).
+    - Actions: ``Box(-1, 1, (2,), float32)``, ``[u_throttle, u_steer]``.
+    - Observations: ``Box(low, high, (10,), float32)``,
+      ``[px, py, v, cos phi, sin phi, r, g, b, gx, gy]`` (``tradyn_env.task.OBS_LOW`` / ``OBS_HIGH``).
+    - Reward per step, with ``d`` the distance to the goal after the step (m) and ``u`` the
+      commanded throttle clipped to [-1, 1]:
+      ``-distance_weight * d - energy_weight * u**2 + success_bonus * (d < success_radius)``.
+    - Truncated after 50 steps (the registration's ``max_episode_steps``); terminated only with
+      ``terminate_on_success=True``.
+    - ``info``: ``distance`` (m), ``throttle_energy`` (sum of ``u**2``), ``is_success``,
+      ``friction`` (``mu`` at the robot), as numpy scalars.
 
-    ## Action Space
+    The tables of the spaces, the reset options and every argument are in the environment
+    reference (``docs/env.md``). The goal-conditioned variant (dict observations and
+    ``compute_reward``, for HER) is ``TerrainUnicycleGoalEnv`` (``TerrainUnicycleGoal-v0``).
 
-    ``Box(-1, 1, (2,), float32)``: ``[u_throttle, u_steer]``. The throttle force is
-    ``u_throttle * k_throttle`` (N); the heading changes by ``u_steer * k_steer`` (rad) per step.
-    Actions outside [-1, 1] are clipped by the dynamics.
+    Args:
+        robot: a ``RobotParams``, a ``(mass, k_throttle, k_steer)`` tuple or a dict of those, or
+            None to draw one at every reset.
+        terrain: a built-in index (0..99), a ``Terrain``, a path to a PNG (``Terrain.from_png``),
+            an (H, W, 3) array (``Terrain(array)``), or ``"train"`` / ``"test"`` to draw a layout
+            from that split at every reset.
+        integrator: ``"exact"`` (closed form) or ``"rk45"`` (scipy, as in the paper; slow).
+        goal_conditioned: deprecated, use ``TerrainUnicycleGoal-v0``; True builds a
+            ``TerrainUnicycleGoalEnv`` with a ``DeprecationWarning``.
+        success_radius: m; ``is_success`` is ``distance < success_radius``.
+        terminate_on_success: end the episode once within ``success_radius``.
+        render_mode: ``"rgb_array"`` or None.
+        distance_weight, energy_weight, success_bonus: reward weights.
+        action_noise, observation_noise, map_noise: noise levels (``tradyn_env.wrappers``).
 
-    ## Observation Space
-
-    ``Box(low, high, (10,), float32)`` (or a ``Dict`` with ``goal_conditioned=True``):
-
-    | Index | Observation                       | Min | Max | Unit |
-    |-------|-----------------------------------|-----|-----|------|
-    | 0     | position x                        | 0   | 1   | m    |
-    | 1     | position y                        | 0   | 1   | m    |
-    | 2     | directional velocity v            | -5  | 5   | m/s  |
-    | 3     | cos of heading                    | -1  | 1   |      |
-    | 4     | sin of heading                    | -1  | 1   |      |
-    | 5-7   | terrain colour r, g, b at (x, y)  | 0   | 1   |      |
-    | 8     | goal x                            | 0   | 1   | m    |
-    | 9     | goal y                            | 0   | 1   | m    |
-
-    With ``goal_conditioned=True`` the observation is a ``Dict`` with ``observation`` (indices
-    0-7), ``achieved_goal`` (x, y) and ``desired_goal`` (goal x, y), and ``compute_reward`` is
-    vectorised for hindsight experience replay.
-
-    ## Rewards
-
-    Per step, with ``d`` the distance to the goal after the step and ``u`` the commanded throttle
-    (clipped to [-1, 1])::
-
-        r = -distance_weight * d - energy_weight * u**2 + success_bonus * (d < success_radius)
-
-    Defaults ``distance_weight=1``, ``energy_weight=0.5``, ``success_bonus=0``: a dense form of the
-    paper's planning objective (terminal distance plus half the summed squared throttle). With
-    ``goal_conditioned=True``, ``d`` is computed from the float32 positions of the observation's
-    goals, so ``compute_reward`` reproduces the step reward exactly.
-
-    ## Starting State
-
-    Start and goal uniform in [0.1, 0.9)^2 m, ``v = 0``, heading uniform in [0, 2 pi). ``reset``
-    accepts ``options`` with any of ``state`` ([px, py, v, phi]), ``goal`` ([gx, gy]), ``robot``
-    (``RobotParams``) and ``terrain`` (index or ``Terrain``); other keys raise ``ValueError``.
-
-    ## Episode End
-
-    Truncated after 50 steps (``max_episode_steps`` of the registration). Not terminated by
-    default, since the paper scores the distance at the last step; with
-    ``terminate_on_success=True`` the episode terminates once ``d < success_radius``.
-    ``info`` at every step holds ``distance`` (m), ``throttle_energy`` (sum of ``u**2`` so far),
-    ``is_success`` and ``friction`` (``mu`` at the robot).
-
-    ## Arguments
-
-    - ``robot``: a ``RobotParams``, or None to draw one at every reset.
-    - ``terrain``: a built-in index (0..99), a ``Terrain``, or ``"train"`` / ``"test"`` to draw a
-      layout from that split at every reset (default ``"train"``).
-    - ``integrator``: ``"exact"`` (closed form, default) or ``"rk45"`` (scipy, as in the paper; slow).
-    - ``goal_conditioned``, ``success_radius`` (m, default 0.05), ``terminate_on_success``.
-    - ``distance_weight``, ``energy_weight``, ``success_bonus``: reward weights.
-    - ``action_noise``, ``observation_noise``, ``map_noise``: noise levels (see
-      ``tradyn_env.wrappers``; default 0).
-    - ``render_mode``: ``"rgb_array"``, or None. For a window use
-      ``gymnasium.wrappers.HumanRendering`` on an ``"rgb_array"`` env.
-
-    ## Version History
-
-    - v0: first release.
-
-    ## Example
+    Example:
 
     >>> import gymnasium as gym
     >>> import tradyn_env
@@ -135,16 +107,31 @@ class TerrainUnicycleEnv(gym.Env):
     >>> obs, reward, terminated, truncated, info = env.step([0.1, 0.0])
     >>> sorted(info)
     ['distance', 'friction', 'is_success', 'throttle_energy']
-    >>> round(info["throttle_energy"], 6)
+    >>> round(float(info["throttle_energy"]), 6)
     0.01
     """
 
-    metadata = {"render_modes": ["rgb_array"], "render_fps": 20}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": REAL_TIME_FPS}  # one frame per step: real time
+
+    def __new__(cls, *args: Any, **kwargs: Any):
+        # ``goal_conditioned=True`` is the deprecated spelling of the goal env: building that class
+        # here keeps ``gym.make("TerrainUnicycle-v0", goal_conditioned=True)`` working for one version.
+        goal_conditioned = kwargs.get("goal_conditioned", args[3] if len(args) > 3 else False)
+        if goal_conditioned is True and not issubclass(cls, TerrainUnicycleGoalEnv):
+            warnings.warn(
+                "goal_conditioned=True is deprecated and will be removed in the next version; "
+                'use gym.make("TerrainUnicycleGoal-v0") (tradyn_env.env.TerrainUnicycleGoalEnv)',
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            if cls is TerrainUnicycleEnv:
+                cls = TerrainUnicycleGoalEnv
+        return super().__new__(cls)
 
     def __init__(
         self,
-        robot: RobotParams | None = None,
-        terrain: int | Terrain | str = "train",
+        robot: RobotParams | tuple[float, float, float] | dict[str, float] | None = None,
+        terrain: int | Terrain | str | os.PathLike | np.ndarray = "train",
         integrator: str = "exact",
         goal_conditioned: bool = False,
         success_radius: float = 0.05,
@@ -262,7 +249,7 @@ class TerrainUnicycleEnv(gym.Env):
             self._map_cache.clear()
 
     # -- gymnasium API -------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         opts = check_options(options)
         super().reset(seed=seed)
         task = sample_task(self.np_random, self.config, opts)
@@ -279,7 +266,7 @@ class TerrainUnicycleEnv(gym.Env):
         self._last_obs = self._observe()
         return self._last_obs, self._info(d)
 
-    def step(self, action):
+    def step(self, action: np.ndarray) -> tuple[Any, float, bool, bool, dict[str, Any]]:
         if self._needs_reset:
             raise ResetNeeded("call reset() before step() (and after an episode has terminated)")
         u_t, u_s = _check_action(action)
@@ -312,7 +299,8 @@ class TerrainUnicycleEnv(gym.Env):
         self._last_obs = self._observe()
         return self._last_obs, reward, terminated, False, self._info(d, throttle)
 
-    def render(self):
+    def render(self) -> np.ndarray | None:
+        """The current frame, uint8 (460, 460, 3) (a fresh, writable array), or None without a render mode."""
         if self.render_mode is None:
             gym.logger.warn("render() called with render_mode=None; pass render_mode='rgb_array'")
             return None
@@ -324,28 +312,6 @@ class TerrainUnicycleEnv(gym.Env):
             trail=np.array(self._trail),
             success_radius=self.config.success_radius,
         )
-
-    @property
-    def compute_reward(self):
-        """Vectorised reward for goal relabelling (HER), only with ``goal_conditioned=True``.
-
-        ``compute_reward(achieved_goal, desired_goal, info)``: shapes (..., 2) -> (...). The throttle
-        term is read from ``info["throttle"]`` (a dict or an array of dicts). Without goal
-        conditioning the attribute does not exist, so tools that detect goal envs by
-        ``hasattr(env, "compute_reward")`` (e.g. Stable-Baselines3) treat the env as a plain one.
-        """
-        if not self.config.goal_conditioned:
-            raise AttributeError("compute_reward is only defined for goal_conditioned=True")
-        return self._compute_reward
-
-    def _compute_reward(self, achieved_goal, desired_goal, info) -> np.ndarray:
-        d = goal_distance(achieved_goal, desired_goal)
-        if isinstance(info, dict):
-            throttle = np.asarray(info.get("throttle", 0.0), dtype=np.float64)
-        else:
-            throttle = np.array([i.get("throttle", 0.0) for i in np.asarray(info, dtype=object).ravel()])
-            throttle = throttle.reshape(d.shape)
-        return reward_terms(d, throttle, self.config)
 
     # -- helpers -------------------------------------------------------------------------------
     def _check_reset(self) -> None:
@@ -387,15 +353,47 @@ class TerrainUnicycleEnv(gym.Env):
         return {"observation": obs[:8].copy(), "achieved_goal": obs[:2].copy(), "desired_goal": obs[8:].copy()}
 
     def _info(self, d: float, throttle: float = 0.0) -> dict[str, Any]:
+        # numpy scalars, so that readers of info values (e.g. TorchRL's) find a dtype
         info = {
-            "distance": d,
-            "throttle_energy": self._energy,
-            "is_success": bool(d < self.config.success_radius),
-            "friction": float(self._fric[scalar_pixel_index(self._s[0], self._s[1], *self._fric.shape)]),
+            "distance": np.float64(d),
+            "throttle_energy": np.float64(self._energy),
+            "is_success": np.bool_(d < self.config.success_radius),
+            "friction": self._fric[scalar_pixel_index(self._s[0], self._s[1], *self._fric.shape)],
         }
         if self.config.goal_conditioned:
-            info["throttle"] = throttle  # lets compute_reward recompute the energy term under HER
+            info["throttle"] = np.float64(throttle)  # lets compute_reward recompute the energy term under HER
         return info
+
+
+class TerrainUnicycleGoalEnv(TerrainUnicycleEnv):
+    """``TerrainUnicycleGoal-v0``: the same task with goal-conditioned dict observations, for HER.
+
+    Observations are a ``Dict`` of float32 boxes (``gym.Env[dict[str, np.ndarray], np.ndarray]``):
+    ``observation`` (indices 0-7 of the flat observation), ``achieved_goal`` (``px, py``) and
+    ``desired_goal`` (``gx, gy``). The distance in the step reward is computed from these float32
+    goals, so :meth:`compute_reward` reproduces the step reward exactly; ``info`` also holds the
+    step's clipped ``throttle``. Takes the arguments of ``TerrainUnicycleEnv``.
+    """
+
+    def __init__(self, *args: Any, goal_conditioned: bool = True, **kwargs: Any) -> None:
+        if goal_conditioned is not True:
+            raise ValueError(
+                f"TerrainUnicycleGoalEnv is always goal-conditioned, got goal_conditioned={goal_conditioned!r}"
+            )
+        super().__init__(*args, goal_conditioned=True, **kwargs)
+
+    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
+        """Vectorised step reward for relabelled goals (HER).
+
+        Args:
+            achieved_goal, desired_goal: positions in m, shape (..., 2).
+            info: the step's info dict, or an array of info dicts with the batch shape; the
+                throttle term reads ``info["throttle"]`` (0 where absent).
+
+        Returns:
+            float64 rewards of shape (...).
+        """
+        return goal_reward(achieved_goal, desired_goal, info, self.config)
 
 
 def _check_action(action) -> tuple[float, float]:

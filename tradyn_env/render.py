@@ -9,7 +9,14 @@ from os import PathLike
 import numpy as np
 from PIL import Image, ImageDraw
 
+from tradyn_env.dynamics import DT
 from tradyn_env.terrain import Terrain
+
+REAL_TIME_FPS = round(1 / DT)
+"""One frame per 0.01 s step: 100 frames per second is real time."""
+GIF_MAX_FPS = 50
+"""GIF delays are whole centiseconds and browsers play delays under 2 cs at 10 cs, so above this
+rate ``save_gif`` keeps every k-th frame, each shown k times as long: still real time."""
 
 _GOAL = (255, 255, 255)
 _TRAIL = (20, 20, 20)
@@ -47,7 +54,7 @@ def draw_frame(
         size: side of the output image in pixels.
 
     Returns:
-        uint8 array of shape (size, size, 3).
+        uint8 array of shape (size, size, 3), writable.
     """
     img = terrain_image(terrain, size)
     draw = ImageDraw.Draw(img)
@@ -70,25 +77,34 @@ def draw_frame(
     draw.ellipse([p[0] - rr, p[1] - rr, p[0] + rr, p[1] + rr], fill=_ROBOT, outline=(0, 0, 0))
     tip = (p[0] + 2.2 * rr * math.cos(phi), p[1] - 2.2 * rr * math.sin(phi))
     draw.line([tuple(p), tip], fill=(0, 0, 0), width=max(1, round(3 * scale)))
-    return np.asarray(img, dtype=np.uint8)
+    return np.array(img, dtype=np.uint8)  # a copy: np.asarray of a PIL image is read-only
 
 
-def save_gif(frames: Sequence[np.ndarray], path: str | PathLike, fps: int = 20) -> None:
-    """Write frames (each uint8 (H, W, 3)) as an animated GIF that loops forever."""
+def save_gif(frames: Sequence[np.ndarray], path: str | PathLike, fps: int = REAL_TIME_FPS) -> None:
+    """Write frames (each uint8 (H, W, 3)), taken ``fps`` per second, as an animated GIF that loops forever.
+
+    The GIF plays at that rate (default: real time for one frame per env step). Above
+    ``GIF_MAX_FPS`` every k-th frame is kept (``k = ceil(fps / GIF_MAX_FPS)``, the last frame
+    always), each shown ``k / fps`` s, because browsers slow shorter GIF delays down.
+    """
     if len(frames) == 0:
         raise ValueError("save_gif needs at least one frame")
     if isinstance(fps, bool) or not isinstance(fps, int) or fps <= 0:
         raise ValueError(f"fps must be a positive integer, got {fps!r}")
-    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in frames]
-    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 / fps), loop=0)
+    stride = math.ceil(fps / GIF_MAX_FPS)
+    kept = list(frames[::stride])
+    if (len(frames) - 1) % stride:
+        kept.append(frames[-1])
+    images = [Image.fromarray(np.asarray(f, dtype=np.uint8)) for f in kept]
+    images[0].save(path, save_all=True, append_images=images[1:], duration=round(1000 * stride / fps), loop=0)
 
 
 def record_episode_gif(
-    env, policy, path: str | PathLike, seed: int | None = None, options: dict | None = None, fps: int = 20
+    env, policy, path: str | PathLike, seed: int | None = None, options: dict | None = None, fps: int | None = None
 ) -> dict:
     """Run one episode of ``env`` (render_mode ``"rgb_array"``) with ``policy(obs) -> action`` and save a GIF.
 
-    Returns the last step's ``info``.
+    ``fps`` defaults to the env's ``metadata["render_fps"]`` (real time). Returns the last step's ``info``.
     """
     obs, info = env.reset(seed=seed, options=options)
     frames = [env.render()]
@@ -97,5 +113,5 @@ def record_episode_gif(
         obs, _, terminated, truncated, info = env.step(policy(obs))
         frames.append(env.render())
         done = terminated or truncated
-    save_gif(frames, path, fps=fps)
+    save_gif(frames, path, fps=int(env.metadata.get("render_fps", REAL_TIME_FPS)) if fps is None else fps)
     return info

@@ -8,8 +8,10 @@ trajectory equal the single env's bit for bit.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping
-from dataclasses import dataclass
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, fields
+from pathlib import Path
 
 import numpy as np
 
@@ -46,9 +48,9 @@ class EnvConfig:
     map_noise: float = 0.0
 
     def __post_init__(self) -> None:
-        if self.robot is not None and not isinstance(self.robot, RobotParams):
-            raise TypeError(f"robot must be a RobotParams or None, got {self.robot!r}")
-        check_terrain_spec(self.terrain, allow_split=True)
+        # Tuples and dicts become RobotParams, paths and arrays become Terrains (frozen: set once here).
+        object.__setattr__(self, "robot", as_robot(self.robot, "robot"))
+        object.__setattr__(self, "terrain", as_terrain(self.terrain, "terrain", allow_split=True))
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
         for name in ("goal_conditioned", "terminate_on_success"):
@@ -75,18 +77,82 @@ def check_noise_level(name: str, sigma: object) -> float:
     return float(sigma)
 
 
-def check_terrain_spec(terrain: object, allow_split: bool) -> None:
-    """Raise unless ``terrain`` is a built-in index, a ``Terrain`` or (if allowed) a split name."""
+def describe(value: object) -> str:
+    """``value`` for an error message: arrays by shape and dtype, other values by a repr cut to 80 characters."""
+    if isinstance(value, np.ndarray):
+        return f"an array of shape {value.shape} and dtype {value.dtype}"
+    text = repr(value)
+    return text if len(text) <= 80 else f"{text[:77]}..."
+
+
+def _is_real(value: object) -> bool:
+    return not isinstance(value, bool) and isinstance(value, (int, float, np.integer, np.floating))
+
+
+def as_robot(robot: object, name: str) -> RobotParams | None:
+    """``robot`` as a ``RobotParams`` (None stays None): from a ``RobotParams``, a
+    ``(mass, k_throttle, k_steer)`` sequence or a dict with those keys; anything else raises."""
+    if robot is None or isinstance(robot, RobotParams):
+        return robot
+    keys = [f.name for f in fields(RobotParams)]
+    if isinstance(robot, Mapping):
+        if sorted(robot) != sorted(keys):
+            raise ValueError(
+                f"{name} as a dict must have exactly the keys {keys} (RobotParams fields), got {sorted(robot)}"
+            )
+        return RobotParams(**robot)
+    if isinstance(robot, (Sequence, np.ndarray)) and not isinstance(robot, str):
+        values = list(np.asarray(robot).ravel()) if isinstance(robot, np.ndarray) else list(robot)
+        if len(values) != 3 or not all(_is_real(v) for v in values):
+            raise ValueError(
+                f"{name} as a sequence must be 3 numbers (mass, k_throttle, k_steer), got {describe(robot)}"
+            )
+        return RobotParams(*values)
+    raise TypeError(
+        f"{name} must be a tradyn_env.RobotParams(mass, k_throttle, k_steer), a (mass, k_throttle, k_steer) tuple "
+        f"or a dict of those, got {describe(robot)}"
+    )
+
+
+def _looks_like_path(text: str) -> bool:
+    return bool(Path(text).suffix) or os.sep in text or "/" in text
+
+
+def as_terrain(terrain: object, name: str, allow_split: bool) -> int | Terrain | str:
+    """Check a terrain argument; returns a built-in index, a ``Terrain`` or (if allowed) a split name.
+
+    Image files (a ``PathLike``, or a string with a suffix such as ``"my_map.png"``) are read with
+    ``Terrain.from_png`` and arrays (H, W, 3) become ``Terrain(array)``.
+    """
     if isinstance(terrain, Terrain):
-        return
+        return terrain
+    if isinstance(terrain, str) and terrain in TERRAIN_SPLITS:
+        if allow_split:
+            return terrain
+        raise ValueError(
+            f"{name}: split names {sorted(TERRAIN_SPLITS)} are not allowed in reset options, got {terrain!r}; "
+            "give a built-in index (0..99, test layouts 50..99) or a Terrain"
+        )
+    if isinstance(terrain, os.PathLike) or (isinstance(terrain, str) and _looks_like_path(terrain)):
+        return Terrain.from_png(terrain)
     if isinstance(terrain, str):
-        if allow_split and terrain in TERRAIN_SPLITS:
-            return
-        raise ValueError(f"terrain must be an index, a Terrain or one of {sorted(TERRAIN_SPLITS)}, got {terrain!r}")
+        splits = " or ".join(repr(s) for s in TERRAIN_SPLITS) if allow_split else ""
+        raise ValueError(
+            f"{name} must be a built-in index, a Terrain, a path to a PNG image"
+            + (f" or {splits}" if splits else "")
+            + f", got {terrain!r}"
+        )
+    if isinstance(terrain, np.ndarray):
+        return Terrain(terrain, name="array")
     if isinstance(terrain, bool) or not isinstance(terrain, (int, np.integer)):
-        raise TypeError(f"terrain must be an index, a Terrain or a split name, got {terrain!r}")
+        raise TypeError(
+            f"{name} must be a built-in index, a Terrain, a path to a PNG image"
+            + (" or a split name" if allow_split else "")
+            + f", got {describe(terrain)}"
+        )
     if not 0 <= int(terrain) < 100:
-        raise ValueError(f"terrain index must be in 0..99, got {terrain}")
+        raise ValueError(f"{name}: a built-in terrain index must be in 0..99, got {terrain}")
+    return int(terrain)
 
 
 def resolve_terrain(terrain: int | Terrain) -> tuple[Terrain, int | None]:
@@ -109,22 +175,27 @@ def check_options(options: Mapping | None) -> dict:
     if "state" in options:
         state = np.asarray(options["state"], dtype=np.float64)
         if state.shape != (4,) or not np.all(np.isfinite(state)):
-            raise ValueError(f"options['state'] must be 4 finite numbers [px, py, v, phi], got {options['state']!r}")
+            raise ValueError(
+                f"options['state'] must be 4 finite numbers [px, py, v, phi], got {describe(options['state'])}"
+            )
         if not (0 <= state[0] <= 1 and 0 <= state[1] <= 1 and abs(state[2]) <= VELOCITY_LIMIT):
-            raise ValueError(f"options['state'] must have px, py in [0, 1] and |v| <= 5, got {options['state']!r}")
+            raise ValueError(
+                f"options['state'] must have px, py in [0, 1] and |v| <= 5, got {describe(options['state'])}"
+            )
         out["state"] = state
     if "goal" in options:
         goal = np.asarray(options["goal"], dtype=np.float64)
         if goal.shape != (2,) or not np.all(np.isfinite(goal)) or goal.min() < 0 or goal.max() > 1:
-            raise ValueError(f"options['goal'] must be 2 numbers in [0, 1], got {options['goal']!r}")
+            raise ValueError(f"options['goal'] must be 2 numbers in [0, 1], got {describe(options['goal'])}")
         out["goal"] = goal
     if "robot" in options:
-        if not isinstance(options["robot"], RobotParams):
-            raise TypeError(f"options['robot'] must be a RobotParams, got {options['robot']!r}")
-        out["robot"] = options["robot"]
+        if options["robot"] is None:
+            raise TypeError(
+                "options['robot'] must be a RobotParams, a (mass, k_throttle, k_steer) tuple or a dict, got None"
+            )
+        out["robot"] = as_robot(options["robot"], "options['robot']")
     if "terrain" in options:
-        check_terrain_spec(options["terrain"], allow_split=False)
-        out["terrain"] = options["terrain"]
+        out["terrain"] = as_terrain(options["terrain"], "options['terrain']", allow_split=False)
     return out
 
 

@@ -3,8 +3,8 @@
 Each sub-env has its own generator (seeded ``seed + i`` like Gymnasium's ``SyncVectorEnv``),
 terrain, robot and goal. Random numbers are drawn per sub-env in the same order as the single env,
 so with the same seeds and options each sub-env's trajectory equals the single env's bit for bit.
-Autoreset mode: ``NEXT_STEP`` (the step after an episode ends returns the first observation of
-the next episode, with reward 0).
+The autoreset mode (``autoreset_mode=``, Gymnasium's ``AutoresetMode``) is ``NEXT_STEP`` by
+default; ``SAME_STEP`` and ``DISABLED`` behave as Gymnasium's ``SyncVectorEnv`` in those modes.
 """
 
 from __future__ import annotations
@@ -19,8 +19,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from tradyn_env.dynamics import RobotParams, exact_step_arrays, step
-from tradyn_env.env import TerrainUnicycleEnv, goal_distance, reward_terms
-from tradyn_env.render import draw_frame
+from tradyn_env.env import TerrainUnicycleEnv, TerrainUnicycleGoalEnv, goal_distance, goal_reward, reward_terms
+from tradyn_env.render import REAL_TIME_FPS, draw_frame
 from tradyn_env.task import (
     N_TASK_UNIFORMS,
     OBS_HIGH,
@@ -44,15 +44,34 @@ NOISY_MAP_CACHE = 256
 class TerrainUnicycleVectorEnv(VectorEnv):
     """``num_envs`` copies of ``TerrainUnicycleEnv`` stepped together with numpy.
 
-    Takes the single env's keyword arguments plus ``num_envs`` and ``max_episode_steps``
-    (default 50, from the registration). ``reset(options=...)`` takes the single env's keys with a
-    value for all sub-envs or a sequence of ``num_envs`` values (arrays with a leading
-    ``num_envs`` axis), and ``reset_mask`` (bool, (num_envs,)) to reset only some sub-envs.
+    Takes the single env's keyword arguments plus ``num_envs``, ``max_episode_steps`` (default
+    50, from the registration) and ``autoreset_mode`` (an ``AutoresetMode`` or its value, default
+    ``NEXT_STEP``; also in ``metadata["autoreset_mode"]``):
+
+    - ``NEXT_STEP``: the step after a sub-env's episode ended ignores its action and returns the
+      first observation of a new episode, with reward 0 and no termination.
+    - ``SAME_STEP``: an ending sub-env is reset within the same step; the step returns the new
+      episode's first observation and the reset's info, with the ending step's reward, flags,
+      observation (``info["final_obs"]``, an object array) and info (``info["final_info"]``).
+    - ``DISABLED``: no automatic reset; reset ended sub-envs with ``reset(options={"reset_mask": mask})``
+      before stepping again.
+
+    ``reset(options=...)`` takes the single env's keys with a value for all sub-envs or a sequence
+    of ``num_envs`` values (arrays with a leading ``num_envs`` axis), and ``reset_mask`` (bool,
+    (num_envs,)) to reset only some sub-envs; the info of a masked reset holds only those.
     """
 
-    metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP, "render_fps": 20}
+    metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP, "render_fps": REAL_TIME_FPS}
+    _single_env = TerrainUnicycleEnv
 
-    def __init__(self, num_envs: int = 1, max_episode_steps: int = 50, render_mode: str | None = None, **kwargs: Any):
+    def __init__(
+        self,
+        num_envs: int = 1,
+        max_episode_steps: int = 50,
+        render_mode: str | None = None,
+        autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
+        **kwargs: Any,
+    ):
         if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
         if (
@@ -61,8 +80,16 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             or max_episode_steps < 1
         ):
             raise ValueError(f"max_episode_steps must be a positive integer, got {max_episode_steps!r}")
+        try:
+            self.autoreset_mode = AutoresetMode(autoreset_mode)
+        except ValueError:
+            modes = [m.value for m in AutoresetMode]
+            raise ValueError(
+                f"autoreset_mode must be a gymnasium.vector.AutoresetMode or one of {modes}, got {autoreset_mode!r}"
+            ) from None
+        self.metadata = {**self.metadata, "autoreset_mode": self.autoreset_mode}
         # The single env validates every keyword and provides the spaces.
-        proto = TerrainUnicycleEnv(render_mode=render_mode, **kwargs)
+        proto = self._single_env(render_mode=render_mode, **kwargs)
         self.config: EnvConfig = proto.config
         self.render_mode = render_mode
         self.num_envs = int(num_envs)
@@ -143,7 +170,10 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         flat = self._locate(self.states[:, :2])
         self._mu = self._true_maps.friction_flat(flat)
         obs = self._observe(idx, flat, keep=~mask)
-        return obs, self._info(self.distance())
+        info = self._info(self.distance(), mask)
+        if self.config.goal_conditioned:
+            info["throttle"], info["_throttle"] = np.zeros(n), mask.copy()
+        return obs, info
 
     def step(self, actions):
         self._check_started()
@@ -155,7 +185,14 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             bad = np.flatnonzero(~np.all(np.isfinite(a), axis=1))
             raise ValueError(f"actions must be finite; sub-envs {bad.tolist()} got {a[bad].tolist()}")
         cfg = self.config
-        resetting = self._autoreset.copy()
+        mode = self.autoreset_mode
+        if mode == AutoresetMode.DISABLED and self._autoreset.any():
+            ended = np.flatnonzero(self._autoreset).tolist()
+            raise RuntimeError(
+                f"sub-envs {ended} ended their episodes and autoreset_mode is DISABLED: reset them first, "
+                "reset(options={'reset_mask': mask})"
+            )
+        resetting = self._autoreset.copy() if mode == AutoresetMode.NEXT_STEP else np.zeros(n, dtype=bool)
         stepping = ~resetting
         throttle = np.clip(a[:, 0], -1.0, 1.0)
         if resetting.any():
@@ -196,7 +233,36 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         info = self._info(d)
         if cfg.goal_conditioned:
             info["throttle"] = np.where(stepping, throttle, 0.0)
+            info["_throttle"] = np.ones(n, dtype=bool)
+        if mode == AutoresetMode.SAME_STEP and self._autoreset.any():
+            obs, info = self._reset_ended(obs, info)
         return obs, reward, terminated, truncated, info
+
+    def _reset_ended(self, obs, info: dict[str, np.ndarray]):
+        """SAME_STEP: reset the sub-envs that just ended; their last observation and info move to
+        ``final_obs`` / ``final_info`` (laid out as Gymnasium's ``SyncVectorEnv`` does)."""
+        ended = self._autoreset.copy()
+        idx = np.flatnonzero(ended)
+        final_obs = np.full(self.num_envs, None, dtype=object)
+        for i in idx:
+            final_obs[i] = {k: v[i].copy() for k, v in obs.items()} if isinstance(obs, dict) else obs[i].copy()
+        final_info: dict[str, np.ndarray] = {}
+        for key, value in info.items():
+            if not key.startswith("_"):
+                final_info[key] = np.where(ended, value, np.zeros_like(value))
+                final_info[f"_{key}"] = ended.copy()
+        self._reset_many(idx, reseeded=np.zeros(len(idx), dtype=bool))
+        self._compact_maps()
+        self._autoreset[:] = False
+        flat = self._locate(self.states[:, :2])
+        self._mu = self._true_maps.friction_flat(flat)
+        obs = self._observe(idx, flat, keep=~ended)
+        throttle = info.get("throttle")
+        info = self._info(self.distance())
+        if throttle is not None:
+            info["throttle"], info["_throttle"] = np.where(ended, 0.0, throttle), np.ones(self.num_envs, dtype=bool)
+        info.update(final_obs=final_obs, _final_obs=ended, final_info=final_info, _final_info=ended.copy())
+        return obs, info
 
     def render(self):
         """Frames of every sub-env, uint8 (num_envs, H, W, 3), or None without a render mode."""
@@ -375,18 +441,34 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             return obs
         return {"observation": obs[:, :8].copy(), "achieved_goal": obs[:, :2].copy(), "desired_goal": obs[:, 8:].copy()}
 
-    def _info(self, d: np.ndarray) -> dict[str, np.ndarray]:
+    def _info(self, d: np.ndarray, mask: np.ndarray | None = None) -> dict[str, np.ndarray]:
+        """Info arrays with Gymnasium's ``_key`` masks; entries outside ``mask`` are zero (as ``SyncVectorEnv``)."""
         info = {
             "distance": d,
             "throttle_energy": self.energy.copy(),
             "is_success": d < self.config.success_radius,
             "friction": self._mu.copy(),
         }
-        everyone = np.ones(self.num_envs, dtype=bool)
+        if mask is not None and not mask.all():
+            info = {k: np.where(mask, v, np.zeros_like(v)) for k, v in info.items()}
+        present = np.ones(self.num_envs, dtype=bool) if mask is None else mask.copy()
         for key in list(info):
-            info[f"_{key}"] = everyone
+            info[f"_{key}"] = present.copy()
         return info
 
     def close_extras(self, **kwargs: Any) -> None:
         self._true_maps = self._agent_maps = TerrainStack()
         self._noisy_cache.clear()
+
+
+class TerrainUnicycleGoalVectorEnv(TerrainUnicycleVectorEnv):
+    """``num_envs`` copies of ``TerrainUnicycleGoalEnv`` (``gym.make_vec("TerrainUnicycleGoal-v0")``).
+
+    Dict observations of ``(num_envs, ...)`` arrays; ``info["throttle"]`` is each sub-env's clipped throttle.
+    """
+
+    _single_env = TerrainUnicycleGoalEnv
+
+    def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
+        """``TerrainUnicycleGoalEnv.compute_reward`` for batches: goals (..., 2), ``info["throttle"]`` (...)."""
+        return goal_reward(achieved_goal, desired_goal, info, self.config)

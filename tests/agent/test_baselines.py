@@ -69,7 +69,7 @@ def test_train_writes_model_and_record(tiny_sac):
     record = _record(tiny_sac)
     assert record["status"] == "done" and record["env_steps"] == 200 and record["wall_time_s"] > 0
     assert record["hyperparameters"] == {**HYPERPARAMS["sac"], **TINY}
-    assert record["env_kwargs"] == {"terrain": "train", "goal_conditioned": False}
+    assert record["env_id"] == "TerrainUnicycle-v0" and record["env_kwargs"] == {"terrain": "train"}
     assert SAC.load(tiny_sac).num_timesteps == 200
     assert (tiny_sac.parent / "sac_seed0_env0.monitor.csv").is_file()
 
@@ -134,7 +134,8 @@ def test_hyperparams_cover_all_algorithms():
 def test_zoo_files_match_hyperparams(name):
     yaml = pytest.importorskip("yaml")
     path = Path(__file__).parents[2] / "tradyn_agent" / "zoo_hyperparams" / f"{name}.yml"
-    entry = yaml.safe_load(path.read_text())["TerrainUnicycle-v0"]
+    env_id = "TerrainUnicycleGoal-v0" if name == "sac_her" else "TerrainUnicycle-v0"
+    entry = yaml.safe_load(path.read_text())[env_id]
     entry.pop("n_timesteps")
     for key in ("policy_kwargs", "replay_buffer_kwargs"):  # rl-zoo3 evaluates these strings
         if key in entry:

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import importlib
+import inspect
 import json
 import math
 import subprocess
@@ -16,14 +17,14 @@ from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
 
 import tradyn_env
-from tradyn_env import ENV_ID, MAX_EPISODE_STEPS, TEST_TERRAINS, TRAIN_TERRAINS, RobotParams, Terrain
-from tradyn_env.env import TerrainUnicycleEnv
+from tradyn_env import ENV_ID, GOAL_ENV_ID, MAX_EPISODE_STEPS, TEST_TERRAINS, TRAIN_TERRAINS, RobotParams, Terrain
+from tradyn_env.env import TerrainUnicycleEnv, TerrainUnicycleGoalEnv
 from tradyn_env.terrain import builtin_terrain
 
-CONFIGS = {
-    "default": {},
-    "goal_conditioned": {"goal_conditioned": True},
-    "noisy": {"action_noise": 0.1, "observation_noise": 0.05, "map_noise": 0.1, "terrain": 4},
+CONFIGS = {  # env id, keyword arguments
+    "default": (ENV_ID, {}),
+    "goal": (GOAL_ENV_ID, {}),
+    "noisy": (ENV_ID, {"action_noise": 0.1, "observation_noise": 0.05, "map_noise": 0.1, "terrain": 4}),
 }
 
 
@@ -58,26 +59,49 @@ def assert_same_rollouts(a, b):
 
 @pytest.mark.parametrize("name", sorted(CONFIGS))
 def test_gymnasium_env_checker_without_warnings(name):
-    env = gym.make(ENV_ID, **CONFIGS[name])
+    env_id, kwargs = CONFIGS[name]
+    env = gym.make(env_id, **kwargs)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         check_env(env.unwrapped)
 
 
-@pytest.mark.parametrize("name", ["default", "goal_conditioned"])
-def test_stable_baselines3_env_checker(name):
+@pytest.mark.parametrize("cls", [TerrainUnicycleEnv, TerrainUnicycleGoalEnv])
+def test_stable_baselines3_env_checker(cls):
     sb3_checker = pytest.importorskip("stable_baselines3.common.env_checker")
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        sb3_checker.check_env(TerrainUnicycleEnv(**CONFIGS[name]), warn=True)
+        sb3_checker.check_env(cls(), warn=True)
 
 
-def test_compute_reward_exists_only_when_goal_conditioned():
-    # tools such as SB3 detect goal envs by hasattr(env, "compute_reward")
-    assert not hasattr(TerrainUnicycleEnv(), "compute_reward")
-    with pytest.raises(AttributeError, match="goal_conditioned"):
-        TerrainUnicycleEnv().compute_reward  # noqa: B018
-    assert callable(TerrainUnicycleEnv(goal_conditioned=True).compute_reward)
+def test_compute_reward_is_a_plain_method_of_the_goal_env_only():
+    # tools such as SB3 detect goal envs by hasattr(env, "compute_reward"): the flat env has none
+    assert not hasattr(TerrainUnicycleEnv, "compute_reward") and not hasattr(TerrainUnicycleEnv(), "compute_reward")
+    assert inspect.isfunction(TerrainUnicycleGoalEnv.__dict__["compute_reward"])
+    env = gym.make(GOAL_ENV_ID)
+    assert type(env.unwrapped) is TerrainUnicycleGoalEnv and isinstance(env.unwrapped, TerrainUnicycleEnv)
+    assert env.spec.max_episode_steps == 50
+    with pytest.raises(ValueError, match="always goal-conditioned"):
+        TerrainUnicycleGoalEnv(goal_conditioned=False)
+
+
+def test_goal_conditioned_flag_is_deprecated_but_works():
+    with pytest.warns(DeprecationWarning, match="TerrainUnicycleGoal-v0"):
+        env = gym.make(ENV_ID, goal_conditioned=True, terrain=6)
+    assert type(env.unwrapped) is TerrainUnicycleGoalEnv
+    new = gym.make(GOAL_ENV_ID, terrain=6)
+    a, _ = env.reset(seed=4)
+    b, _ = new.reset(seed=4)
+    for _ in range(3):
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k])
+        (a, ra, *_), (b, rb, *_) = env.step([0.4, 0.1]), new.step([0.4, 0.1])
+        assert ra == rb
+    with pytest.warns(DeprecationWarning, match="deprecated"):
+        assert isinstance(TerrainUnicycleEnv(goal_conditioned=True), TerrainUnicycleGoalEnv)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        assert type(TerrainUnicycleEnv(goal_conditioned=False)) is TerrainUnicycleEnv
 
 
 def test_make_in_fresh_subprocess_without_prior_import():
@@ -111,7 +135,7 @@ def test_spaces():
     assert env.observation_space.shape == (10,) and env.observation_space.dtype == np.float32
     np.testing.assert_array_equal(env.observation_space.low, [0, 0, -5, -1, -1, 0, 0, 0, 0, 0])
     np.testing.assert_array_equal(env.observation_space.high, [1, 1, 5, 1, 1, 1, 1, 1, 1, 1])
-    gc = TerrainUnicycleEnv(goal_conditioned=True)
+    gc = TerrainUnicycleGoalEnv()
     assert set(gc.observation_space.spaces) == {"observation", "achieved_goal", "desired_goal"}
     assert gc.observation_space["observation"].shape == (8,)
 
@@ -234,10 +258,14 @@ def test_reset_options_do_not_change_the_random_stream():
         ({"goal": [0.5]}, ValueError, "goal"),
         ({"goal": [0.5, -0.1]}, ValueError, "goal"),
         ({"goal": [0.5, math.inf]}, ValueError, "goal"),
-        ({"robot": (1.0, 600.0, 0.5)}, TypeError, "robot"),
+        ({"robot": (1.0, 600.0)}, ValueError, "robot"),
+        ({"robot": {"mass": 1.0}}, ValueError, "k_throttle"),
+        ({"robot": "heavy"}, TypeError, "RobotParams"),
+        ({"robot": None}, TypeError, "robot"),
         ({"terrain": 100}, ValueError, "terrain"),
-        ({"terrain": "train"}, ValueError, "terrain"),
+        ({"terrain": "train"}, ValueError, "not allowed in reset options"),
         ({"terrain": 2.0}, TypeError, "terrain"),
+        ({"terrain": "nowhere/missing.png"}, FileNotFoundError, "not found"),
     ],
 )
 def test_bad_reset_options_raise(options, exc, match):
@@ -265,7 +293,11 @@ def test_bad_reset_options_raise(options, exc, match):
         ({"success_radius": math.nan}, ValueError, "success_radius"),
         ({"render_mode": "human"}, ValueError, "render_mode"),
         ({"render_mode": "ansi"}, ValueError, "render_mode"),
-        ({"robot": (1.0, 600.0, 0.5)}, TypeError, "robot"),
+        ({"robot": (1.0, 600.0)}, ValueError, "mass, k_throttle, k_steer"),
+        ({"robot": {"mass": 1.0, "k_throttle": 600.0, "steer": 0.5}}, ValueError, "RobotParams"),
+        ({"robot": 3.0}, TypeError, "RobotParams"),
+        ({"robot": (1.0, -600.0, 0.5)}, ValueError, "k_throttle"),
+        ({"terrain": "nowhere/map.png"}, FileNotFoundError, "not found"),
         ({"goal_conditioned": 1}, TypeError, "goal_conditioned"),
         ({"terminate_on_success": "yes"}, TypeError, "terminate_on_success"),
         ({"energy_weight": -1.0}, ValueError, "energy_weight"),
@@ -321,8 +353,14 @@ def test_step_return_types():
     assert type(reward) is float and type(terminated) is bool and type(truncated) is bool
     assert obs.dtype == np.float32 and obs.shape == (10,)
     assert sorted(info) == ["distance", "friction", "is_success", "throttle_energy"]
-    assert type(info["distance"]) is float and type(info["throttle_energy"]) is float
-    assert type(info["is_success"]) is bool and type(info["friction"]) is float
+    # numpy scalars (a dtype for readers such as TorchRL's); the floats are also Python floats
+    assert type(info["distance"]) is np.float64 and type(info["throttle_energy"]) is np.float64
+    assert type(info["is_success"]) is np.bool_ and type(info["friction"]) is np.float64
+    _, reset_info = env.reset(seed=1)
+    assert {type(v) for v in reset_info.values()} == {np.float64, np.bool_}
+    goal_env = gym.make(GOAL_ENV_ID)
+    goal_env.reset(seed=0)
+    assert type(goal_env.step([0.5, 0.0])[4]["throttle"]) is np.float64
 
 
 def test_info_and_reward_values():
@@ -382,12 +420,12 @@ def test_terminate_on_success():
     env = TerrainUnicycleEnv(terminate_on_success=True)
     env.reset(seed=0, options=opts)
     _, _, term, trunc, info = env.step([0.0, 0.0])
-    assert term is True and trunc is False and info["is_success"] is True
+    assert term is True and trunc is False and info["is_success"] == np.True_
     with pytest.raises(ResetNeeded):
         env.step([0.0, 0.0])
     env.reset(seed=0, options={**opts, "goal": [0.9, 0.9]})
     _, _, term, _, info = env.step([0.0, 0.0])
-    assert term is False and info["is_success"] is False
+    assert term is False and info["is_success"] == np.False_
     # not terminated by default, even at the goal
     env = TerrainUnicycleEnv()
     env.reset(seed=0, options=opts)
@@ -398,7 +436,7 @@ def test_terminate_on_success():
 
 
 def test_goal_conditioned_observation_and_compute_reward():
-    env = gym.make(ENV_ID, goal_conditioned=True, terrain=6)
+    env = gym.make(GOAL_ENV_ID, terrain=6)
     flat_env = gym.make(ENV_ID, terrain=6)
     obs, info = env.reset(seed=9)
     flat, _ = flat_env.reset(seed=9)
@@ -451,4 +489,4 @@ def test_doctest_example_values():
     env = gym.make("TerrainUnicycle-v0", terrain=3)
     obs, _ = env.reset(seed=0)
     _, _, _, _, info = env.step([0.1, 0.0])
-    assert round(info["throttle_energy"], 6) == 0.01
+    assert round(float(info["throttle_energy"]), 6) == 0.01

@@ -65,6 +65,35 @@ def test_render_without_mode_warns_and_returns_none():
         TerrainUnicycleEnv(render_mode="rgb_array").render()
 
 
+def test_frames_are_writable_arrays():
+    env = gym.make(ENV_ID, render_mode="rgb_array", terrain=1)
+    env.reset(seed=0)
+    frame = env.render()
+    assert frame.flags.writeable and frame.flags.owndata
+    frame[:] = 0  # a caller's frame is its own: the next render is unaffected
+    assert env.render().any()
+    venv = TerrainUnicycleVectorEnv(num_envs=2, render_mode="rgb_array")
+    venv.reset(seed=0)
+    assert venv.render().flags.writeable
+
+
+def test_render_fps_is_real_time():
+    from tradyn_env.dynamics import DT
+
+    assert TerrainUnicycleEnv.metadata["render_fps"] == round(1 / DT) == 100
+    assert TerrainUnicycleVectorEnv(num_envs=1).metadata["render_fps"] == 100
+
+
+def test_save_gif_keeps_real_time_above_50_fps(tmp_path):
+    frames = [np.full((8, 8, 3), k, dtype=np.uint8) for k in range(0, 250, 10)]  # 25 frames
+    for fps, n_frames, duration in ((100, 13, 20), (50, 25, 20), (200, 7, 20), (25, 25, 40)):
+        save_gif(frames, tmp_path / "a.gif", fps=fps)
+        with Image.open(tmp_path / "a.gif") as gif:
+            assert (gif.n_frames, gif.info.get("duration")) == (n_frames, duration), fps
+            gif.seek(gif.n_frames - 1)
+            assert np.asarray(gif.convert("RGB"))[0, 0, 0] == 240  # the last frame is kept
+
+
 def test_draw_frame_size():
     frame = draw_frame(builtin_terrain(0), np.array([0.5, 0.5, 0.0, 1.0]), np.array([0.2, 0.2]), size=120)
     assert frame.shape == (120, 120, 3) and frame.dtype == np.uint8
@@ -97,7 +126,9 @@ def test_record_episode_gif(tmp_path):
     assert set(info) >= {"distance", "throttle_energy", "is_success", "friction"}
     assert info["throttle_energy"] == pytest.approx(6 * 0.25)
     with Image.open(path) as gif:
-        assert gif.n_frames == 7
+        # real time at render_fps = 100: every 2nd of the 7 frames, 20 ms each (browsers slow shorter delays)
+        assert env.metadata["render_fps"] == 100
+        assert gif.n_frames == 4 and gif.info.get("duration") == 20
 
 
 def test_vector_render_matches_single_env_frames():

@@ -7,23 +7,26 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from tradyn_env import ENV_ID, RobotParams, Terrain
+from tradyn_env import ENV_ID, GOAL_ENV_ID, RobotParams, Terrain
 from tradyn_env import vector as vector_module
 from tradyn_env.terrain import builtin_terrain
-from tradyn_env.vector import TerrainUnicycleVectorEnv
+from tradyn_env.vector import TerrainUnicycleGoalVectorEnv, TerrainUnicycleVectorEnv
 
 INFO_KEYS = ("distance", "throttle_energy", "is_success", "friction")
 
-EQUIVALENCE_CONFIGS = {
-    "default": {},
-    "noisy-test-split": {"action_noise": 0.1, "observation_noise": 0.05, "map_noise": 0.2, "terrain": "test"},
-    "goal-terminate": {"goal_conditioned": True, "terminate_on_success": True, "success_radius": 0.3},
-    "fixed-robot-custom-map": {
-        "robot": RobotParams(2.0, 800.0, 0.6),
-        "terrain": Terrain(np.random.default_rng(0).integers(0, 256, (20, 30, 3)).astype(np.uint8)),
-        "observation_noise": 0.02,
-        "map_noise": 0.1,
-    },
+EQUIVALENCE_CONFIGS = {  # env id, keyword arguments
+    "default": (ENV_ID, {}),
+    "noisy-test-split": (ENV_ID, {"action_noise": 0.1, "observation_noise": 0.05, "map_noise": 0.2, "terrain": "test"}),
+    "goal-terminate": (GOAL_ENV_ID, {"terminate_on_success": True, "success_radius": 0.3}),
+    "fixed-robot-custom-map": (
+        ENV_ID,
+        {
+            "robot": RobotParams(2.0, 800.0, 0.6),
+            "terrain": Terrain(np.random.default_rng(0).integers(0, 256, (20, 30, 3)).astype(np.uint8)),
+            "observation_noise": 0.02,
+            "map_noise": 0.1,
+        },
+    ),
 }
 
 
@@ -40,10 +43,10 @@ def assert_obs_equal(a, b):
         np.testing.assert_array_equal(a, b)
 
 
-def single_rollout(kwargs, seed, actions, options=None):
+def single_rollout(env_id, kwargs, seed, actions, options=None):
     """The single env driven like one sub-env under NEXT_STEP autoreset: after an episode ends the
     next "step" is a reset (without a seed), reported with reward 0 and no termination."""
-    env = gym.make(ENV_ID, **kwargs)
+    env = gym.make(env_id, **kwargs)
     obs, info = env.reset(seed=seed, options=options)
     out = [(obs, 0.0, False, False, info)]
     done = False
@@ -70,15 +73,15 @@ def vector_rollout(venv, seed, actions, options=None):
     return out
 
 
-def assert_equivalent(kwargs, n=3, steps=110, seed=7, options=None, single_options=None):
+def assert_equivalent(kwargs, n=3, steps=110, seed=7, options=None, single_options=None, env_id=ENV_ID):
     actions = np.random.default_rng(seed).uniform(-1.2, 1.2, size=(steps, n, 2))
-    venv = gym.make_vec(ENV_ID, num_envs=n, **kwargs)
+    venv = gym.make_vec(env_id, num_envs=n, **kwargs)
     vec = vector_rollout(venv, seed, actions, options)
     seeds = [seed + i for i in range(n)] if isinstance(seed, int) else seed
     ended = 0
     for i in range(n):
         opts = None if single_options is None else single_options[i]
-        single = single_rollout(kwargs, seeds[i], actions[:, i], opts)
+        single = single_rollout(env_id, kwargs, seeds[i], actions[:, i], opts)
         for t, ((o1, r1, te1, tr1, i1), row) in enumerate(zip(single, vec, strict=True)):
             o2, r2, te2, tr2, i2 = row[i]
             assert_obs_equal(o1, o2)
@@ -101,15 +104,22 @@ def test_make_vec_returns_native_vector_env():
     assert venv.observation_space.contains(obs)
     for k in INFO_KEYS:
         assert info[k].shape == (4,) and info[f"_{k}"].all()
-    gc = gym.make_vec(ENV_ID, num_envs=2, goal_conditioned=True)
+    gc = gym.make_vec(GOAL_ENV_ID, num_envs=2)
+    assert type(gc) is TerrainUnicycleGoalVectorEnv
     obs, _ = gc.reset(seed=0)
     assert gc.observation_space.contains(obs)
     assert obs["observation"].shape == (2, 8)
+    with pytest.warns(DeprecationWarning, match="goal_conditioned"):
+        old = gym.make_vec(ENV_ID, num_envs=2, goal_conditioned=True)
+    old_obs, _ = old.reset(seed=0)
+    for k in obs:
+        np.testing.assert_array_equal(obs[k], old_obs[k])
 
 
 @pytest.mark.parametrize("name", sorted(EQUIVALENCE_CONFIGS))
 def test_sub_envs_equal_single_envs_bit_for_bit(name):
-    _, ended = assert_equivalent(EQUIVALENCE_CONFIGS[name])
+    env_id, kwargs = EQUIVALENCE_CONFIGS[name]
+    _, ended = assert_equivalent(kwargs, env_id=env_id)
     assert ended >= 3  # every sub-env ended at least one episode, so autoresets were compared
 
 
@@ -166,6 +176,101 @@ def test_autoreset_next_step():
     _, reward, _, trunc, _ = venv.step(a)
     assert np.all(reward != 0) and not trunc.any()
     np.testing.assert_array_equal(venv.steps, 1)
+
+
+# -- autoreset modes: each equals Gymnasium's SyncVectorEnv over single envs in that mode ----------
+
+
+def assert_same_values(a, b, where=""):
+    """Equal observations / info entries; info entries are compared where their ``_key`` mask is set."""
+    if isinstance(a, tuple):
+        assert len(a) == len(b), where
+        for k, (x, y) in enumerate(zip(a, b, strict=True)):
+            assert_same_values(x, y, f"{where}[{k}] ")
+    elif isinstance(a, dict):
+        assert sorted(a) == sorted(b), where
+        for key in a:
+            if key.startswith("_"):
+                np.testing.assert_array_equal(a[key], b[key], err_msg=f"{where}{key}")
+            elif f"_{key}" in a and not isinstance(a[key], dict):
+                mask = a[f"_{key}"]
+                for i in np.flatnonzero(mask):
+                    assert_same_values(a[key][i], b[key][i], f"{where}{key}[{i}].")
+            else:
+                assert_same_values(a[key], b[key], f"{where}{key}.")
+    else:
+        np.testing.assert_array_equal(a, b, err_msg=where)
+
+
+def assert_native_info_dtypes(info):
+    for key, value in info.items():
+        if isinstance(value, dict):
+            assert_native_info_dtypes(value)
+        elif key != "final_obs":
+            assert value.dtype != object, key
+
+
+MODE_CONFIGS = ("default", "noisy-test-split", "goal-terminate")
+
+
+@pytest.mark.parametrize("mode", list(AutoresetMode))
+@pytest.mark.parametrize("name", MODE_CONFIGS)
+def test_autoreset_modes_equal_sync_vector_env(mode, name):
+    env_id, kwargs = EQUIVALENCE_CONFIGS[name]
+    n, steps = 3, 110
+    native = gym.make_vec(env_id, num_envs=n, autoreset_mode=mode, **kwargs)
+    sync = gym.vector.SyncVectorEnv([lambda: gym.make(env_id, **kwargs)] * n, autoreset_mode=mode)
+    assert native.autoreset_mode == sync.autoreset_mode == native.metadata["autoreset_mode"] == mode
+    actions = np.random.default_rng(1).uniform(-1.2, 1.2, size=(steps, n, 2))
+    assert_same_values(native.reset(seed=5), sync.reset(seed=5))
+    ended = final = 0
+    for t, a in enumerate(actions):
+        out, ref = native.step(a), sync.step(a)
+        assert_same_values(out, ref, f"step {t}: ")
+        assert out[1].dtype == np.float64 and out[2].dtype == bool and out[3].dtype == bool
+        assert_native_info_dtypes(out[4])
+        done = out[2] | out[3]
+        ended += done.sum()
+        final += "final_obs" in out[4]
+        if mode == AutoresetMode.DISABLED and done.any():
+            with pytest.raises(RuntimeError, match="DISABLED"):
+                native.step(a)
+            options = {"reset_mask": done}
+            assert_same_values(native.reset(options=dict(options)), sync.reset(options=dict(options)), f"reset {t}: ")
+    assert ended >= 6
+    assert (final > 0) == (mode == AutoresetMode.SAME_STEP)
+
+
+def test_same_step_final_observation_and_info():
+    venv = TerrainUnicycleVectorEnv(num_envs=2, terrain=3, max_episode_steps=2, autoreset_mode="SameStep")
+    venv.reset(seed=0)
+    venv.step(np.full((2, 2), 0.5))
+    obs, reward, _, trunc, info = venv.step(np.full((2, 2), 0.5))
+    assert trunc.all() and np.all(reward != 0)
+    assert venv.steps.tolist() == [0, 0]  # already reset: the next step is the new episode's first
+    np.testing.assert_array_equal(obs[:, :2], np.float32(venv.states[:, :2]))
+    final = np.stack(info["final_obs"])
+    assert not np.array_equal(final, obs) and info["_final_obs"].all()
+    np.testing.assert_allclose(info["final_info"]["throttle_energy"], 2 * 0.25)
+    np.testing.assert_array_equal(info["throttle_energy"], 0.0)
+
+
+def test_autoreset_mode_argument():
+    assert TerrainUnicycleVectorEnv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP
+    venv = gym.make_vec(ENV_ID, num_envs=2, autoreset_mode=AutoresetMode.DISABLED)
+    assert venv.autoreset_mode == AutoresetMode.DISABLED == venv.metadata["autoreset_mode"]
+    assert TerrainUnicycleVectorEnv.metadata["autoreset_mode"] == AutoresetMode.NEXT_STEP  # per instance
+    assert TerrainUnicycleVectorEnv(num_envs=1).autoreset_mode == AutoresetMode.NEXT_STEP
+    assert TerrainUnicycleVectorEnv(num_envs=1, autoreset_mode="SameStep").autoreset_mode == AutoresetMode.SAME_STEP
+    with pytest.raises(ValueError, match="autoreset_mode"):
+        TerrainUnicycleVectorEnv(num_envs=1, autoreset_mode="same")
+
+
+def test_goal_vector_compute_reward():
+    venv = gym.make_vec(GOAL_ENV_ID, num_envs=3, terrain=2)
+    obs, _ = venv.reset(seed=0)
+    obs, reward, _, _, info = venv.step(np.random.default_rng(0).uniform(-1, 1, (3, 2)))
+    np.testing.assert_array_equal(venv.compute_reward(obs["achieved_goal"], obs["desired_goal"], info), reward)
 
 
 def test_custom_max_episode_steps():
@@ -279,6 +384,7 @@ def test_non_finite_actions_and_step_before_reset_raise():
         ({"num_envs": 2, "render_mode": "human"}, ValueError),
         ({"num_envs": 2, "map_noise": -0.5}, ValueError),
         ({"num_envs": 2, "terrain": "all"}, ValueError),
+        ({"num_envs": 2, "autoreset_mode": 1}, ValueError),
     ],
 )
 def test_bad_constructor_arguments_raise(kwargs, exc):

@@ -1,9 +1,8 @@
-# rl-zoo3 hyperparameters for SAC + HER on TerrainUnicycle-v0 (dict observations), the same as
-# tradyn_agent.baselines.HYPERPARAMS["sac-her"]. The env must be goal-conditioned:
-#   python -m rl_zoo3.train --algo sac --env TerrainUnicycle-v0 --gym-packages tradyn_env \
-#     -conf tradyn_agent/zoo_hyperparams/sac_her.yml --env-kwargs goal_conditioned:True \
-#     -n 100000 --log-folder runs/zoo-her
-TerrainUnicycle-v0:
+# rl-zoo3 hyperparameters for SAC + HER on TerrainUnicycleGoal-v0 (dict observations), the same as
+# tradyn_agent.baselines.HYPERPARAMS["sac-her"]:
+#   python -m rl_zoo3.train --algo sac --env TerrainUnicycleGoal-v0 --gym-packages tradyn_env \
+#     -conf tradyn_agent/zoo_hyperparams/sac_her.yml -n 100000 --log-folder runs/zoo-her
+TerrainUnicycleGoal-v0:
   n_timesteps: !!float 1e5
   policy: 'MultiInputPolicy'
   learning_rate: !!float 1.5e-3
