@@ -134,7 +134,11 @@ def as_terrain(terrain: object, name: str, allow_split: bool) -> int | Terrain |
             "give a built-in index (0..99, test layouts 50..99) or a Terrain"
         )
     if isinstance(terrain, os.PathLike) or (isinstance(terrain, str) and _looks_like_path(terrain)):
-        return Terrain.from_png(terrain)
+        try:
+            return Terrain.from_png(terrain)
+        except ValueError as exc:
+            hint = f"Terrain.from_png({str(terrain)!r}, allow_conversion=True)"
+            raise ValueError(f"{name}: {exc}; here: give {hint} as the terrain") from None
     if isinstance(terrain, str):
         splits = " or ".join(repr(s) for s in TERRAIN_SPLITS) if allow_split else ""
         raise ValueError(
@@ -143,6 +147,12 @@ def as_terrain(terrain: object, name: str, allow_split: bool) -> int | Terrain |
             + f", got {terrain!r}"
         )
     if isinstance(terrain, np.ndarray):
+        # ValueError, not TypeError, for a wrong dtype: gym.make repeats TypeErrors with the whole array
+        if terrain.dtype != np.uint8 and not np.issubdtype(terrain.dtype, np.floating):
+            raise ValueError(
+                f"{name} as an array must be uint8 colours or float features in [0, 1] of shape (H, W, 3), "
+                f"got {describe(terrain)}"
+            )
         return Terrain(terrain, name="array")
     if isinstance(terrain, bool) or not isinstance(terrain, (int, np.integer)):
         raise TypeError(

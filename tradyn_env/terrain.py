@@ -18,6 +18,7 @@ from __future__ import annotations
 import functools
 import hashlib
 import math
+import warnings
 from os import PathLike
 
 import numpy as np
@@ -126,16 +127,36 @@ class Terrain:
         return h.hexdigest()
 
     @classmethod
-    def from_png(cls, path: str | PathLike) -> Terrain:
-        """Load any image Pillow reads (RGB, RGBA, L, P, ...); alpha is dropped."""
+    def from_png(cls, path: str | PathLike, allow_conversion: bool = False) -> Terrain:
+        """Load a terrain from an image file.
+
+        Without ``allow_conversion`` only images whose 8-bit colours are read exactly are taken:
+        PNGs with 8 bits per channel in RGB, in RGBA with every pixel opaque (alpha is dropped),
+        or with a palette without transparency. Anything else raises ``ValueError`` saying why: a
+        16-bit PNG (colours would lose their low byte), grayscale (expanded to r = g = b),
+        transparency, JPEG (lossy: the colours, and so the friction, differ from the map that was
+        saved) and other formats. With ``allow_conversion=True`` such images are converted to
+        8-bit RGB (16-bit values keep their high byte) with a ``UserWarning`` that says what changed.
+        """
+        if not isinstance(allow_conversion, bool):
+            raise TypeError(f"allow_conversion must be a bool, got {allow_conversion!r}")
         try:
             with Image.open(path) as img:
                 img.load()
-                rgb = np.asarray(img.convert("RGB"), dtype=np.uint8)
+                rgb, changes = _image_to_rgb(img, _png_header(path))
         except FileNotFoundError:
             raise FileNotFoundError(f"terrain image not found: {path}") from None
         except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
             raise ValueError(f"cannot read terrain image {path}: {exc}") from None
+        if changes and not allow_conversion:
+            raise ValueError(
+                f"terrain image {path} is not an 8-bit RGB PNG whose colours can be read exactly: {'; '.join(changes)}. "
+                "Save it as an 8-bit RGB PNG, or pass allow_conversion=True to convert it (with a warning)"
+            )
+        if changes:
+            warnings.warn(
+                f"terrain image {path} converted to 8-bit RGB: {'; '.join(changes)}", UserWarning, stacklevel=2
+            )
         return cls(rgb, name=str(path))
 
     def to_png(self, path: str | PathLike) -> None:
@@ -145,6 +166,55 @@ class Terrain:
     def __repr__(self) -> str:
         h, w = self.shape
         return f"Terrain(name={self.name!r}, shape=({h}, {w}), friction=[{self.friction.min():.2f}, {self.friction.max():.2f}])"
+
+
+_PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+_LOSSY_FORMATS = frozenset({"JPEG", "MPO", "WEBP", "JPEG2000"})
+_PALETTE = 3  # PNG colour type of palette images
+
+
+def _png_header(path: str | PathLike) -> tuple[int, int] | None:
+    """``(bit depth, colour type)`` from a PNG's IHDR chunk (always the first), or None for other files.
+
+    Read from the file because Pillow reports a 16-bit RGB PNG as mode ``"RGB"``, already reduced to 8 bits.
+    """
+    with open(path, "rb") as f:
+        head = f.read(26)
+    if len(head) < 26 or head[:8] != _PNG_SIGNATURE or head[12:16] != b"IHDR":
+        return None
+    return head[24], head[25]
+
+
+def _image_to_rgb(img: Image.Image, header: tuple[int, int] | None) -> tuple[np.ndarray, list[str]]:
+    """8-bit RGB colours of an opened image, uint8 (H, W, 3), and what reading them changed (empty: exact)."""
+    changes = []
+    if img.format != "PNG" or header is None:
+        if img.format in _LOSSY_FORMATS:
+            changes.append(f"{img.format} is lossy, so colours (and friction) differ from the map that was saved")
+        else:
+            changes.append(f"{img.format} file, not PNG")
+    bit_depth, colour_type = header or (8, None)
+    if bit_depth == 16:
+        changes.append("16 bits per channel reduced to 8 (the high byte of each value)")
+    elif bit_depth != 8 and colour_type != _PALETTE:
+        changes.append(f"{bit_depth} bits per channel expanded to 8")
+    mode = img.mode
+    if mode.startswith("I") or mode == "F":
+        if bit_depth != 16:
+            raise ValueError(f"cannot convert image mode {mode!r} to 8-bit colours")
+        gray = (np.asarray(img).astype(np.int64) >> 8).astype(np.uint8)
+        rgb = np.repeat(gray[..., None], 3, axis=2)
+    else:
+        rgb = np.asarray(img.convert("RGB"), dtype=np.uint8)
+    if mode in ("1", "L", "LA", "La") or mode.startswith("I"):
+        changes.append("grayscale expanded to r = g = b")
+    elif mode not in ("RGB", "RGBA", "RGBa", "P", "PA"):
+        changes.append(f"colour mode {mode} converted to RGB")
+    if "A" in mode or "a" in mode or "transparency" in img.info:
+        alpha = np.asarray(img.convert("RGBA"))[..., 3]
+        if (alpha < 255).any():
+            changes.append(f"transparency dropped ({int((alpha < 255).sum())} of {alpha.size} pixels not opaque)")
+    return rgb, changes
 
 
 # ---------------------------------------------------------------------------------------------

@@ -41,6 +41,17 @@ NOISY_MAP_CACHE = 256
 """Noisy agent maps kept in memory (at least one per sub-env); others are redrawn when revisited."""
 
 
+def _one_value_for_all(key: str, value: Any) -> bool:
+    """Whether a ``robot`` / ``terrain`` reset option is one value for every sub-env (else one per sub-env)."""
+    if key == "robot" and isinstance(value, (Sequence, np.ndarray)) and not isinstance(value, str):
+        items = list(np.asarray(value).ravel()) if isinstance(value, np.ndarray) and value.ndim <= 1 else list(value)
+        # a (mass, k_throttle, k_steer) triple, not a list of robots
+        return all(not isinstance(v, bool) and isinstance(v, (int, float, np.integer, np.floating)) for v in items)
+    if key == "terrain" and isinstance(value, np.ndarray):
+        return value.ndim == 3  # an image; a 1-D array holds one index per sub-env
+    return not isinstance(value, Sequence) or isinstance(value, str)
+
+
 class TerrainUnicycleVectorEnv(VectorEnv):
     """``num_envs`` copies of ``TerrainUnicycleEnv`` stepped together with numpy.
 
@@ -318,12 +329,10 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             if key in single_ndim:
                 arr = np.asarray(value, dtype=np.float64)
                 values = list(arr) if arr.ndim == 2 else [arr] * n
-            elif isinstance(value, (RobotParams, Terrain, str, int, np.integer)):
+            elif _one_value_for_all(key, value):
                 values = [value] * n
-            elif isinstance(value, Sequence):
-                values = list(value)
             else:
-                values = [value] * n
+                values = list(value)
             if len(values) != n:
                 raise ValueError(f"options[{key!r}] must hold one value or {n} values, got {len(values)}")
             for i in range(n):

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 from gymnasium.error import ResetNeeded
 from gymnasium.utils.env_checker import check_env
+from PIL import Image
 
 import tradyn_env
 from tradyn_env import ENV_ID, GOAL_ENV_ID, MAX_EPISODE_STEPS, TEST_TERRAINS, TRAIN_TERRAINS, RobotParams, Terrain
@@ -490,3 +491,79 @@ def test_doctest_example_values():
     obs, _ = env.reset(seed=0)
     _, _, _, _, info = env.step([0.1, 0.0])
     assert round(float(info["throttle_energy"]), 6) == 0.01
+
+
+# -- inputs in other forms and the messages about them -------------------------------------------
+
+
+def test_robot_as_tuple_dict_or_array():
+    robot = RobotParams(1.5, 700.0, 0.5)
+    for given in (
+        (1.5, 700, 0.5),
+        [1.5, 700.0, 0.5],
+        np.array([1.5, 700.0, 0.5]),
+        {"mass": 1.5, "k_throttle": 700, "k_steer": 0.5},
+    ):
+        env = gym.make(ENV_ID, robot=given)
+        env.reset(seed=0)
+        assert env.unwrapped.robot == robot
+        env = TerrainUnicycleEnv()
+        env.reset(seed=0, options={"robot": given})
+        assert env.robot == robot
+
+
+def test_terrain_as_path_or_array(tmp_path):
+    layout = builtin_terrain(12)
+    path = tmp_path / "my_map.png"
+    layout.to_png(path)
+    for given in (str(path), path, np.asarray(layout.rgb), layout.features):
+        env = gym.make(ENV_ID, terrain=given)
+        env.reset(seed=0)
+        assert env.unwrapped.terrain.sha256() == layout.sha256() and env.unwrapped.terrain_index is None
+    env = TerrainUnicycleEnv()
+    env.reset(seed=0, options={"terrain": path})
+    assert env.terrain.sha256() == layout.sha256()
+
+
+def test_messages_summarise_arrays_and_name_the_fix(tmp_path):
+    image = np.zeros((300, 300), dtype=np.uint8)
+    with pytest.raises(ValueError, match=r"\(300, 300\)") as err:
+        gym.make(ENV_ID, terrain=image)
+    assert len(str(err.value)) < 200
+    with pytest.raises(ValueError, match=r"shape \(300, 300, 3\) and dtype int32") as err:
+        gym.make(ENV_ID, terrain=np.zeros((300, 300, 3), dtype=np.int32))
+    assert "[[" not in str(err.value)
+    with pytest.raises(ValueError, match=r"shape \(7, 5\) and dtype float64") as err:
+        TerrainUnicycleEnv().reset(options={"state": np.zeros((7, 5))})
+    env = TerrainUnicycleEnv()
+    with pytest.raises(ValueError, match="split names .* are not allowed in reset options") as err:
+        env.reset(options={"terrain": "test"})
+    assert "one of" not in str(err.value) and "index" in str(err.value) and "Terrain" in str(err.value)
+    with pytest.raises(TypeError, match="RobotParams"):
+        gym.make(ENV_ID, robot="heavy")
+    jpeg = tmp_path / "map.jpg"
+    Image.fromarray(builtin_terrain(0).rgb).save(jpeg)
+    with pytest.raises(ValueError, match=r"JPEG is lossy.*Terrain.from_png\(.*allow_conversion=True\)"):
+        gym.make(ENV_ID, terrain=str(jpeg))
+    with pytest.raises(ValueError, match="path to a PNG"):
+        gym.make(ENV_ID, terrain="valid")
+
+
+def test_sb3_her_learns_on_the_goal_env():
+    sb3 = pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.env_util import make_vec_env
+
+    venv = make_vec_env(GOAL_ENV_ID, n_envs=1, seed=0)
+    model = sb3.SAC(
+        "MultiInputPolicy",
+        venv,
+        replay_buffer_class=sb3.HerReplayBuffer,
+        replay_buffer_kwargs={"n_sampled_goal": 2, "goal_selection_strategy": "future"},
+        learning_starts=60,
+        batch_size=16,
+        policy_kwargs={"net_arch": [8]},
+        seed=0,
+        device="cpu",
+    )
+    model.learn(80)  # HER relabels through the env's compute_reward once an episode is stored
+    assert model.num_timesteps == 80 and model.replay_buffer.size() > 0

@@ -3,8 +3,11 @@
 from __future__ import annotations
 
 import json
+import struct
 import subprocess
 import sys
+import warnings
+import zlib
 
 import numpy as np
 import pytest
@@ -177,26 +180,95 @@ def test_png_round_trip(tmp_path):
     assert back.name == str(path)
 
 
-@pytest.mark.parametrize("mode", ["RGBA", "L", "P", "LA"])
-def test_png_modes_load_as_rgb(tmp_path, mode):
-    rng = np.random.default_rng(3)
-    rgb = rng.integers(0, 256, size=(6, 9, 3)).astype(np.uint8)
-    img = Image.fromarray(rgb)
+def write_png16_rgb(path, values):
+    """A 16-bit-per-channel RGB PNG (Pillow cannot write one): values uint16 (H, W, 3)."""
+    h, w, _ = values.shape
+    raw = b"".join(b"\x00" + values[r].astype(">u2").tobytes() for r in range(h))
+
+    def chunk(kind, data):
+        return struct.pack(">I", len(data)) + kind + data + struct.pack(">I", zlib.crc32(kind + data))
+
+    header = struct.pack(">IIBBBBB", w, h, 16, 2, 0, 0, 0)
+    path.write_bytes(
+        b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw)) + chunk(b"IEND", b"")
+    )
+
+
+RGB = np.random.default_rng(3).integers(0, 256, size=(6, 9, 3)).astype(np.uint8)
+
+
+@pytest.mark.parametrize("mode", ["RGB", "RGBA", "P"])
+def test_exact_8bit_pngs_load_without_conversion(tmp_path, mode):
+    img = Image.fromarray(RGB)
     if mode == "RGBA":
-        img = img.convert("RGBA")
-        img.putalpha(17)
+        img = img.convert("RGBA")  # opaque: alpha 255 everywhere
     elif mode == "P":
-        img = img.convert("P")
-    else:
-        img = img.convert(mode)
+        img = img.convert("P", palette=Image.Palette.ADAPTIVE, colors=256)
     path = tmp_path / f"img-{mode}.png"
     img.save(path)
-    t = Terrain.from_png(path)
-    assert t.shape == (6, 9) and t.rgb.shape == (6, 9, 3)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        t = Terrain.from_png(path)
     expected = np.asarray(Image.open(path).convert("RGB"))
     np.testing.assert_array_equal(t.rgb, expected)
-    if mode == "RGBA":
-        np.testing.assert_array_equal(t.rgb, rgb)  # alpha dropped, colours kept
+    if mode != "P":
+        np.testing.assert_array_equal(t.rgb, RGB)
+
+
+def _save(tmp_path, kind):
+    path = tmp_path / f"{kind}.png"
+    if kind == "gray":
+        Image.fromarray(RGB).convert("L").save(path)
+    elif kind == "gray-alpha":
+        Image.fromarray(RGB).convert("LA").save(path)
+    elif kind == "transparent":
+        img = Image.fromarray(RGB).convert("RGBA")
+        img.putalpha(17)
+        img.save(path)
+    elif kind == "16-bit-gray":
+        Image.fromarray(np.full((5, 4), 40000, dtype=np.uint16)).save(path)
+    elif kind == "16-bit-rgb":
+        write_png16_rgb(path, RGB.astype(np.uint16) * 256 + 255)  # high byte: RGB
+    elif kind == "jpeg":
+        path = tmp_path / "map.jpg"
+        Image.fromarray(RGB).save(path, quality=90)
+    elif kind == "bmp":
+        path = tmp_path / "map.bmp"
+        Image.fromarray(RGB).save(path)
+    return path
+
+
+@pytest.mark.parametrize(
+    ("kind", "reason"),
+    [
+        ("gray", "grayscale"),
+        ("gray-alpha", "grayscale"),
+        ("transparent", "transparency dropped"),
+        ("16-bit-gray", "16 bits per channel"),
+        ("16-bit-rgb", "16 bits per channel"),
+        ("jpeg", "JPEG is lossy"),
+        ("bmp", "not PNG"),
+    ],
+)
+def test_inexact_images_are_refused_unless_converted(tmp_path, kind, reason):
+    path = _save(tmp_path, kind)
+    with pytest.raises(ValueError, match=reason) as err:
+        Terrain.from_png(path)
+    assert "allow_conversion=True" in str(err.value)
+    with pytest.warns(UserWarning, match=reason):
+        t = Terrain.from_png(path, allow_conversion=True)
+    assert t.rgb.dtype == np.uint8 and t.rgb.shape[2] == 3
+    if kind == "16-bit-gray":  # the high byte, not Pillow's clipping to 255 (friction 10)
+        np.testing.assert_array_equal(t.rgb, np.full((5, 4, 3), 40000 >> 8, dtype=np.uint8))
+    elif kind == "16-bit-rgb":
+        np.testing.assert_array_equal(t.rgb, RGB)
+    elif kind in ("transparent", "bmp"):
+        np.testing.assert_array_equal(t.rgb, RGB)
+    elif kind == "gray":
+        gray = np.asarray(Image.open(path))
+        np.testing.assert_array_equal(t.rgb, np.repeat(gray[..., None], 3, axis=2))
+    with pytest.raises(TypeError, match="allow_conversion"):
+        Terrain.from_png(path, allow_conversion="yes")
 
 
 def test_bad_image_files(tmp_path):

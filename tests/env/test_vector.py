@@ -433,3 +433,14 @@ def test_maps_do_not_accumulate_over_resets(monkeypatch):
     venv.reset(seed=0, options={"terrain": layouts})
     for a, b in zip(first, venv.agent_terrains, strict=True):
         np.testing.assert_array_equal(a, b.features)
+
+
+def test_robot_and_terrain_options_in_other_forms():
+    venv = TerrainUnicycleVectorEnv(num_envs=3)
+    venv.reset(seed=0, options={"robot": (1.5, 700, 0.5), "terrain": builtin_terrain(4).rgb.copy()})
+    assert [t.robot for t in venv.tasks] == [RobotParams(1.5, 700.0, 0.5)] * 3
+    assert all(t.terrain.sha256() == builtin_terrain(4).sha256() for t in venv.tasks)
+    robots = [(1.0, 500, 0.4), {"mass": 2.0, "k_throttle": 600, "k_steer": 0.5}, RobotParams(3.0, 900.0, 0.6)]
+    venv.reset(seed=0, options={"robot": robots, "terrain": np.array([1, 2, 3])})
+    assert [t.robot.mass for t in venv.tasks] == [1.0, 2.0, 3.0]
+    assert [t.terrain_index for t in venv.tasks] == [1, 2, 3]
