@@ -1,5 +1,6 @@
 """tradyn_agent: the TRADYN dynamics model, its training, and MPC planning on TerrainUnicycle-v0."""
 
+import tradyn_agent._requirements  # noqa: F401  (first: a clear error where the agent extra is missing)
 from tradyn_agent.model import TradynModel
 from tradyn_agent.planning import PRESETS, PlannerConfig
 from tradyn_agent.policy import MPCPolicy, OraclePolicy, collect_calibration
