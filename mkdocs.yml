@@ -17,9 +17,7 @@ nav:
   - Results: results.md
   - Performance: performance.md
   - Benchmarks: benchmarks.md
-hooks:
-  - docs/hooks.py
-# The hook and the figure script live next to the pages; they are not part of the site.
+# The figure script lives next to the pages; it is not part of the site.
 exclude_docs: |
   *.py
 markdown_extensions:

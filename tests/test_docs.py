@@ -50,9 +50,8 @@ def test_mkdocs_build_strict(tmp_path):
     )
     assert res.returncode == 0, res.stdout + res.stderr
     env_page = (site / "env" / "index.html").read_text()
-    assert "<!-- env-docstring -->" not in env_page
-    assert 'id="observation-space"' in env_page  # the docstring's "## Observation Space", as a heading
-    assert not (site / "hooks.py").exists() and not (site / "make_figures.py").exists()
+    assert 'id="observation-space"' in env_page
+    assert not (site / "make_figures.py").exists()
 
 
 def test_readme_snippet_runs(tmp_path):
