@@ -77,7 +77,7 @@ def test_tradyn_agent_without_torch_names_the_extra():
 
 @pytest.mark.skipif(
     os.environ.get("TRADYN_TEST_INSTALL") != "1",
-    reason="installs into a fresh venv (about a minute): set TRADYN_TEST_INSTALL=1 (.ci/run does)",
+    reason="installs into a fresh venv (about 40 s): set TRADYN_TEST_INSTALL=1 (.ci/run does)",
 )
 def test_base_install_in_a_fresh_venv(tmp_path):
     env_dir = tmp_path / "venv"
