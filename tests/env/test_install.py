@@ -46,7 +46,9 @@ def test_base_dependencies_are_what_tradyn_env_imports():
     assert base == {DIST.get(n, n) for n in _third_party_imports("tradyn_env")}
     assert not base & set(AGENT_MODULES)
     extras = project["optional-dependencies"]
-    assert {_name(r) for r in extras["agent"]} == set(AGENT_MODULES)
+    # tomli backports tomllib (recipes) to Python 3.10 only
+    assert {_name(r) for r in extras["agent"]} == set(AGENT_MODULES) | {"tomli"}
+    assert any(r.startswith("tomli") and "python_version < '3.11'" in r for r in extras["agent"])
     for extra in ("dev", "sb3"):
         assert "tradyn[agent]" in extras[extra]
     assert "agent" in extras["all"][0] and "dev" in extras["all"][0]
