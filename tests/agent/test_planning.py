@@ -27,7 +27,7 @@ def test_finds_the_minimum(method):
     res = optimize(_quadratic(target), 2, 5, cfg, np.random.default_rng(0))
     assert res.actions.shape == (2, 5, 2)
     assert torch.allclose(res.actions, target, atol=0.08)
-    assert res.evaluations == sum(cfg.populations()) + (0 if method == "cem" else 0)
+    assert res.evaluations == cfg.evaluations() == sum(cfg.populations())  # no kept elites, no mean added
 
 
 def test_seeded():
