@@ -1,39 +1,187 @@
-"""Turn the outputs of scripts/evaluate_all.sh (results/) into tables in docs/ and copy the figures.
+"""Turn the outputs of scripts/evaluate_all.sh (results/) into the tables of docs/results.md.
 
-    python scripts/write_results.py
+    python scripts/write_results.py --record   # before the evaluations: commit, date, machine, models
+    python scripts/write_results.py            # after them: fill the tables, copy the figures
 
-Fills the markers ``<!-- results-table -->`` (docs/results.md) and ``<!-- result:* -->``
-(docs/reproduce.md) with tables of the measured numbers; copies PNGs to docs/img/.
+Fills the markers ``<!-- results:planning -->``, ``<!-- results:prediction -->`` and
+``<!-- results:noise -->`` of docs/results.md, each table under one provenance line (models and
+their recipe hash, commit, preset, task split and seed, number of tasks, machine, date), and
+copies the figures to docs/img/. The task set comes from the results' JSON files; commit, date,
+machine and the models' identities from ``results/provenance.json`` (``--record``).
 """
 
+from __future__ import annotations
+
+import argparse
+import csv
+import dataclasses
+import datetime
 import json
+import os
+import re
 import shutil
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
-RESULTS = ROOT / "results"
-IMG = ROOT / "docs" / "img"
 PAPER_FAILURES = {"-T-C": (5, 7, 112), "-T+C": (0, 0, 30), "+T-C": (5, 12, 72), "+T+C": (0, 0, 2)}
+SHIPPED = ("tradyn", "tradyn-no-lookup")
+METRICS = {"position_m": "position (m)", "velocity_mps": "velocity (m/s)", "angle_deg": "angle (deg)"}
+BOOTSTRAP_RESAMPLES = 10_000
 
 
-def planning_table(p: dict) -> str:
-    rows = [
-        "| variant | failures 10 cm | 5 cm | 1 cm | runs | mean energy | median final distance (cm) | paper (of 750) 10/5/1 cm |",
-        "|---|---|---|---|---|---|---|---|",
+def machine() -> str:
+    """The machine in words, e.g. ``2-core CPU, no GPU``."""
+    import torch
+
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
+    return f"{os.cpu_count()}-core CPU, {gpu}"
+
+
+def describe_model(meta: dict[str, str]) -> str:
+    """A model's origin: its recipe, hash and seed, or the legacy note for files without metadata."""
+    if "recipe_sha256" in meta:
+        return f"recipe `{meta['recipe']}` sha256 {meta['recipe_sha256'][:12]}, seed {meta.get('seed', '?')}"
+    return "legacy shipped weights, no recipe"
+
+
+def record(results: Path, lookup: list[str], no_lookup: list[str]) -> Path:
+    """Write ``results/provenance.json``: commit, date, machine, and the identities of the shipped
+    models and of the model files evaluated instead of them (``lookup``, ``no_lookup``)."""
+    from tradyn_agent.evaluation import model_fingerprint
+    from tradyn_agent.pretrained import load_model
+    from tradyn_agent.recipes.runner import git_commit
+
+    models = {}
+    for name in (*SHIPPED, *lookup, *no_lookup):
+        model = load_model(name)
+        models[name] = {"fingerprint": model_fingerprint(model), "origin": describe_model(model.metadata)}
+    prov = {
+        "commit": git_commit() or "unknown",
+        "date": datetime.date.today().isoformat(),
+        "machine": machine(),
+        "models": models,
+        "evaluated": [*(lookup or ["tradyn"]), *(no_lookup or ["tradyn-no-lookup"])],
+    }
+    results.mkdir(parents=True, exist_ok=True)
+    path = results / "provenance.json"
+    path.write_text(json.dumps(prov, indent=2) + "\n")
+    return path
+
+
+def read_provenance(results: Path) -> dict:
+    path = results / "provenance.json"
+    if not path.exists():
+        raise ValueError(f"{path} is missing: run `python scripts/write_results.py --record` before the evaluations")
+    return json.loads(path.read_text())
+
+
+def task_set(summary: dict, where: Path) -> str:
+    missing = [k for k in ("split", "seed", "n_tasks") if k not in summary]
+    if missing:
+        raise ValueError(f"{where} lacks {missing}: rerun it with the current `tradyn evaluate`")
+    return f"task set {summary['split']} seed {summary['seed']}, {summary['n_tasks']} tasks"
+
+
+def provenance_line(prov: dict, models: str, *parts: str) -> str:
+    commit = prov["commit"][:12] + ("-dirty" if prov["commit"].endswith("-dirty") else "")
+    fields = [f"Models: {models}", f"commit {commit}", *parts, prov["machine"], prov["date"]]
+    return "*" + " · ".join(fields) + ".*"
+
+
+def named_models(prov: dict, names: list[str]) -> str:
+    return "; ".join(f"`{n}` ({prov['models'][n]['origin']})" for n in names)
+
+
+def planning_runs(folder: Path) -> list[dict]:
+    """The stored configs of the runs in ``folder/runs`` (model fingerprint, preset, bf16)."""
+    configs = []
+    for path in sorted((folder / "runs").glob("*.npz")):
+        with np.load(path) as f:
+            cfg = json.loads(str(f["config"]))
+        configs.append({"variant": path.stem.rsplit("_seed", 1)[0], **cfg})
+    return configs
+
+
+def planning_setup(folder: Path, prov: dict) -> tuple[str, str]:
+    """(models, planner) of the runs in ``folder``, named against the recorded shipped models."""
+    from tradyn_agent.planning import PRESETS
+
+    runs = planning_runs(folder)
+    by_fingerprint = {m["fingerprint"]: name for name, m in prov["models"].items()}
+    models, presets, bf16 = [], set(), set()
+    for r in runs:
+        if "model" in r:
+            name = by_fingerprint.get(r["model"])
+            label = (
+                f"`{name}` ({prov['models'][name]['origin']})"
+                if name
+                else f"model file, weights sha256 {r['model'][:12]}"
+            )
+            if label not in models:
+                models.append(label)
+            bf16.add(bool(r.get("bf16")))
+        preset = r["preset"]
+        presets.add(next((n for n, c in PRESETS.items() if dataclasses.asdict(c) == preset), "custom preset"))
+    planner = "preset " + " / ".join(f"`{p}`" for p in sorted(presets))
+    if bf16:
+        planner += ", bf16" if bf16 == {True} else ", float32" if bf16 == {False} else ", bf16 and float32"
+    return "; ".join(models) or "oracle only", planner
+
+
+def energy_ratio_ci(csv_path: Path, seed: int = 0) -> tuple[float, float, float, int] | None:
+    """+T+C / oracle mean energy on the tasks both end within 5 cm, with a bootstrap 95 % interval
+    over those tasks: (ratio, low, high, tasks), or None without both variants."""
+    rows: dict[str, dict[tuple[int, int], tuple[float, float]]] = {}
+    with open(csv_path, newline="") as f:
+        for r in csv.DictReader(f):
+            rows.setdefault(r["variant"], {})[(int(r["model_seed"]), int(r["task"]))] = (
+                float(r["final_distance_m"]),
+                float(r["throttle_energy"]),
+            )
+    if "+T+C" not in rows or "oracle" not in rows:
+        return None
+    oracle = {task: v for (_, task), v in rows["oracle"].items()}
+    pairs = [
+        (e, oracle[task][1])
+        for (_, task), (d, e) in sorted(rows["+T+C"].items())
+        if task in oracle and d <= 0.05 and oracle[task][0] <= 0.05
+    ]
+    if not pairs:
+        return None
+    model, orc = np.array(pairs).T
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, len(pairs), (BOOTSTRAP_RESAMPLES, len(pairs)))
+    boot = model[idx].mean(axis=1) / orc[idx].mean(axis=1)
+    low, high = np.quantile(boot, [0.025, 0.975])
+    return float(model.mean() / orc.mean()), float(low), float(high), len(pairs)
+
+
+def planning_section(folder: Path, prov: dict) -> str:
+    p = json.loads((folder / "planning.json").read_text())
+    models, planner = planning_setup(folder, prov)
+    out = [
+        provenance_line(prov, models, planner, task_set(p, folder / "planning.json")),
+        "",
+        "| variant | failures > 10 cm | > 5 cm | > 1 cm | runs | mean energy (sum u_throttle^2) "
+        "| median final distance (cm) | paper, of 750 runs: 10 / 5 / 1 cm |",
+        "|---|---:|---:|---:|---:|---:|---:|---|",
     ]
     for v, r in p["variants"].items():
         f = r["failures"]
-        paper = "/".join(map(str, PAPER_FAILURES[v])) if v in PAPER_FAILURES else "-"
-        rows.append(
-            f"| {v} | {f['10cm']} | {f['5cm']} | {f['1cm']} | {r['runs']} | {r['mean_energy']:.3f} | {100 * r['median_final_distance_m']:.2f} | {paper} |"
+        paper = " / ".join(map(str, PAPER_FAILURES[v])) if v in PAPER_FAILURES else "-"
+        out.append(
+            f"| {v} | {f['10cm']} | {f['5cm']} | {f['1cm']} | {r['runs']} | {r['mean_energy']:.3f} "
+            f"| {100 * r['median_final_distance_m']:.2f} | {paper} |"
         )
-    out = "\n".join(rows)
     if "comparison" in p:
         names = list(p["comparison"])
-        lines = [
+        out += [
             "",
-            f"Pairwise energy differences (row minus column) on the {p['solved_by_all']} tasks every model variant solved "
-            "(5 cm): 20 % / median / 80 % quantiles; **bold**: row uses less energy, one-sided Wilcoxon p < 0.05.",
+            f"Pairwise energy differences (row minus column) on the {p['solved_by_all']} tasks every model "
+            "variant ended within 5 cm: 20 % / median / 80 % quantiles; **bold**: the row uses less energy, "
+            "one-sided Wilcoxon signed-rank p < 0.05.",
             "",
             "| | " + " | ".join(names) + " |",
             "|---" * (len(names) + 1) + "|",
@@ -45,72 +193,116 @@ def planning_table(p: dict) -> str:
                     cells.append("-")
                     continue
                 c = p["comparison"][a][b]
-                text = f"{c['q20']:.2f} / {c['median']:.2f} / {c['q80']:.2f} (p={c['p_less']:.2g})"
+                text = f"{c['q20']:.2f} / {c['median']:.2f} / {c['q80']:.2f} (p = {c['p_less']:.2g})"
                 cells.append(f"**{text}**" if c["p_less"] < 0.05 else text)
-            lines.append(f"| {a} | " + " | ".join(cells) + " |")
-        out += "\n" + "\n".join(lines)
-    if "energy_vs_oracle_+T+C" in p:
-        out += f"\n\nMean energy of +T+C / oracle on tasks both solved: {p['energy_vs_oracle_+T+C']:.3f}."
-    per_run = {v: r["seconds_per_run"] for v, r in p["variants"].items()}
-    out += (
-        "\n\nWall time per variant (all tasks planned in one batch, s): "
-        + ", ".join(f"{v} {s:.0f}" for v, s in per_run.items())
-        + "."
-    )
-    return out
+            out.append(f"| {a} | " + " | ".join(cells) + " |")
+    ratio = energy_ratio_ci(folder / "planning.csv") if (folder / "planning.csv").exists() else None
+    if ratio:
+        r, lo, hi, n = ratio
+        out += [
+            "",
+            f"Mean energy of +T+C / oracle on the {n} tasks both ended within 5 cm: **{r:.2f}** "
+            f"(bootstrap 95 % interval over tasks {lo:.2f}-{hi:.2f}).",
+        ]
+    times = ", ".join(f"{v} {r['seconds_per_run']:.0f} s" for v, r in p["variants"].items())
+    out += ["", f"Wall time per variant (all tasks planned in one batch): {times}."]
+    return "\n".join(out)
 
 
-def prediction_table(p: dict) -> str:
-    keys = sorted({k for r in p.values() for k in r})
-    rows = ["| variant | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
-    for v, r in p.items():
-        rows.append(f"| {v} | " + " | ".join(f"{r[k]:.3f}" for k in keys) + " |")
-    return "\n".join(rows)
+def prediction_section(folder: Path, prov: dict) -> str:
+    p = json.loads((folder / "prediction.json").read_text())
+    variants = {v: r for v, r in p.items() if isinstance(r, dict)}
+    tasks = task_set(p, folder / "prediction.json") if "split" in p else "task set not recorded in prediction.json"
+    columns = []  # (metric, horizon, key), metrics in METRICS order, horizons numerically
+    for metric in METRICS:
+        horizons = sorted(
+            {int(m.group(1)) for r in variants.values() for k in r if (m := re.fullmatch(f"{metric}_at_(\\d+)", k))}
+        )
+        columns += [(metric, h, f"{metric}_at_{h}") for h in horizons]
+    out = [
+        provenance_line(prov, named_models(prov, prov["evaluated"]), tasks, "150 colored-noise actions per task"),
+        "",
+        "Mean open-loop prediction error after 50 / 100 / 150 steps, by quantity:",
+        "",
+        "| variant | " + " | ".join(f"{METRICS[m]}, {h} steps" for m, h, _ in columns) + " |",
+        "|---|" + "---:|" * len(columns),
+    ]
+    for v, r in variants.items():
+        out.append(f"| {v} | " + " | ".join(f"{r[k]:.3f}" if k in r else "-" for _, _, k in columns) + " |")
+    return "\n".join(out)
 
 
-def noise_table(p: dict) -> str:
-    rows = ["| noise | level | success +T-C (5 cm) | success +T+C (5 cm) | mean energy +T+C |", "|---|---|---|---|---|"]
+def noise_section(folder: Path, prov: dict) -> str:
+    p = json.loads((folder / "noise.json").read_text())
+    rows, sets, setups = [], set(), set()
     for kind, levels in p.items():
-        for level, r in levels.items():
+        for level in sorted(levels, key=float):
+            r = levels[level]
+            run = folder / f"{kind}-{level}"
+            sets.add(task_set(json.loads((run / "planning.json").read_text()), run / "planning.json"))
+            train_cfg = json.loads((run / "train" / "config.json").read_text())
+            init = Path(train_cfg["init_from"]).stem
+            origin = f" ({prov['models'][init]['origin']})" if init in prov["models"] else ""
+            setups.add(f"`{init}`{origin} fine-tuned {train_cfg['steps']} steps per level")
+            _, planner = planning_setup(run, prov)
+            setups.add(planner)
             rows.append(
-                f"| {kind} | {level} | {r.get('+T-C', float('nan')):.2f} | {r.get('+T+C', float('nan')):.2f} | {r['mean_energy_+T+C']:.3f} |"
+                f"| {kind} | {level} | {100 * r.get('+T-C', float('nan')):.0f} % | "
+                f"{100 * r.get('+T+C', float('nan')):.0f} % | {r['mean_energy_+T+C']:.3f} |"
             )
-    return "\n".join(rows)
+    models = "; ".join(sorted(s for s in setups if not s.startswith("preset")))
+    planner = "; ".join(sorted(s for s in setups if s.startswith("preset")))
+    out = [
+        provenance_line(prov, models, planner, *sorted(sets)),
+        "",
+        "| noise | level | success +T-C (5 cm) | success +T+C (5 cm) | mean energy +T+C (sum u_throttle^2) |",
+        "|---|---:|---:|---:|---:|",
+        *rows,
+    ]
+    return "\n".join(out)
 
 
 def fill(path: Path, marker: str, body: str) -> None:
+    """Replace the block between ``<!-- marker -->`` and ``<!-- /marker -->`` of ``path``."""
     text = path.read_text()
     start, end = f"<!-- {marker} -->", f"<!-- /{marker} -->"
+    if start not in text or end not in text:
+        raise ValueError(f"markers {start} ... {end} not found in {path}")
     block = f"{start}\n{body}\n{end}"
-    if end in text:
-        text = text[: text.index(start)] + block + text[text.index(end) + len(end) :]
-    elif start in text:
-        text = text.replace(start, block)
-    else:
-        raise ValueError(f"marker {start} not found in {path}")
-    path.write_text(text)
+    path.write_text(text[: text.index(start)] + block + text[text.index(end) + len(end) :])
 
 
 def main() -> None:
-    IMG.mkdir(parents=True, exist_ok=True)
-    sections = {}
-    if (RESULTS / "planning" / "planning.json").exists():
-        sections["planning"] = planning_table(json.loads((RESULTS / "planning" / "planning.json").read_text()))
-        for name in ("planning_trajectories.png", "planning_comparison.png"):
-            if (RESULTS / "planning" / name).exists():
-                shutil.copy(RESULTS / "planning" / name, IMG / name)
-    if (RESULTS / "prediction" / "prediction.json").exists():
-        sections["prediction"] = prediction_table(json.loads((RESULTS / "prediction" / "prediction.json").read_text()))
-        shutil.copy(RESULTS / "prediction" / "prediction.png", IMG / "prediction.png")
-    if (RESULTS / "noise" / "noise.json").exists():
-        sections["noise"] = noise_table(json.loads((RESULTS / "noise" / "noise.json").read_text()))
-        if (RESULTS / "noise" / "noise.png").exists():
-            shutil.copy(RESULTS / "noise" / "noise.png", IMG / "noise.png")
-    for name, body in sections.items():
-        fill(ROOT / "docs" / "reproduce.md", f"result:{name}", body)
-    summary = "\n\n".join(f"### {name.capitalize()}\n\n{body}" for name, body in sections.items())
-    fill(ROOT / "docs" / "results.md", "results-table", summary)
-    print("filled:", ", ".join(sections) or "nothing (no results/)")
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--record", action="store_true", help="write results/provenance.json and exit")
+    parser.add_argument("--lookup-models", nargs="*", default=[], help="with --record: lookup model files evaluated")
+    parser.add_argument("--no-lookup-models", nargs="*", default=[], help="with --record: no-lookup files evaluated")
+    parser.add_argument("--results", type=Path, default=ROOT / "results", help="results folder")
+    parser.add_argument("--docs", type=Path, default=ROOT / "docs", help="docs folder (results.md, img/)")
+    args = parser.parse_args()
+    if args.record:
+        print("wrote", record(args.results, args.lookup_models, args.no_lookup_models))
+        return
+    prov = read_provenance(args.results)
+    img = args.docs / "img"
+    img.mkdir(parents=True, exist_ok=True)
+    writers = {"planning": planning_section, "prediction": prediction_section, "noise": noise_section}
+    figures = {
+        "planning": ("planning_trajectories.png", "planning_comparison.png"),
+        "prediction": ("prediction.png",),
+        "noise": ("noise.png",),
+    }
+    filled = []
+    for name, writer in writers.items():
+        folder = args.results / name
+        if not (folder / f"{name}.json").exists():
+            continue
+        fill(args.docs / "results.md", f"results:{name}", writer(folder, prov))
+        for fig in figures[name]:
+            if (folder / fig).exists():
+                shutil.copy(folder / fig, img / fig)
+        filled.append(name)
+    print("filled:", ", ".join(filled) or f"nothing (no results in {args.results})")
 
 
 if __name__ == "__main__":
