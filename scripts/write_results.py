@@ -219,8 +219,9 @@ def prediction_section(folder: Path, prov: dict) -> str:
             {int(m.group(1)) for r in variants.values() for k in r if (m := re.fullmatch(f"{metric}_at_(\\d+)", k))}
         )
         columns += [(metric, h, f"{metric}_at_{h}") for h in horizons]
+    steps = max((h for _, h, _ in columns), default=0)
     out = [
-        provenance_line(prov, named_models(prov, prov["evaluated"]), tasks, "150 colored-noise actions per task"),
+        provenance_line(prov, named_models(prov, prov["evaluated"]), tasks, f"{steps} colored-noise actions per task"),
         "",
         "Mean open-loop prediction error after 50 / 100 / 150 steps, by quantity:",
         "",
