@@ -15,9 +15,9 @@ nav:
   - Training: training.md
   - Reproducing the paper: reproduce.md
   - Results: results.md
+  - Research log: research-log.md
   - Performance: performance.md
   - Benchmarks: benchmarks.md
-  - Research log: research-log.md
 hooks:
   - docs/hooks.py
 # The hook and the figure script live next to the pages; they are not part of the site.
