@@ -15,6 +15,7 @@ nav:
   - Training: training.md
   - Reproducing the paper: reproduce.md
   - Results: results.md
+  - Research log: research-log.md
   - Performance: performance.md
   - Benchmarks: benchmarks.md
 # The figure script lives next to the pages; it is not part of the site.
