@@ -6,6 +6,7 @@ import argparse
 import sys
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from tradyn_agent.argtypes import nonneg_float as _nonneg_float
 from tradyn_agent.argtypes import nonneg_int as _nonneg_int
@@ -54,7 +55,7 @@ def cmd_merge_data(args: argparse.Namespace) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> None:
-    from tradyn_agent.train import TrainConfig, train
+    from tradyn_agent.train import TrainConfig, Trainer
 
     _set_threads(args.threads)
     cfg = TrainConfig(
@@ -81,7 +82,11 @@ def cmd_train(args: argparse.Namespace) -> None:
         time_budget_s=args.time_budget_min * 60.0,
         init_from=args.init_from or "",
     )
-    out = train(cfg, resume=args.resume, progress=not args.quiet)
+    trainer = Trainer(cfg)
+    out = trainer.run(resume=args.resume, progress=not args.quiet)
+    if trainer.resumed_from >= cfg.steps:
+        print(f"nothing left to do: the run in {out} is at step {trainer.resumed_from}, --steps is {cfg.steps}")
+        return
     print(f"run folder: {out} (best weights: {out / 'best.safetensors'})")
 
 
@@ -388,7 +393,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--init-from", default=None, help="start from these weights (fine-tuning) instead of a random init")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_train)
+    p.set_defaults(func=cmd_train, resume_flags=["--resume"])
 
     p = sub.add_parser("interpolate", help="interpolate the weights of a model and its fine-tuned copy (WiSE-FT)")
     p.add_argument("--base", required=True, help="weights before fine-tuning (.safetensors)")
@@ -461,13 +466,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _prog() -> str:
+    """How this process was started: ``tradyn`` or ``python -m tradyn_agent.cli``."""
+    return "python -m tradyn_agent.cli" if Path(sys.argv[0]).name in ("cli.py", "__main__.py") else "tradyn"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``tradyn`` console script; returns the exit code."""
+    """Entry point of the ``tradyn`` console script; returns the exit code (130 / 143 when a
+    long job stopped on SIGINT / SIGTERM after its checkpoint)."""
+    from tradyn_agent.interrupts import JobInterrupted, resume_command
+
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], None] = args.func
+    prog = _prog() if argv == sys.argv[1:] else "tradyn"
     try:
         func(args)
+    except JobInterrupted as exc:
+        again = resume_command(argv, prog, add=getattr(args, "resume_flags", ()))
+        print(f"tradyn {args.command}: {exc.message}; resume with: {again}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"tradyn {args.command}: interrupted (nothing saved since the last checkpoint)", file=sys.stderr)
+        return 130
     except (ValueError, TypeError, FileNotFoundError, FileExistsError, FloatingPointError) as exc:
         print(f"tradyn {args.command}: error: {exc}", file=sys.stderr)
         return 2

@@ -26,6 +26,7 @@ import torch
 from tqdm.auto import tqdm
 
 from tradyn_agent.data import Batch, Dataset, load_dataset, sample_batch
+from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
 from tradyn_env.dynamics import PAPER_PARAM_RANGES
@@ -342,6 +343,8 @@ class Trainer:
         self.rng = np.random.default_rng([cfg.seed, 11])
         self.gen = torch.Generator(device=self.device).manual_seed(cfg.seed)
         self.step = 0
+        self.resumed_from = 0
+        """The step :meth:`run` started from (the checkpoint's with ``resume``)."""
         self.best_val = math.inf
         val = self.dataset.val
         vrng = np.random.default_rng([cfg.seed, 13])
@@ -401,12 +404,22 @@ class Trainer:
         return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.cfg.bf16)
 
     def run(self, resume: bool = False, progress: bool = True) -> Path:
+        """Train to ``cfg.steps`` (from the checkpoint with ``resume``); returns the run folder.
+
+        On SIGINT/SIGTERM the current step finishes, a checkpoint is written and
+        :class:`~tradyn_agent.interrupts.JobInterrupted` is raised (``resume=True`` continues).
+        """
+        with stop_on_signals():
+            return self._run(resume, progress)
+
+    def _run(self, resume: bool, progress: bool) -> Path:
         cfg = self.cfg
         self.out.mkdir(parents=True, exist_ok=True)
         if resume and self.ckpt_path.exists():
             self.load_checkpoint()
         elif self.ckpt_path.exists() and not resume:
             raise FileExistsError(f"{self.ckpt_path} exists: pass resume=True (--resume) or choose another --out")
+        self.resumed_from = self.step
         if self.step == 0 and cfg.pretrain_context_steps > 0:
             errs = pretrain_context(
                 self.model,
@@ -476,10 +489,16 @@ class Trainer:
                         cal=f"{row['val_pos_err_calibrated']:.3f}",
                     )
                 writer.writerow(row)
-                if self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps:
+                stopping = stop_requested()
+                if stopping or self.step % cfg.checkpoint_every == 0 or self.step == cfg.steps:
                     log.flush()
                     self.save_checkpoint()
                 bar.update(1)
+                if stopping:
+                    raise JobInterrupted(
+                        stop_signal(),
+                        f"training stopped at step {self.step} of {cfg.steps}; checkpoint {self.ckpt_path}",
+                    )
         finally:
             bar.close()
             log.close()
