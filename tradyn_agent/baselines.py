@@ -35,6 +35,7 @@ from gymnasium import spaces
 
 import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0
 from tradyn_agent.argtypes import positive_int
+from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.tasksets import SPLITS, TaskSet, make_tasks, single_task_options
 
 if TYPE_CHECKING:
@@ -269,7 +270,7 @@ def train_baseline(
         raise TypeError(f"hyperparams must be JSON-serialisable (they are recorded): {exc}") from None
 
     _sb3()
-    from stable_baselines3.common.callbacks import CheckpointCallback, ProgressBarCallback
+    from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, ProgressBarCallback
     from stable_baselines3.common.utils import set_random_seed
 
     out = Path(out)
@@ -334,14 +335,51 @@ def train_baseline(
                 record("running")
             return True
 
-    callbacks = [Checkpoints(max(checkpoint_every // n_envs, 1), str(out), name_prefix=prefix, save_replay_buffer=True)]
+    class StopOnSignal(BaseCallback):
+        """Ends ``learn`` after the env step in which SIGINT/SIGTERM arrived."""
+
+        def _on_step(self) -> bool:
+            if not stop_requested():
+                return True
+            model, loc = self.model, self.locals
+            if getattr(model, "replay_buffer", None) is not None and "buffer_actions" in loc:
+                # SB3's off-policy loop returns before storing the step's transition when a callback
+                # stops it; storing it here keeps the replay buffer level with num_timesteps.
+                model._update_info_buffer(loc["infos"], loc["dones"])
+                model._store_transition(
+                    model.replay_buffer,
+                    loc["buffer_actions"],
+                    loc["new_obs"],
+                    loc["rewards"],
+                    loc["dones"],
+                    loc["infos"],
+                )
+            return False
+
+    callbacks = [
+        Checkpoints(max(checkpoint_every // n_envs, 1), str(out), name_prefix=prefix, save_replay_buffer=True),
+        StopOnSignal(),
+    ]
     if progress:
         try:
             callbacks.append(ProgressBarCallback())
         except ImportError:
             warnings.warn("no progress bar: it needs tqdm and rich (pip install rich)", stacklevel=2)
     record("running")
-    model.learn(total_timesteps - start_steps, callback=callbacks, reset_num_timesteps=latest is None)
+    with stop_on_signals():
+        model.learn(total_timesteps - start_steps, callback=callbacks, reset_num_timesteps=latest is None)
+        if stop_requested():
+            steps = int(model.num_timesteps)
+            model.save(out / f"{prefix}_{steps}_steps.zip")
+            buffer = out / f"{prefix}_replay_buffer_{steps}_steps.pkl"
+            if getattr(model, "replay_buffer", None) is not None:
+                model.save_replay_buffer(buffer)
+                _prune_replay_buffers(out, prefix, buffer)
+            record("running")
+            env.close()
+            raise JobInterrupted(
+                stop_signal(), f"{prefix} stopped at {steps:,} of {total_timesteps:,} env steps; checkpoint in {out}"
+            )
     model.save(out / f"{prefix}.zip")
     if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
         model.save_replay_buffer(out / f"{prefix}_replay_buffer.pkl")
@@ -349,6 +387,29 @@ def train_baseline(
     record("done")
     env.close()
     return out / f"{prefix}.zip"
+
+
+def rollout_steps(algo: str, hyperparams: Mapping[str, Any] | None = None) -> int:
+    """Env steps SB3 collects between two checks of the budget: ``n_steps * n_envs`` for PPO,
+    ``train_freq * n_envs`` for the off-policy algorithms (budgets round up to multiples of it)."""
+    _check_algo(algo)
+    params = {**HYPERPARAMS[algo], **(hyperparams or {})}
+    n_envs = int(params.get("n_envs", 1))
+    if algo == "ppo":
+        return int(params.get("n_steps", 2048)) * n_envs
+    freq = params.get("train_freq", 1)
+    return (freq if isinstance(freq, int) else 1) * n_envs
+
+
+def planned_env_steps(
+    algo: str, total_timesteps: int, start_steps: int = 0, hyperparams: Mapping[str, Any] | None = None
+) -> int:
+    """The env steps a run of :func:`train_baseline` ends at: ``total_timesteps`` rounded up to
+    whole rollouts (:func:`rollout_steps`) counted from ``start_steps`` (a resumed run's)."""
+    if start_steps >= total_timesteps:
+        return start_steps
+    unit = rollout_steps(algo, hyperparams)
+    return start_steps + math.ceil((total_timesteps - start_steps) / unit) * unit
 
 
 def _finish_from(latest: tuple[int, Path, Path], out: Path, prefix: str) -> Path:
@@ -655,6 +716,18 @@ def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
+    out, prefix = Path(args.out), f"{args.algo}_seed{args.seed}"
+    latest = _latest_checkpoint(out, prefix) if out.is_dir() else None
+    start = 0 if latest is None else latest[0]
+    if start >= args.timesteps:
+        print(f"nothing left to do: {prefix} in {out} is at {start:,} env steps, --timesteps is {args.timesteps:,}")
+    planned = planned_env_steps(args.algo, args.timesteps, start)
+    if planned != args.timesteps and start < args.timesteps:
+        unit = rollout_steps(args.algo)
+        print(
+            f"{args.algo} collects {unit:,} env steps per rollout: training runs from {start:,} to {planned:,} "
+            f"env steps (--timesteps {args.timesteps:,} rounded up)"
+        )
     path = train_baseline(
         args.algo, args.timesteps, args.seed, args.out, progress=not args.quiet, checkpoint_every=args.checkpoint_every
     )

@@ -162,6 +162,8 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
     from tradyn_agent.evaluation import evaluate_planning
 
     _set_threads(args.threads)
+    runs = Path(args.out) / "runs"
+    before = set(runs.glob("*.npz")) if runs.is_dir() else set()
     summary = evaluate_planning(
         _load_models(args),
         args.out,
@@ -180,6 +182,8 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
         print(
             f"{v:7s} failures 10/5/1 cm: {f['10cm']}/{f['5cm']}/{f['1cm']} of {r['runs']}   mean energy {r['mean_energy']:.3f}"
         )
+    if before and set(runs.glob("*.npz")) == before:
+        print(f"nothing left to plan: every run was already in {runs}; the summary was rebuilt from them")
     print(f"wrote {args.out}/planning.json, planning.csv and figures")
     if args.json:
         print(json.dumps(summary, indent=2))

@@ -21,6 +21,7 @@ import torch
 from scipy.stats import wilcoxon
 from tqdm.auto import tqdm
 
+from tradyn_agent.interrupts import JobInterrupted, raise_if_stopped, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset
 from tradyn_agent.policy import MPCPolicy, OraclePolicy
@@ -94,7 +95,9 @@ def run_planning(
 
     Returns arrays over tasks: ``final_distance`` (m), ``energy`` (sum of throttle^2),
     ``positions`` (n, steps + 1, 2), executed ``actions`` (n, steps, 2), ``seconds`` (wall time),
-    ``evaluations_per_step``.
+    ``evaluations_per_step``. Inside :func:`~tradyn_agent.interrupts.stop_on_signals`, a stop
+    request ends the run after the current control step with
+    :class:`~tradyn_agent.interrupts.JobInterrupted` (the unfinished run is not returned).
     """
     n = len(taskset.tasks)
     env = make_env(n, max_episode_steps=episode_steps, **env_kwargs)
@@ -106,7 +109,9 @@ def run_planning(
     executed = []
     start = np.ones(n, dtype=bool)
     t0 = time.time()
-    for _ in tqdm(range(episode_steps), desc=desc, unit="step", disable=not progress, leave=False):
+    for t in tqdm(range(episode_steps), desc=desc, unit="step", disable=not progress, leave=False):
+        if stop_requested():
+            raise JobInterrupted(stop_signal(), f"{desc} stopped at control step {t} of {episode_steps}")
         actions, _ = policy.predict(obs, episode_start=start)
         start[:] = False
         obs, _, _, _, info = env.step(actions)
@@ -195,7 +200,9 @@ def evaluate_planning(
     """The planning protocol for the four variants (+ oracle); resumable per (variant, model seed).
 
     Each run is stored with a fingerprint of what made it (model weights, preset, tasks, noise);
-    resuming with anything else is an error, not a silent reuse.
+    resuming with anything else is an error, not a silent reuse. On SIGINT/SIGTERM the current
+    control step finishes, the unfinished run is dropped (the stored ones are kept) and
+    :class:`~tradyn_agent.interrupts.JobInterrupted` is raised; the same call resumes.
 
     Args:
         models: ``{"lookup": [models...], "no-lookup": [models...]}`` (one per model seed; an
@@ -227,25 +234,39 @@ def evaluate_planning(
     if include_oracle:
         jobs.append(("oracle", 0, oracle_factory(preset, seed), False, common))
     results: dict[tuple[str, int], dict[str, np.ndarray]] = {}
-    for variant, i, factory, cal, meta in jobs:
-        path = out / "runs" / f"{variant}_seed{i}.npz"
-        key = json.dumps(meta, sort_keys=True, default=str)
-        if path.exists():
-            with np.load(path) as f:
-                stored = str(f["config"]) if "config" in f.files else None
-                if stored != key:
-                    raise ValueError(
-                        f"{path} was planned with another model, preset, task set or noise than this call "
-                        "(or by an older version); pass a new out folder or delete the file"
-                    )
-                results[(variant, i)] = {k: f[k] for k in f.files if k != "config"}
-            continue
-        if variants is not None and variant not in variants:
-            continue
-        res = run_planning(factory, taskset, cal, progress=progress, desc=f"{variant} seed {i}", **env_kwargs)
-        np.savez(path, config=np.array(key), **res)
-        results[(variant, i)] = res
+    with stop_on_signals():
+        for variant, i, factory, cal, meta in jobs:
+            path = out / "runs" / f"{variant}_seed{i}.npz"
+            key = json.dumps(meta, sort_keys=True, default=str)
+            if path.exists():
+                results[(variant, i)] = _stored_run(path, key)
+                continue
+            if variants is not None and variant not in variants:
+                continue
+            stored = f"{len(results)} of {len(jobs)} runs stored in {out / 'runs'}"
+            raise_if_stopped(f"planning stopped before {variant} seed {i}; {stored}")
+            try:
+                res = run_planning(factory, taskset, cal, progress=progress, desc=f"{variant} seed {i}", **env_kwargs)
+            except JobInterrupted as exc:
+                raise JobInterrupted(exc.signum, f"planning {exc.message} (run dropped); {stored}") from None
+            tmp = path.with_suffix(".tmp")
+            with open(tmp, "wb") as f:  # whole files only: a run file is complete or absent
+                np.savez(f, config=np.array(key), **res)
+            tmp.replace(path)
+            results[(variant, i)] = res
     return summarize_planning(results, out, taskset)
+
+
+def _stored_run(path: Path, key: str) -> dict[str, np.ndarray]:
+    """The arrays of a stored planning run, checked against the fingerprint ``key`` of this call."""
+    with np.load(path) as f:
+        stored = str(f["config"]) if "config" in f.files else None
+        if stored != key:
+            raise ValueError(
+                f"{path} was planned with another model, preset, task set or noise than this call "
+                "(or by an older version); pass a new out folder or delete the file"
+            )
+        return {k: f[k] for k in f.files if k != "config"}
 
 
 def model_fingerprint(model: TradynModel | Sequence[TradynModel]) -> str:
@@ -423,6 +444,8 @@ def noise_study(
     (``seed`` also seeds the data). ``param_weight`` is the fine-tuning's
     auxiliary robot-parameter loss weight (``TrainConfig.param_weight``). Writes ``noise.json`` and
     ``noise.png``; returns the summary ``{kind: {level: {"+T+C": success, "+T-C": success}}}``.
+    On SIGINT/SIGTERM the fine-tuning or planning in progress stops after its checkpoint and
+    :class:`~tradyn_agent.interrupts.JobInterrupted` is raised; the same call resumes.
     """
     from tradyn_agent.data import DataConfig, generate_dataset
     from tradyn_agent.train import TrainConfig, train
@@ -431,48 +454,51 @@ def noise_study(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary: dict = {}
-    for kind, values in levels.items():
-        if kind not in NOISE_KINDS:
-            raise ValueError(f"unknown noise kind {kind!r}; choose from {sorted(NOISE_KINDS)}")
-        for level in values:
-            tag = f"{kind}-{level:g}"
-            env_kwargs = {NOISE_KINDS[kind]: float(level)}
-            run = out / tag / "train"
-            if _unfinished(run, finetune_steps):
-                data = generate_dataset(
-                    DataConfig(n_train=n_train, n_val=n_val, seed=seed, **env_kwargs), progress=progress
-                )
-                # Fine-tuning a trained model: no KL warm-up (it would start at a tenth of the
-                # weight) and a lower learning rate than from scratch.
-                cfg = TrainConfig(
-                    out=str(run),
-                    init_from=str(init_from),
-                    steps=finetune_steps,
-                    lr=3e-4,
-                    kl_warmup_steps=0,
-                    bf16=True,
+    with stop_on_signals():
+        for kind, values in levels.items():
+            if kind not in NOISE_KINDS:
+                raise ValueError(f"unknown noise kind {kind!r}; choose from {sorted(NOISE_KINDS)}")
+            for level in values:
+                tag = f"{kind}-{level:g}"
+                env_kwargs = {NOISE_KINDS[kind]: float(level)}
+                run = out / tag / "train"
+                raise_if_stopped(f"noise study stopped before {tag}; the finished levels are stored in {out}")
+                if _unfinished(run, finetune_steps):
+                    data = generate_dataset(
+                        DataConfig(n_train=n_train, n_val=n_val, seed=seed, **env_kwargs), progress=progress
+                    )
+                    raise_if_stopped(f"noise study stopped after generating the {tag} data (not kept)")
+                    # Fine-tuning a trained model: no KL warm-up (it would start at a tenth of the
+                    # weight) and a lower learning rate than from scratch.
+                    cfg = TrainConfig(
+                        out=str(run),
+                        init_from=str(init_from),
+                        steps=finetune_steps,
+                        lr=3e-4,
+                        kl_warmup_steps=0,
+                        bf16=True,
+                        seed=seed,
+                        val_every=max(1, finetune_steps // 4),
+                        val_size=256,
+                        param_weight=param_weight,
+                    )
+                    train(cfg, resume=(run / "last.pt").exists(), progress=progress, dataset=data)
+                model = TradynModel.load(run / "best.safetensors")
+                result = evaluate_planning(
+                    {"lookup": [model]},
+                    out / tag,
+                    n_tasks=n_tasks,
                     seed=seed,
-                    val_every=max(1, finetune_steps // 4),
-                    val_size=256,
-                    param_weight=param_weight,
+                    split=split,
+                    preset=preset,
+                    include_oracle=False,
+                    progress=progress,
+                    bf16=bf16,
+                    **env_kwargs,
                 )
-                train(cfg, resume=(run / "last.pt").exists(), progress=progress, dataset=data)
-            model = TradynModel.load(run / "best.safetensors")
-            result = evaluate_planning(
-                {"lookup": [model]},
-                out / tag,
-                n_tasks=n_tasks,
-                seed=seed,
-                split=split,
-                preset=preset,
-                include_oracle=False,
-                progress=progress,
-                bf16=bf16,
-                **env_kwargs,
-            )
-            summary.setdefault(kind, {})[f"{level:g}"] = {
-                v: 1.0 - r["failures"]["5cm"] / r["runs"] for v, r in result["variants"].items()
-            } | {"mean_energy_+T+C": result["variants"]["+T+C"]["mean_energy"]}
+                summary.setdefault(kind, {})[f"{level:g}"] = {
+                    v: 1.0 - r["failures"]["5cm"] / r["runs"] for v, r in result["variants"].items()
+                } | {"mean_energy_+T+C": result["variants"]["+T+C"]["mean_energy"]}
     (out / "noise.json").write_text(json.dumps(summary, indent=2))
     _plot("plot_noise", summary, out / "noise.png")
     return summary

@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import signal
 from pathlib import Path
 
 import gymnasium as gym
@@ -31,7 +33,9 @@ from tradyn_agent.baselines import (  # noqa: E402
     load_sb3_agents,
     mpc_agent,
     oracle_agent,
+    planned_env_steps,
     register_cli,
+    rollout_steps,
     train_baseline,
     write_report,
 )
@@ -92,6 +96,38 @@ def test_resume_continues_from_the_newest_checkpoint(tmp_path):
     assert [p.name for p in tmp_path.glob("*replay_buffer*")] == ["sac_seed1_replay_buffer.pkl"]
     rows = (tmp_path / "sac_seed1_env0.monitor.csv").read_text().splitlines()[2:]
     assert len(rows) == 6  # 300 steps of 50-step episodes, appended across both runs
+
+
+def test_interrupted_training_checkpoints_and_resumes(tmp_path, monkeypatch):
+    from tradyn_agent.interrupts import JobInterrupted
+    from tradyn_env.env import TerrainUnicycleEnv
+
+    step, calls = TerrainUnicycleEnv.step, []
+
+    def step_then_sigterm(self, action):
+        calls.append(1)
+        if len(calls) == 120:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return step(self, action)
+
+    monkeypatch.setattr(TerrainUnicycleEnv, "step", step_then_sigterm)
+    with pytest.raises(JobInterrupted) as exc:
+        train_baseline("sac", 300, 0, tmp_path, progress=False, checkpoint_every=1000, hyperparams=TINY)
+    assert exc.value.exit_code == 143 and "sac_seed0 stopped at 120 of 300 env steps" in exc.value.message
+    assert SAC.load(tmp_path / "sac_seed0_120_steps.zip").num_timesteps == 120
+    assert (tmp_path / "sac_seed0_replay_buffer_120_steps.pkl").is_file()
+    monkeypatch.setattr(TerrainUnicycleEnv, "step", step)
+    path = train_baseline("sac", 300, 0, tmp_path, progress=False, checkpoint_every=1000, hyperparams=TINY)
+    model = SAC.load(path)
+    model.load_replay_buffer(tmp_path / "sac_seed0_replay_buffer.pkl")
+    assert model.num_timesteps == 300 and model.replay_buffer.size() == 300
+
+
+def test_budgets_round_up_to_whole_rollouts():
+    assert rollout_steps("ppo") == 512 * 4 and rollout_steps("sac") == 1
+    assert planned_env_steps("ppo", 3000) == 4096
+    assert planned_env_steps("ppo", 5000, start_steps=4096) == 4096 + 2048
+    assert planned_env_steps("sac", 3000) == 3000 and planned_env_steps("ppo", 10, start_steps=20) == 20
 
 
 def test_resume_refuses_other_hyperparameters(tmp_path):

@@ -1,5 +1,7 @@
 import dataclasses
 import json
+import os
+import signal
 
 import numpy as np
 import pytest
@@ -111,3 +113,31 @@ def test_prediction_protocol(tmp_path):
     s = evaluate_prediction(models, tmp_path, n_tasks=4, horizon=12)
     assert set(s) == {"-T-C", "-T+C", "+T-C", "+T+C"}
     assert (tmp_path / "prediction.png").exists() and (tmp_path / "prediction.csv").exists()
+
+
+def test_interrupted_planning_keeps_the_finished_runs(tmp_path, monkeypatch):
+    from tradyn_agent.interrupts import JobInterrupted
+    from tradyn_agent.policy import OraclePolicy
+
+    models = {"lookup": [load_pretrained("tradyn")]}
+    kw = dict(n_tasks=2, preset=TINY_PLANNER, progress=False, variants=["+T+C", "oracle"])
+    calls = []
+    predict = OraclePolicy.predict
+
+    def predict_then_sigint(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+        return predict(self, *args, **kwargs)
+
+    monkeypatch.setattr(OraclePolicy, "predict", predict_then_sigint)
+    with pytest.raises(JobInterrupted) as exc:
+        evaluate_planning(models, tmp_path, **kw)
+    assert exc.value.exit_code == 130
+    assert "oracle seed 0 stopped at control step 3 of 50 (run dropped); 1 of 3 runs stored" in exc.value.message
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["+T+C_seed0.npz"]
+    kept = (tmp_path / "runs" / "+T+C_seed0.npz").stat().st_mtime
+    monkeypatch.setattr(OraclePolicy, "predict", predict)
+    s = evaluate_planning(models, tmp_path, **kw)
+    assert set(s["variants"]) == {"+T+C", "oracle"}
+    assert (tmp_path / "runs" / "+T+C_seed0.npz").stat().st_mtime == kept
