@@ -19,10 +19,10 @@ tradyn evaluate planning --ensemble --out results/planning-ensemble --threads 2 
 tradyn evaluate prediction --out results/prediction --threads 2 > results/prediction.log 2>&1
 tradyn evaluate noise --action 0.1 --observation 0.05 --map 0.1 --bf16 --finetune-steps 250 --param-weight 1000 --n-train 2000 --n-val 300 \
   --tasks 30 --out results/noise --threads 1 --quiet > results/noise.log 2>&1
-tradyn baselines evaluate --agents-dir runs/baselines --episodes 10 --out-json results/baselines.json --threads 2 \
+tradyn baselines evaluate --agents-dir runs/baselines --episodes 10 --out results/baselines --write-docs --threads 2 \
   > results/baselines.log 2>&1
 python benchmarks/bench_presets.py --tasks 150 --dynamics oracle > results/presets_oracle.log 2>&1
 python benchmarks/bench_presets.py --tasks 3 --bf16 > results/presets.log 2>&1
-tradyn benchmark training --write docs/performance.md > results/benchmark_training.log 2>&1
+tradyn benchmark training --write-docs > results/benchmark_training.log 2>&1
 tradyn benchmark planning --write docs/performance.md > results/benchmark_planning.log 2>&1
 python scripts/write_results.py

@@ -61,6 +61,7 @@ def planning_table(p: dict) -> str:
 
 
 def prediction_table(p: dict) -> str:
+    p = {v: r for v, r in p.items() if v != "provenance"}
     keys = sorted({k for r in p.values() for k in r})
     rows = ["| variant | " + " | ".join(keys) + " |", "|---" * (len(keys) + 1) + "|"]
     for v, r in p.items():
@@ -71,6 +72,8 @@ def prediction_table(p: dict) -> str:
 def noise_table(p: dict) -> str:
     rows = ["| noise | level | success +T-C (5 cm) | success +T+C (5 cm) | mean energy +T+C |", "|---|---|---|---|---|"]
     for kind, levels in p.items():
+        if kind == "provenance":
+            continue
         for level, r in levels.items():
             rows.append(
                 f"| {kind} | {level} | {r.get('+T-C', float('nan')):.2f} | {r.get('+T+C', float('nan')):.2f} | {r['mean_energy_+T+C']:.3f} |"

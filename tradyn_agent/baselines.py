@@ -4,7 +4,8 @@
 - :func:`train_baseline`: resumable training on the training terrains (random robot per episode).
 - :func:`evaluate_agents`: one evaluation loop over the same test tasks for every agent (SB3
   models, MPC with and without calibration, the oracle planner, :class:`RandomPolicy`).
-- :func:`write_report`: a markdown table in ``docs/benchmarks.md`` and a bar plot in ``docs/img/``.
+- :func:`write_report`: a markdown table and a bar plot (``tradyn baselines evaluate`` writes them
+  under ``--out``, default ``results/baselines/``; ``docs/`` only with ``--write-docs``).
 - :func:`register_cli`: the ``tradyn baselines train|evaluate`` subcommands.
 
 Stable-Baselines3 (extra ``tradyn[sb3]``) and matplotlib (``tradyn[plot]``) are imported only
@@ -36,6 +37,7 @@ from gymnasium import spaces
 import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0
 from tradyn_agent.argtypes import positive_int
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
+from tradyn_agent.provenance import describe_file, run_metadata
 from tradyn_agent.tasksets import SPLITS, TaskSet, make_tasks, single_task_options
 
 if TYPE_CHECKING:
@@ -747,16 +749,42 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
         agents["oracle"] = oracle_agent(preset=args.preset)
     agents["random"] = RandomPolicy(gym.make(ENV_ID).action_space, seed=args.seed)
     results = evaluate_agents(agents, args.episodes, args.seed, args.split)
-    md, png = write_report(results, args.out_md)
-    if args.out_json:
-        Path(args.out_json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out_json).write_text(json.dumps(results, indent=2) + "\n")
-    for name, m in results.items():
-        print(
-            f"{name:>22}: success {100 * m['success_rate']:5.1f} %, energy {m['energy']:.2f}, "
-            f"distance {100 * m['final_distance']:.1f} cm, {1000 * m['decision_time_s']:.2f} ms/step"
-        )
-    print(f"wrote {md} and {png}")
+    out = Path(args.out)
+    written = list(write_report(results, Path(args.out_md) if args.out_md else out / "benchmarks.md"))
+    if args.write_docs:
+        written += write_report(results, Path("docs") / "benchmarks.md")
+    raw = Path(args.out_json) if args.out_json else out / "baselines.json"
+    raw.parent.mkdir(parents=True, exist_ok=True)
+    sb3_files = [describe_file(p) for p in sorted(Path(args.agents_dir).glob("*.zip")) if _MODEL_FILE.fullmatch(p.name)]
+    if args.no_mpc:
+        mpc = []
+    else:
+        from tradyn_agent.pretrained import load_pretrained
+
+        mpc = [load_pretrained("tradyn")]
+    provenance = run_metadata(
+        {"mpc": mpc, "sb3": sb3_files},
+        preset=None if args.no_mpc else args.preset,
+        tasks={"split": args.split, "seed": args.seed, "n_tasks": args.episodes},
+    )
+    raw.write_text(json.dumps({**results, "provenance": provenance}, indent=2) + "\n")
+    written.append(raw)
+    print(f"{args.episodes} tasks per agent ({args.split} split, seed {args.seed}), {EPISODE_STEPS} steps each:")
+    print(results_table(results))
+    print("wrote " + ", ".join(str(p) for p in written))
+
+
+def results_table(results: Mapping[str, Mapping[str, Any]]) -> str:
+    """The results of :func:`evaluate_agents` as a text table with units."""
+    from tradyn_agent.tables import text_table
+
+    headers = ["agent", "success @5 cm [%]", "energy [sum u^2]", "final distance [cm]", "decision [ms/step]"]
+    rows = [
+        [name, f"{100 * m['success_rate']:.1f}", f"{m['energy']:.2f}", f"{100 * m['final_distance']:.1f}"]
+        + [f"{1000 * m['decision_time_s']:.2f}"]
+        for name, m in results.items()
+    ]
+    return text_table(headers, rows)
 
 
 def register_cli(subparsers: argparse._SubParsersAction) -> None:
@@ -783,8 +811,16 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--episodes", type=positive_int, default=50, help="test tasks per agent (default: %(default)s)")
     e.add_argument("--seed", type=int, default=0, help="task-set seed (default: %(default)s)")
     e.add_argument("--split", choices=SPLITS, default="test", help="task-set split (default: %(default)s)")
-    e.add_argument("--out-md", default="docs/benchmarks.md", help="markdown report (default: %(default)s)")
-    e.add_argument("--out-json", default=None, help="also write the raw results to this JSON file")
+    e.add_argument(
+        "--out",
+        default="results/baselines",
+        help="folder for benchmarks.md, img/ and baselines.json (default: %(default)s)",
+    )
+    e.add_argument("--out-md", default=None, help="markdown report instead of OUT/benchmarks.md")
+    e.add_argument("--out-json", default=None, help="raw results instead of OUT/baselines.json")
+    e.add_argument(
+        "--write-docs", action="store_true", help="also update docs/benchmarks.md and docs/img/ (in a checkout)"
+    )
     e.add_argument("--no-mpc", action="store_true", help="skip the MPC agents (calibrated, uncalibrated, oracle)")
     e.add_argument("--preset", choices=("fast", "paper"), default="fast", help="planner preset for the MPC agents")
     e.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")

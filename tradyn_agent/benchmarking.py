@@ -1,8 +1,9 @@
 """Benchmarks of data generation, training throughput and planning latency (``tradyn benchmark``).
 
 Each benchmark measures the fast path against a baseline in the same run and reports ratios, since
-the machine is shared and noisy. Results print as markdown; ``--write`` puts them into
-``docs/performance.md`` between markers.
+the machine is shared and noisy. Results print as a table and go to ``--out``/``benchmark.json``
+(default ``results/benchmark``); ``--write-docs`` also puts them into ``docs/performance.md``
+between markers (``--write FILE`` into another page).
 """
 
 from __future__ import annotations
@@ -193,21 +194,49 @@ BENCHMARKS = {
 }
 
 
+def _flatten(results: dict, prefix: str = "") -> list[tuple[str, float]]:
+    rows = []
+    for key, value in results.items():
+        if isinstance(value, dict):
+            rows += _flatten(value, f"{prefix}{key}.")
+        else:
+            rows.append((f"{prefix}{key}", value))
+    return rows
+
+
+def results_table(results: dict) -> str:
+    """Benchmark results as a text table (units are in the measure names: ``_s``, ``_ms``, ``_mb``)."""
+    from tradyn_agent.tables import text_table
+
+    rows = [[name, key, f"{value:.4g}"] for name, res in results.items() for key, value in _flatten(res)]
+    return text_table(["benchmark", "measure", "value"], rows, left=2)
+
+
 def cmd_benchmark(args: argparse.Namespace) -> None:
+    from tradyn_agent.provenance import run_metadata
+
     names = list(BENCHMARKS) if args.which == "all" else [args.which]
     results = {}
     for name in names:
         t = time.time()
         results[name] = BENCHMARKS[name]()
-        print(f"{name}: {json.dumps(results[name], default=float)} ({time.time() - t:.0f} s)")
-    if args.write:
-        stamp = time.strftime("%Y-%m-%d")
+        print(f"{name}: done in {time.time() - t:.0f} s")
+    print(results_table(results))
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    provenance = run_metadata(threads=torch.get_num_threads(), command=f"tradyn benchmark {args.which}")
+    (out / "benchmark.json").write_text(json.dumps({**results, "provenance": provenance}, indent=2, default=float))
+    print(f"wrote {out / 'benchmark.json'}")
+    pages = ([Path(args.write)] if args.write else []) + ([Path("docs/performance.md")] if args.write_docs else [])
+    stamp = time.strftime("%Y-%m-%d")
+    for page in pages:
         for name, res in results.items():
             write_section(
-                Path(args.write),
+                page,
                 f"bench-{name}",
                 f"Measured {stamp}, `tradyn benchmark {name}`, {torch.get_num_threads()} threads.\n\n" + _markdown(res),
             )
+        print(f"updated {page}")
 
 
 def register_cli(subparsers) -> None:
@@ -216,5 +245,7 @@ def register_cli(subparsers) -> None:
     p.add_argument(
         "which", nargs="?", default="all", choices=["all", *BENCHMARKS], help="which benchmark (default: all)"
     )
-    p.add_argument("--write", default=None, help="markdown file to update (e.g. docs/performance.md)")
+    p.add_argument("--out", default="results/benchmark", help="folder for benchmark.json (default: %(default)s)")
+    p.add_argument("--write", default=None, help="also update this markdown file's benchmark sections")
+    p.add_argument("--write-docs", action="store_true", help="also update docs/performance.md (in a checkout)")
     p.set_defaults(func=cmd_benchmark)

@@ -125,9 +125,30 @@ def _noise_kwargs(args: argparse.Namespace) -> dict:
     return {"action_noise": args.action_noise, "observation_noise": args.observation_noise, "map_noise": args.map_noise}
 
 
-def cmd_evaluate_prediction(args: argparse.Namespace) -> None:
-    import json
+_PREDICTION_UNITS = {"position_m": ("position", "cm", 100.0), "velocity_mps": ("velocity", "m/s", 1.0)}
 
+
+def prediction_table(summary: dict) -> str:
+    """The mean prediction errors of :func:`~tradyn_agent.evaluation.evaluate_prediction` as a text table."""
+    from tradyn_agent.tables import text_table
+
+    keys = list(next(iter(summary.values()), {}))
+    headers = ["variant"]
+    for key in keys:
+        metric, h = key.rsplit("_at_", 1)
+        label, unit, _ = _PREDICTION_UNITS.get(metric, ("angle", "deg", 1.0))
+        headers.append(f"{label} @{h} [{unit}]")
+    rows = []
+    for v, r in summary.items():
+        row = [v]
+        for key in keys:
+            scale = _PREDICTION_UNITS.get(key.rsplit("_at_", 1)[0], ("", "", 1.0))[2]
+            row.append(f"{r[key] * scale:.2f}")
+        rows.append(row)
+    return text_table(headers, rows)
+
+
+def cmd_evaluate_prediction(args: argparse.Namespace) -> None:
     from tradyn_agent.evaluation import evaluate_prediction
 
     _set_threads(args.threads)
@@ -140,7 +161,8 @@ def cmd_evaluate_prediction(args: argparse.Namespace) -> None:
         split=args.split,
         **_noise_kwargs(args),
     )
-    print(json.dumps(summary, indent=2))
+    print(f"mean prediction error on {args.tasks} tasks ({args.split} split, seed {args.seed}):")
+    print(prediction_table(summary))
     print(f"wrote {args.out}/prediction.png, prediction.csv, prediction.json")
 
 
@@ -177,11 +199,16 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
         variants=args.variants,
         **_noise_kwargs(args),
     )
-    for v, r in summary["variants"].items():
-        f = r["failures"]
-        print(
-            f"{v:7s} failures 10/5/1 cm: {f['10cm']}/{f['5cm']}/{f['1cm']} of {r['runs']}   mean energy {r['mean_energy']:.3f}"
-        )
+    from tradyn_agent.tables import text_table
+
+    rows = [
+        [v, r["runs"], f"{r['failures']['10cm']}/{r['failures']['5cm']}/{r['failures']['1cm']}"]
+        + [f"{r['mean_energy']:.3f}", f"{100 * r['median_final_distance_m']:.2f}", f"{r['seconds_per_run']:.0f}"]
+        for v, r in summary["variants"].items()
+    ]
+    headers = ["variant", "runs", "failures 10/5/1 cm", "mean energy [sum u^2]", "median distance [cm]", "time [s]"]
+    print(f"planning on {args.tasks} tasks ({args.split} split, seed {args.seed}), preset {args.preset}:")
+    print(text_table(headers, rows))
     if before and set(runs.glob("*.npz")) == before:
         print(f"nothing left to plan: every run was already in {runs}; the summary was rebuilt from them")
     print(f"wrote {args.out}/planning.json, planning.csv and figures")
@@ -190,7 +217,6 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
 
 
 def cmd_evaluate_noise(args: argparse.Namespace) -> None:
-    import json
 
     from tradyn_agent.evaluation import noise_study
 
@@ -217,7 +243,18 @@ def cmd_evaluate_noise(args: argparse.Namespace) -> None:
         bf16=args.bf16,
         param_weight=args.param_weight,
     )
-    print(json.dumps(summary, indent=2))
+    from tradyn_agent.tables import text_table
+
+    rows = [
+        [kind, level, f"{100 * r.get('+T-C', float('nan')):.0f}", f"{100 * r.get('+T+C', float('nan')):.0f}"]
+        + [f"{r['mean_energy_+T+C']:.3f}"]
+        for kind, levels in summary.items()
+        for level, r in levels.items()
+    ]
+    headers = ["noise", "level", "success +T-C [%]", "success +T+C [%]", "energy +T+C [sum u^2]"]
+    print(f"noise study on {args.tasks} tasks ({args.split} split, seed {args.seed}), success within 5 cm:")
+    print(text_table(headers, rows))
+    print(f"wrote {args.out}/noise.json and noise.png")
 
 
 def cmd_demo(args: argparse.Namespace) -> None:

@@ -9,7 +9,6 @@ tasks through the vector env, and seeded.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 import time
@@ -25,6 +24,7 @@ from tradyn_agent.interrupts import JobInterrupted, raise_if_stopped, stop_on_si
 from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset
 from tradyn_agent.policy import MPCPolicy, OraclePolicy
+from tradyn_agent.provenance import model_fingerprint, run_metadata
 from tradyn_agent.tasksets import (
     SPLITS,
     TaskSet,
@@ -254,7 +254,8 @@ def evaluate_planning(
                 np.savez(f, config=np.array(key), **res)
             tmp.replace(path)
             results[(variant, i)] = res
-    return summarize_planning(results, out, taskset)
+    provenance = run_metadata(models, taskset, preset, env=env_kwargs, bf16=bf16)
+    return summarize_planning(results, out, taskset, provenance)
 
 
 def _stored_run(path: Path, key: str) -> dict[str, np.ndarray]:
@@ -269,20 +270,11 @@ def _stored_run(path: Path, key: str) -> dict[str, np.ndarray]:
         return {k: f[k] for k in f.files if k != "config"}
 
 
-def model_fingerprint(model: TradynModel | Sequence[TradynModel]) -> str:
-    """SHA-256 of a model's config and weights, or of an ensemble's members in order (identifies
-    the model a stored run used)."""
-    if isinstance(model, (list, tuple)):
-        return hashlib.sha256(" ".join(model_fingerprint(m) for m in model).encode()).hexdigest()
-    digest = hashlib.sha256(json.dumps(dataclasses.asdict(model.config), sort_keys=True).encode())
-    for name, tensor in sorted(model.state_dict().items()):
-        digest.update(name.encode())
-        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-    return digest.hexdigest()
-
-
-def summarize_planning(results: dict[tuple[str, int], dict[str, np.ndarray]], out: Path, taskset: TaskSet) -> dict:
-    """Write ``planning.csv`` (per task), ``planning.json`` (summary) and figures; returns the summary."""
+def summarize_planning(
+    results: dict[tuple[str, int], dict[str, np.ndarray]], out: Path, taskset: TaskSet, provenance: dict | None = None
+) -> dict:
+    """Write ``planning.csv`` (per task), ``planning.json`` (summary, with ``provenance`` from
+    :func:`~tradyn_agent.provenance.run_metadata`) and figures; returns the summary."""
     import csv
 
     variants = sorted(
@@ -322,6 +314,7 @@ def summarize_planning(results: dict[tuple[str, int], dict[str, np.ndarray]], ou
                 summary["energy_vs_oracle_+T+C"] = float(
                     energies["+T+C"][both].mean() / energies["oracle"][both].mean()
                 )
+    summary["provenance"] = provenance if provenance is not None else run_metadata(taskset=taskset)
     (out / "planning.json").write_text(json.dumps(summary, indent=2))
     _plot("plot_trajectories", results, taskset, out / "planning_trajectories.png")
     if "comparison" in summary:
@@ -408,7 +401,8 @@ def evaluate_prediction(
         }
         for v, c in curves.items()
     }
-    (out / "prediction.json").write_text(json.dumps(summary, indent=2))
+    provenance = run_metadata(models, taskset, horizon_steps=horizon, env=env_kwargs)
+    (out / "prediction.json").write_text(json.dumps(summary | {"provenance": provenance}, indent=2))
     _plot("plot_prediction", curves, out / "prediction.png")
     return summary
 
@@ -499,7 +493,18 @@ def noise_study(
                 summary.setdefault(kind, {})[f"{level:g}"] = {
                     v: 1.0 - r["failures"]["5cm"] / r["runs"] for v, r in result["variants"].items()
                 } | {"mean_energy_+T+C": result["variants"]["+T+C"]["mean_energy"]}
-    (out / "noise.json").write_text(json.dumps(summary, indent=2))
+    provenance = run_metadata(
+        [TradynModel.load(init_from)],
+        preset=preset,
+        tasks={"split": split, "seed": seed, "n_tasks": n_tasks},
+        finetune_steps=finetune_steps,
+        n_train=n_train,
+        n_val=n_val,
+        data_seed=seed,
+        param_weight=param_weight,
+        bf16=bf16,
+    )
+    (out / "noise.json").write_text(json.dumps(summary | {"provenance": provenance}, indent=2))
     _plot("plot_noise", summary, out / "noise.png")
     return summary
 

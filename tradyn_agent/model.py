@@ -16,7 +16,9 @@ units. Observations passed in are the env's first 8 components ``[x, tau]``.
 
 from __future__ import annotations
 
+import hashlib
 import json
+import os
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from os import PathLike
@@ -430,6 +432,7 @@ class TradynModel(nn.Module):
         tensors = {k: v.detach().cpu().contiguous() for k, v in self.state_dict().items()}
         tmp = path.with_name(path.name + ".tmp")
         save_file(tensors, str(tmp), metadata=meta)
+        os.chmod(tmp, 0o666 & ~_umask())  # safetensors creates 0600 files; give the usual permissions
         tmp.replace(path)
         return path
 
@@ -458,7 +461,16 @@ class TradynModel(nn.Module):
         missing, unexpected = model.load_state_dict(tensors, strict=False)
         if missing or unexpected:
             raise ValueError(f"{path}: weights do not match the config (missing {missing}, unexpected {unexpected})")
+        # Where the weights came from, for the provenance of results (tradyn_agent.provenance).
+        model.source = {"path": str(path), "sha256": hashlib.sha256(path.read_bytes()).hexdigest(), "metadata": meta}
         return model.to(device).eval()
+
+
+def _umask() -> int:
+    """The process's file-creation mask (read by setting and restoring it)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def interpolate_weights(base: TradynModel, tuned: TradynModel, alpha: float) -> TradynModel:

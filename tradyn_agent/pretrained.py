@@ -39,7 +39,9 @@ def load_pretrained(name: str = "tradyn", device: torch.device | str = "cpu") ->
             f"the shipped model file {PRETRAINED[name]} is missing from the installed package ({path})"
         )
     with resources.as_file(path) as p:
-        return TradynModel.load(p, device=device)
+        model = TradynModel.load(p, device=device)
+    model.source["name"] = name
+    return model
 
 
 def load_model(name_or_path: str, device: torch.device | str = "cpu") -> TradynModel:

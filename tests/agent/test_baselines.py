@@ -331,8 +331,30 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
         + ["--out-md", str(md), "--out-json", str(raw)]
     )
     args.func(args)
-    assert set(json.loads(raw.read_text())) == {"sac_seed0", "random"}
+    saved = json.loads(raw.read_text())
+    assert set(saved) == {"sac_seed0", "random", "provenance"}
+    prov = saved["provenance"]
+    assert prov["tasks"] == {"split": "test", "seed": 0, "n_tasks": 1} and prov["tradyn_version"]
+    assert [m["name"] for m in prov["models"]["sb3"]] == ["sac_seed0"] and len(prov["models"]["sb3"][0]["sha256"]) == 64
     assert "| sac_seed0 |" in md.read_text() and "| random |" in md.read_text()
+    printed = capsys.readouterr().out
+    assert "success @5 cm [%]" in printed and "sac_seed0" in printed
+
+
+def test_cli_evaluate_writes_under_out_not_docs(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    parser = _parser()
+    args = parser.parse_args(["baselines", "evaluate", "--agents-dir", str(tmp_path), "--episodes", "1", "--no-mpc"])
+    args.func(args)
+    out = tmp_path / "results" / "baselines"
+    assert (out / "benchmarks.md").is_file() and (out / "baselines.json").is_file()
+    assert (out / "img" / "benchmarks-baselines.png").is_file()
+    assert not (tmp_path / "docs").exists()
+    args = parser.parse_args(
+        ["baselines", "evaluate", "--agents-dir", str(tmp_path), "--episodes", "1", "--no-mpc"] + ["--write-docs"]
+    )
+    args.func(args)
+    assert (tmp_path / "docs" / "benchmarks.md").is_file()
 
 
 def test_cli_rejects_bad_values(tmp_path, capsys):

@@ -160,3 +160,13 @@ def test_evaluate_takes_a_split(capsys):
     with pytest.raises(SystemExit):
         build_parser().parse_args(["evaluate", "planning", "--split", "train"])
     assert "invalid choice: 'train'" in capsys.readouterr().err
+
+
+def test_prediction_prints_a_table_with_units(tmp_path, capsys):
+    args = ["evaluate", "prediction", "--tasks", "2", "--horizon", "50", "--out", str(tmp_path), "--threads", "1"]
+    assert main(args) == 0
+    out = capsys.readouterr().out
+    assert "mean prediction error on 2 tasks (test split, seed 0)" in out
+    header = out.splitlines()[1]
+    assert "position @50 [cm]" in header and "velocity @50 [m/s]" in header and "angle @50 [deg]" in header
+    assert "+T+C" in out and "{" not in out

@@ -140,4 +140,5 @@ def test_interrupted_planning_keeps_the_finished_runs(tmp_path, monkeypatch):
     monkeypatch.setattr(OraclePolicy, "predict", predict)
     s = evaluate_planning(models, tmp_path, **kw)
     assert set(s["variants"]) == {"+T+C", "oracle"}
+    assert s["provenance"]["tasks"]["n_tasks"] == 2 and s["provenance"]["models"]["lookup"][0]["name"] == "tradyn"
     assert (tmp_path / "runs" / "+T+C_seed0.npz").stat().st_mtime == kept
