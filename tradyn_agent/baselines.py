@@ -638,20 +638,45 @@ def _fmt_wall(seconds: float | None) -> str:
 
 
 def _plot(results: Mapping[str, Mapping[str, Any]], path: Path) -> None:
+    """Bars of success, energy and final distance per agent, with 95 % intervals over the tasks
+    (Wilson for the success rate, mean +- 1.96 standard errors for the others)."""
     from matplotlib.figure import Figure
+
+    from tradyn_agent.plots import wilson_interval
 
     names = list(results)
     panels = (
-        ("success_rate", "success @ 5 cm", 100.0, "%"),
-        ("energy", "throttle energy", 1.0, "sum u^2"),
-        ("final_distance", "final distance", 100.0, "cm"),
+        ("success_rate", "success", "success within 5 cm [%]", 100.0),
+        ("energy", "energy", "throttle energy [sum of u^2]", 1.0),
+        ("final_distance", "final_distance", "final distance to goal [cm]", 100.0),
     )
-    fig = Figure(figsize=(4 + 1.1 * len(names), 3.6), layout="constrained")
-    for ax, (key, title, scale, unit) in zip(fig.subplots(1, len(panels)), panels, strict=True):
-        ax.bar(range(len(names)), [results[n][key] * scale for n in names], color="tab:blue")
+    fig = Figure(figsize=(4.5 + 1.2 * len(names), 4.0), layout="constrained")
+    for ax, (key, episode_key, label, scale) in zip(fig.subplots(1, len(panels)), panels, strict=True):
+        means, low, high = [], [], []
+        for n in names:
+            values = np.asarray(results[n].get("per_episode", {}).get(episode_key, [results[n][key]]), dtype=float)
+            mean = float(results[n][key])
+            if key == "success_rate":
+                lo, hi = wilson_interval(values.sum(), len(values))
+            else:
+                half = 1.96 * values.std(ddof=1) / math.sqrt(len(values)) if len(values) > 1 else 0.0
+                lo, hi = mean - half, mean + half
+            means.append(mean * scale)
+            low.append((mean - float(lo)) * scale)
+            high.append((float(hi) - mean) * scale)
+        ax.bar(range(len(names)), means, color="tab:blue", yerr=[low, high], capsize=3, ecolor="black")
         ax.set_xticks(range(len(names)), names, rotation=45, ha="right", fontsize=8)
-        ax.set_title(title)
-        ax.set_ylabel(unit)
+        ax.set_ylabel(label)
+        if key == "success_rate":
+            ax.set_ylim(0, 105)
+        else:
+            ax.set_ylim(bottom=0)
+    first = next(iter(results.values()))
+    fig.suptitle(
+        f"{first.get('episodes', '?')} tasks per agent ({first.get('split', '?')} split, seed {first.get('seed', '?')}), "
+        f"{EPISODE_STEPS} steps each; bars: 95 % intervals over tasks",
+        fontsize=9,
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
 

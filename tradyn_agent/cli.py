@@ -261,10 +261,12 @@ def cmd_demo(args: argparse.Namespace) -> None:
     from pathlib import Path
 
     import gymnasium as gym
+    import numpy as np
 
     import tradyn_env  # noqa: F401 - registers the env
     from tradyn_agent.policy import MPCPolicy, collect_calibration
-    from tradyn_env.render import save_gif
+    from tradyn_env.dynamics import DT
+    from tradyn_env.render import draw_annotated_frame, save_gif
 
     _set_threads(args.threads)
     out = Path(args.out)
@@ -273,15 +275,35 @@ def cmd_demo(args: argparse.Namespace) -> None:
     obs, info = env.reset(seed=args.seed)
     policy = MPCPolicy.from_pretrained(env, name=args.model, online_calibration=False)
     policy.calibrate(*collect_calibration(env, 10, seed=args.seed))
-    frames = [env.render()]
+    u = env.unwrapped
+    fps = 50  # GIF viewers slow down shorter frame delays than 20 ms
+    title = f"MPC with '{args.model}', terrain {u.terrain_index}, seed {args.seed} (GIF at {fps * DT:g}x real time)"
+    trail = [u.state[:2].copy()]
+
+    def frame(step: int) -> np.ndarray:
+        return draw_annotated_frame(
+            u.agent_terrain,
+            u.state,
+            u.goal,
+            np.array(trail),
+            u.config.success_radius,
+            title=title,
+            step=step,
+            distance=float(np.hypot(*(u.state[:2] - u.goal))),
+            energy=float(info.get("throttle_energy", 0.0)),
+            dt=DT,
+        )
+
+    frames = [frame(0)]
     done = False
     t0 = time.time()
     while not done:
         action, _ = policy.predict(obs)
         obs, _, terminated, truncated, info = env.step(action)
-        frames.append(env.render())
+        trail.append(u.state[:2].copy())
+        frames.append(frame(len(frames)))
         done = terminated or truncated
-    save_gif(frames, out / "demo.gif")
+    save_gif(frames, out / "demo.gif", fps=fps)
     from PIL import Image
 
     Image.fromarray(frames[-1]).save(out / "demo.png")

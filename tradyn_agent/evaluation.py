@@ -71,6 +71,14 @@ def _plot(name: str, *args) -> None:
     getattr(plots, name)(*args)
 
 
+def _caption(taskset: TaskSet, model_seeds: int = 1) -> str:
+    """A figure caption naming the task set and the number of model seeds."""
+    return (
+        f"{len(taskset.tasks)} tasks ({taskset.split} split, seed {taskset.seed}), "
+        f"{model_seeds} model seed{'s' if model_seeds != 1 else ''}"
+    )
+
+
 VARIANTS = ("-T-C", "-T+C", "+T-C", "+T+C")
 PLANNING_VARIANTS = VARIANTS + ("oracle",)
 """What ``evaluate_planning(variants=...)`` accepts: the model variants and the oracle."""
@@ -318,7 +326,8 @@ def summarize_planning(
     (out / "planning.json").write_text(json.dumps(summary, indent=2))
     _plot("plot_trajectories", results, taskset, out / "planning_trajectories.png")
     if "comparison" in summary:
-        _plot("plot_comparison", summary["comparison"], out / "planning_comparison.png")
+        seeds = len({i for _, i in results})
+        _plot("plot_comparison", summary["comparison"], out / "planning_comparison.png", _caption(taskset, seeds))
     return summary
 
 
@@ -403,7 +412,8 @@ def evaluate_prediction(
     }
     provenance = run_metadata(models, taskset, horizon_steps=horizon, env=env_kwargs)
     (out / "prediction.json").write_text(json.dumps(summary | {"provenance": provenance}, indent=2))
-    _plot("plot_prediction", curves, out / "prediction.png")
+    seeds = max(len(models.get(k, [])) for k in ("lookup", "no-lookup"))
+    _plot("plot_prediction", curves, out / "prediction.png", _caption(taskset, seeds))
     return summary
 
 
@@ -505,7 +515,8 @@ def noise_study(
         bf16=bf16,
     )
     (out / "noise.json").write_text(json.dumps(summary | {"provenance": provenance}, indent=2))
-    _plot("plot_noise", summary, out / "noise.png")
+    caption = f"{n_tasks} tasks ({split} split, seed {seed}), fine-tuned {finetune_steps} steps"
+    _plot("plot_noise", summary, out / "noise.png", n_tasks, caption)
     return summary
 
 

@@ -7,7 +7,7 @@ from collections.abc import Sequence
 from os import PathLike
 
 import numpy as np
-from PIL import Image, ImageDraw
+from PIL import Image, ImageDraw, ImageFont
 
 from tradyn_env.terrain import Terrain
 
@@ -15,6 +15,9 @@ _GOAL = (255, 255, 255)
 _TRAIL = (20, 20, 20)
 _ROBOT = (230, 30, 30)
 _START = (30, 90, 230)
+_HALO = (255, 255, 255)
+_INK = (0, 0, 0)
+_PANEL = (245, 245, 245)
 
 
 def _to_px(xy: np.ndarray, size: int) -> np.ndarray:
@@ -29,6 +32,52 @@ def terrain_image(terrain: Terrain, size: int = 460) -> Image.Image:
     return img if img.size == (size, size) else img.resize((size, size), Image.NEAREST)
 
 
+def _draw_scene(
+    draw: ImageDraw.ImageDraw,
+    origin: tuple[float, float],
+    size: int,
+    state: np.ndarray,
+    goal: np.ndarray,
+    trail: np.ndarray | None,
+    success_radius: float,
+) -> None:
+    """Goal ring, trail, start and robot over a map of ``size`` px whose corner (0, 1) m is at ``origin``.
+
+    Every marker has a contrasting outline (white around dark ink, black around white) so that it
+    stays visible on light and dark maps alike.
+    """
+    scale = size / 460.0
+    w1, w2 = max(1, round(scale)), max(1, round(2 * scale))
+
+    def px(xy: np.ndarray) -> np.ndarray:
+        return _to_px(xy, size) + np.asarray(origin)
+
+    g = px(goal)
+    r = success_radius * size
+    draw.ellipse([g[0] - r - w1, g[1] - r - w1, g[0] + r + w1, g[1] + r + w1], outline=_INK, width=w2 + 2 * w1)
+    draw.ellipse([g[0] - r, g[1] - r, g[0] + r, g[1] + r], outline=_GOAL, width=w2)
+    q = 5 * scale
+    for width, colour in ((w2 + 2 * w1, _INK), (w1, _GOAL)):
+        draw.line([g[0] - q, g[1], g[0] + q, g[1]], fill=colour, width=width)
+        draw.line([g[0], g[1] - q, g[0], g[1] + q], fill=colour, width=width)
+    if trail is not None and len(trail) > 0:
+        pts = px(np.asarray(trail)[:, :2])
+        if len(pts) > 1:
+            line = [tuple(p) for p in pts]
+            draw.line(line, fill=_HALO, width=w2 + 2 * w1 + 1, joint="curve")
+            draw.line(line, fill=_TRAIL, width=w2, joint="curve")
+        s0 = pts[0]
+        q = 6 * scale
+        draw.rectangle([s0[0] - q, s0[1] - q, s0[0] + q, s0[1] + q], fill=_START, outline=_HALO, width=w2)
+    p = px(np.asarray(state)[:2])
+    phi = float(state[3])
+    rr = 7 * scale
+    tip = (p[0] + 2.2 * rr * math.cos(phi), p[1] - 2.2 * rr * math.sin(phi))
+    draw.line([tuple(p), tip], fill=_HALO, width=max(1, round(3 * scale)) + 2 * w1)
+    draw.ellipse([p[0] - rr, p[1] - rr, p[0] + rr, p[1] + rr], fill=_ROBOT, outline=_HALO, width=w1)
+    draw.line([tuple(p), tip], fill=_INK, width=max(1, round(3 * scale)))
+
+
 def draw_frame(
     terrain: Terrain,
     state: np.ndarray,
@@ -37,7 +86,8 @@ def draw_frame(
     success_radius: float = 0.05,
     size: int = 460,
 ) -> np.ndarray:
-    """Draw one frame.
+    """Draw one frame: the map and its markers only (see :func:`draw_annotated_frame` for a
+    frame with title, numbers and a friction legend).
 
     Args:
         terrain: the map to draw as background.
@@ -50,26 +100,84 @@ def draw_frame(
         uint8 array of shape (size, size, 3).
     """
     img = terrain_image(terrain, size)
-    draw = ImageDraw.Draw(img)
+    _draw_scene(ImageDraw.Draw(img), (0.0, 0.0), size, state, goal, trail, success_radius)
+    return np.asarray(img, dtype=np.uint8)
+
+
+def _font(px: int):
+    try:
+        return ImageFont.load_default(size=px)
+    except TypeError:  # Pillow < 10.1: one fixed bitmap size
+        return ImageFont.load_default()
+
+
+def friction_legend(terrain: Terrain, max_entries: int = 10) -> list[tuple[tuple[int, int, int], float]]:
+    """``(colour, friction)`` pairs for a legend, by increasing friction: every colour of the map
+    when it has at most ``max_entries``, else the colours at evenly spaced friction quantiles."""
+    colours, first = np.unique(terrain.rgb.reshape(-1, 3), axis=0, return_index=True)
+    friction = terrain.friction.reshape(-1)[first]
+    order = np.argsort(friction)
+    if len(order) > max_entries:
+        order = order[np.round(np.linspace(0, len(order) - 1, max_entries)).astype(int)]
+    return [(tuple(int(c) for c in colours[i]), float(friction[i])) for i in order]
+
+
+def draw_annotated_frame(
+    terrain: Terrain,
+    state: np.ndarray,
+    goal: np.ndarray,
+    trail: np.ndarray | None = None,
+    success_radius: float = 0.05,
+    size: int = 460,
+    *,
+    title: str = "",
+    step: int | None = None,
+    distance: float | None = None,
+    energy: float | None = None,
+    dt: float | None = None,
+) -> np.ndarray:
+    """A frame that explains itself: a title line, step (and time), distance to goal (cm) and
+    throttle energy so far above the map; a margin so the robot stays inside the frame at a
+    wall; a legend of the map's colours with their friction coefficients on the right.
+
+    Returns:
+        uint8 array of shape (size + header + 2 * margin, size + 2 * margin + legend, 3).
+    """
     scale = size / 460.0
-    g = _to_px(goal, size)
-    r = success_radius * size
-    draw.ellipse([g[0] - r, g[1] - r, g[0] + r, g[1] + r], outline=_GOAL, width=max(1, round(2 * scale)))
-    draw.line([g[0] - 4 * scale, g[1], g[0] + 4 * scale, g[1]], fill=_GOAL, width=max(1, round(scale)))
-    draw.line([g[0], g[1] - 4 * scale, g[0], g[1] + 4 * scale], fill=_GOAL, width=max(1, round(scale)))
-    if trail is not None and len(trail) > 0:
-        pts = _to_px(np.asarray(trail)[:, :2], size)
-        if len(pts) > 1:
-            draw.line([tuple(p) for p in pts], fill=_TRAIL, width=max(1, round(2 * scale)))
-        s0 = pts[0]
-        q = 5 * scale
-        draw.rectangle([s0[0] - q, s0[1] - q, s0[0] + q, s0[1] + q], outline=_START, width=max(1, round(2 * scale)))
-    p = _to_px(np.asarray(state)[:2], size)
-    phi = float(state[3])
-    rr = 7 * scale
-    draw.ellipse([p[0] - rr, p[1] - rr, p[0] + rr, p[1] + rr], fill=_ROBOT, outline=(0, 0, 0))
-    tip = (p[0] + 2.2 * rr * math.cos(phi), p[1] - 2.2 * rr * math.sin(phi))
-    draw.line([tuple(p), tip], fill=(0, 0, 0), width=max(1, round(3 * scale)))
+    margin = round(18 * scale)
+    header = round(46 * scale)
+    legend_w = round(120 * scale)
+    font, small = _font(max(8, round(15 * scale))), _font(max(8, round(12 * scale)))
+    width, height = size + 2 * margin + legend_w, size + header + 2 * margin
+    img = Image.new("RGB", (width, height), _PANEL)
+    draw = ImageDraw.Draw(img)
+    draw.rectangle([margin - 1, header + margin - 1, margin + size, header + margin + size], outline=_INK)
+    img.paste(terrain_image(terrain, size), (margin, header + margin))
+    _draw_scene(draw, (margin, header + margin), size, state, goal, trail, success_radius)
+    draw.text((margin, round(4 * scale)), title, fill=_INK, font=font)
+    parts = []
+    if step is not None:
+        parts.append(f"step {step}" + (f" ({step * dt:.2f} s)" if dt else ""))
+    if distance is not None:
+        hit = "inside" if distance < success_radius else "outside"
+        parts.append(f"distance to goal {100 * distance:.1f} cm ({hit} the {100 * success_radius:g} cm ring)")
+    if energy is not None:
+        parts.append(f"energy {energy:.2f} (sum of throttle^2)")
+    draw.text((margin, round(24 * scale)), "   ".join(parts), fill=_INK, font=small)
+    x0 = size + 2 * margin
+    draw.text((x0, header + margin), "friction coef.", fill=_INK, font=small)
+    box = round(14 * scale)
+    y = header + margin + round(20 * scale)
+    for colour, mu in friction_legend(terrain):
+        draw.rectangle([x0, y, x0 + box, y + box], fill=colour, outline=_INK)
+        draw.text((x0 + box + round(6 * scale), y), f"{mu:.2f}", fill=_INK, font=small)
+        y += box + round(6 * scale)
+    y += round(10 * scale)
+    keys = (("start", _START), ("goal ring", _GOAL), ("robot", _ROBOT), ("path", _TRAIL))
+    for name, colour in keys:
+        draw.rectangle([x0, y, x0 + box, y + box], fill=colour, outline=_INK)
+        draw.text((x0 + box + round(6 * scale), y), name, fill=_INK, font=small)
+        y += box + round(6 * scale)
     return np.asarray(img, dtype=np.uint8)
 
 

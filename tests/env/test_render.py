@@ -117,3 +117,23 @@ def test_vector_render_matches_single_env_frames():
     for i, e in enumerate(singles):
         np.testing.assert_array_equal(frames[i], e.render())
     assert TerrainUnicycleVectorEnv(num_envs=2).render() is None
+
+
+def test_annotated_frame_keeps_the_robot_inside_and_has_a_legend():
+    from tradyn_env.render import draw_annotated_frame, friction_legend
+
+    terrain = builtin_terrain(50)
+    state = np.array([0.0, 0.5, 0.0, np.pi])  # on the left wall, facing it
+    frame = draw_annotated_frame(
+        terrain, state, np.array([0.7, 0.3]), np.array([[0.2, 0.5], [0.0, 0.5]]), title="t", step=3, distance=0.4
+    )
+    plain = draw_frame(terrain, state, np.array([0.7, 0.3]))
+    assert frame.shape[0] > plain.shape[0] and frame.shape[1] > plain.shape[1]
+    rows, cols = np.nonzero(colour_mask(frame, ROBOT))
+    assert len(rows) > 100 and cols.min() > 0  # the whole disc is drawn, left of the map edge
+    legend = friction_legend(terrain)
+    assert len(legend) == len(np.unique(terrain.rgb.reshape(-1, 3), axis=0)) <= 10
+    assert [mu for _, mu in legend] == sorted(mu for _, mu in legend)
+    # every legend swatch appears in the panel right of the map
+    panel = frame[:, plain.shape[1] + 20 :]
+    assert all(colour_mask(panel, np.array(c, dtype=np.uint8)).sum() > 50 for c, _ in legend)
