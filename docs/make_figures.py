@@ -14,17 +14,15 @@ import math
 from pathlib import Path
 
 import gymnasium as gym
-import matplotlib
 import numpy as np
+from matplotlib.colors import LogNorm
+from matplotlib.figure import Figure  # Figure objects draw through Agg without touching pyplot's backend
+from matplotlib.lines import Line2D
+from PIL import Image
 
-matplotlib.use("Agg")
-from matplotlib.colors import LogNorm  # noqa: E402
-from matplotlib.figure import Figure  # noqa: E402
-from PIL import Image  # noqa: E402
-
-import tradyn_env  # noqa: E402  (registers TerrainUnicycle-v0)
-from tradyn_env import RobotParams, builtin_terrain, colored_noise_actions  # noqa: E402
-from tradyn_env.task import noisy_map  # noqa: E402
+import tradyn_env  # also registers TerrainUnicycle-v0
+from tradyn_env import RobotParams, builtin_terrain, colored_noise_actions
+from tradyn_env.task import noisy_map
 
 IMG = Path(__file__).resolve().parent / "img"
 EXTENT = (0.0, 1.0, 0.0, 1.0)  # imshow: row 0 of a map is y = 1 m (origin="upper")
@@ -127,24 +125,53 @@ def rollouts(path: Path, index: int = 2, n_sequences: int = 3, steps: int = 50, 
         )
         ax.set_xlabel("x (m)", fontsize=8)
     axes[0].set_ylabel("y (m)", fontsize=8)
+    keys = [
+        Line2D([], [], color="black", marker="x", ls="", ms=8, mew=2, label="start (0.5, 0.5) m"),
+        Line2D([], [], color="gray", marker="o", mec="black", ls="", label="end after 0.5 s"),
+    ] + [Line2D([], [], color=COLORS[k], lw=1.8, label=f"action sequence {k + 1}") for k in range(n_sequences)]
+    axes[-1].legend(handles=keys, fontsize=7, loc="lower right", framealpha=0.85)
+    fig.suptitle(
+        f"{n_sequences} colored-noise action sequences of {steps} steps (seed {seed}) on layout {index}, "
+        "the same for every robot",
+        fontsize=9,
+    )
     env.close()
     fig.savefig(path, dpi=110)
 
 
-def frame(path: Path, seed: int = 3) -> None:
-    """One ``render_mode="rgb_array"`` frame at the end of an episode planned by the oracle."""
+def frame(path: Path, seed: int = 3, annotated: bool = False) -> None:
+    """One ``render_mode="rgb_array"`` frame at the end of an episode planned by the oracle (with
+    ``annotated``: the :func:`~tradyn_env.render.draw_annotated_frame` the demo writes)."""
     from tradyn_agent import OraclePolicy
+    from tradyn_env.dynamics import DT
+    from tradyn_env.render import draw_annotated_frame
 
     env = gym.make("TerrainUnicycle-v0", terrain="test", render_mode="rgb_array")
     obs, _ = env.reset(seed=seed)
+    base = env.unwrapped
     policy = OraclePolicy.from_env(env, preset="fast")
-    done = False
+    trail, done = [base.state[:2].copy()], False
     while not done:
         action, _ = policy.predict(obs)
         obs, _, terminated, truncated, info = env.step(action)
+        trail.append(base.state[:2].copy())
         done = terminated or truncated
-    Image.fromarray(env.render()).save(path)
-    base = env.unwrapped
+    if annotated:
+        picture = draw_annotated_frame(
+            base.agent_terrain,
+            base.state,
+            base.goal,
+            np.array(trail),
+            base.config.success_radius,
+            title=f"oracle planner, layout {base.terrain_index}, reset seed {seed}",
+            step=len(trail) - 1,
+            distance=info["distance"],
+            energy=info["throttle_energy"],
+            dt=DT,
+        )
+    else:
+        picture = env.render()
+    Image.fromarray(picture).save(path)
     print(
         f"frame: layout {base.terrain_index}, {base.robot}, distance {100 * info['distance']:.1f} cm, "
         f"energy {info['throttle_energy']:.2f}"
@@ -157,6 +184,7 @@ FIGURES = {
     "map-noise": (map_noise, "map-noise.png"),
     "rollouts": (rollouts, "rollouts.png"),
     "frame": (frame, "env-frame.png"),
+    "annotated-frame": (lambda path: frame(path, annotated=True), "env-frame-annotated.png"),
 }
 
 
