@@ -514,7 +514,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_evaluate_noise)
 
     p = sub.add_parser("demo", help="plan with the shipped model on a test terrain; write a GIF and a PNG")
-    p.add_argument("--out", default="demo", help="output folder (default: %(default)s)")
+    p.add_argument("--out", default="results/demo", help="output folder (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--terrain", type=_terrain_arg, default="test", help="'test', 'train' or a built-in index")
     p.add_argument("--model", default="tradyn", choices=["tradyn", "tradyn-no-lookup"])
