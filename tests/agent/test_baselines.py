@@ -130,6 +130,17 @@ def test_budgets_round_up_to_whole_rollouts():
     assert planned_env_steps("sac", 3000) == 3000 and planned_env_steps("ppo", 10, start_steps=20) == 20
 
 
+def test_cli_announces_a_rounded_budget(tmp_path, capsys, monkeypatch):
+    import tradyn_agent.baselines as baselines
+
+    monkeypatch.setattr(baselines, "train_baseline", lambda *a, **k: tmp_path / "ppo_seed0.zip")
+    args = _parser().parse_args(["baselines", "train", "--algo", "ppo", "--timesteps", "3000", "--out", str(tmp_path)])
+    args.func(args)
+    assert (
+        "ppo collects 2,048 env steps per rollout: training runs from 0 to 4,096 env steps" in capsys.readouterr().out
+    )
+
+
 def test_resume_refuses_other_hyperparameters(tmp_path):
     train_baseline("sac", 100, 0, tmp_path, progress=False, hyperparams=TINY)
     with pytest.raises(ValueError, match="learning_rate"):
@@ -324,6 +335,8 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
     )
     args.func(args)
     assert (tmp_path / "sac_seed0.zip").is_file() and "100 env steps" in capsys.readouterr().out
+    args.func(args)
+    assert f"nothing left to do: sac_seed0 in {tmp_path} is at 100 env steps" in capsys.readouterr().out
     md = tmp_path / "docs" / "benchmarks.md"
     raw = tmp_path / "results.json"
     args = parser.parse_args(
