@@ -217,7 +217,6 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
 
 
 def cmd_evaluate_noise(args: argparse.Namespace) -> None:
-
     from tradyn_agent.evaluation import noise_study
 
     _set_threads(args.threads)
@@ -258,8 +257,6 @@ def cmd_evaluate_noise(args: argparse.Namespace) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
-    from pathlib import Path
-
     import gymnasium as gym
     import numpy as np
 

@@ -420,6 +420,8 @@ class Trainer:
         elif self.ckpt_path.exists() and not resume:
             raise FileExistsError(f"{self.ckpt_path} exists: pass resume=True (--resume) or choose another --out")
         self.resumed_from = self.step
+        if self.step >= cfg.steps:
+            return self.out  # nothing left to do: the run's files stay as they are
         if self.step == 0 and cfg.pretrain_context_steps > 0:
             errs = pretrain_context(
                 self.model,
