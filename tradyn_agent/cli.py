@@ -125,26 +125,32 @@ def _noise_kwargs(args: argparse.Namespace) -> dict:
     return {"action_noise": args.action_noise, "observation_noise": args.observation_noise, "map_noise": args.map_noise}
 
 
-_PREDICTION_UNITS = {"position_m": ("position", "cm", 100.0), "velocity_mps": ("velocity", "m/s", 1.0)}
+_PREDICTION_UNITS = {
+    "position_m": ("position", "cm", 100.0),
+    "velocity_mps": ("velocity", "m/s", 1.0),
+    "angle_deg": ("heading", "deg", 1.0),
+}
 
 
 def prediction_table(summary: dict) -> str:
-    """The mean prediction errors of :func:`~tradyn_agent.evaluation.evaluate_prediction` as a text table."""
+    """The mean prediction errors of :func:`~tradyn_agent.evaluation.evaluate_prediction` as a text
+    table: one row per variant, one column per metric with the values at each reported horizon."""
     from tradyn_agent.tables import text_table
 
     keys = list(next(iter(summary.values()), {}))
+    metrics = list(dict.fromkeys(k.rsplit("_at_", 1)[0] for k in keys))
+    horizons = list(dict.fromkeys(k.rsplit("_at_", 1)[1] for k in keys))
     headers = ["variant"]
-    for key in keys:
-        metric, h = key.rsplit("_at_", 1)
-        label, unit, _ = _PREDICTION_UNITS.get(metric, ("angle", "deg", 1.0))
-        headers.append(f"{label} @{h} [{unit}]")
+    for m in metrics:
+        label, unit, _ = _PREDICTION_UNITS.get(m, (m, "", 1.0))
+        headers.append(f"{label} [{unit}] at {'/'.join(horizons)} steps")
     rows = []
     for v, r in summary.items():
-        row = [v]
-        for key in keys:
-            scale = _PREDICTION_UNITS.get(key.rsplit("_at_", 1)[0], ("", "", 1.0))[2]
-            row.append(f"{r[key] * scale:.2f}")
-        rows.append(row)
+        cells = [v]
+        for m in metrics:
+            scale = _PREDICTION_UNITS.get(m, (m, "", 1.0))[2]
+            cells.append(" / ".join(f"{r[f'{m}_at_{h}'] * scale:.2f}" for h in horizons))
+        rows.append(cells)
     return text_table(headers, rows)
 
 

@@ -168,5 +168,5 @@ def test_prediction_prints_a_table_with_units(tmp_path, capsys):
     out = capsys.readouterr().out
     assert "mean prediction error on 2 tasks (test split, seed 0)" in out
     header = out.splitlines()[1]
-    assert "position @50 [cm]" in header and "velocity @50 [m/s]" in header and "angle @50 [deg]" in header
+    assert "position [cm] at 50 steps" in header and "velocity [m/s]" in header and "heading [deg]" in header
     assert "+T+C" in out and "{" not in out
