@@ -31,9 +31,9 @@ tradyn diagnose validation data/tradyn-data.npz ${LOOKUP_MODELS:-tradyn} ${NO_LO
   > results/diagnose-validation.log 2>&1
 # Writes the table of docs/benchmarks.md (shipped models).
 tradyn baselines evaluate --split test --seed 0 --agents-dir runs/baselines --episodes 10 \
-  --out-json results/baselines.json --threads 2 > results/baselines.log 2>&1
+  --out results/baselines --write-docs --threads 2 > results/baselines.log 2>&1
 # Write sections of docs/performance.md.
 python benchmarks/bench_presets.py --split test --seed 0 --tasks 150 --dynamics oracle > results/presets_oracle.log 2>&1
 python benchmarks/bench_presets.py --split test --seed 0 --tasks 6 --bf16 > results/presets.log 2>&1
-tradyn benchmark planning --write docs/performance.md > results/benchmark_planning.log 2>&1
+tradyn benchmark planning --write-docs > results/benchmark_planning.log 2>&1
 python scripts/write_results.py

@@ -211,7 +211,7 @@ def planning_section(folder: Path, prov: dict) -> str:
 
 def prediction_section(folder: Path, prov: dict) -> str:
     p = json.loads((folder / "prediction.json").read_text())
-    variants = {v: r for v, r in p.items() if isinstance(r, dict)}
+    variants = {v: r for v, r in p.items() if isinstance(r, dict) and v != "provenance"}
     tasks = task_set(p, folder / "prediction.json") if "split" in p else "task set not recorded in prediction.json"
     columns = []  # (metric, horizon, key), metrics in METRICS order, horizons numerically
     for metric in METRICS:
@@ -236,7 +236,7 @@ def prediction_section(folder: Path, prov: dict) -> str:
 def noise_section(folder: Path, prov: dict) -> str:
     p = json.loads((folder / "noise.json").read_text())
     rows, sets, setups = [], set(), set()
-    for kind, levels in p.items():
+    for kind, levels in ((k, v) for k, v in p.items() if k != "provenance"):
         for level in sorted(levels, key=float):
             r = levels[level]
             run = folder / f"{kind}-{level}"

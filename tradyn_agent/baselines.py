@@ -4,7 +4,8 @@
 - :func:`train_baseline`: resumable training on the training terrains (random robot per episode).
 - :func:`evaluate_agents`: one evaluation loop over the same test tasks for every agent (SB3
   models, MPC with and without calibration, the oracle planner, :class:`RandomPolicy`).
-- :func:`write_report`: a markdown table in ``docs/benchmarks.md`` and a bar plot in ``docs/img/``.
+- :func:`write_report`: a markdown table and a bar plot (``tradyn baselines evaluate`` writes them
+  under ``--out``, default ``results/baselines/``; ``docs/`` only with ``--write-docs``).
 - :func:`register_cli`: the ``tradyn baselines train|evaluate`` subcommands.
 
 Stable-Baselines3 (extra ``tradyn[sb3]``) and matplotlib (``tradyn[plot]``) are imported only
@@ -35,6 +36,8 @@ from gymnasium import spaces
 
 import tradyn_env  # registers TerrainUnicycle-v0
 from tradyn_agent.argtypes import positive_int
+from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
+from tradyn_agent.provenance import describe_file, run_metadata
 from tradyn_agent.tasksets import SPLITS, TaskSet, make_tasks, single_task_options
 
 if TYPE_CHECKING:
@@ -275,7 +278,7 @@ def train_baseline(
         raise TypeError(f"hyperparams must be JSON-serialisable (they are recorded): {exc}") from None
 
     _sb3()
-    from stable_baselines3.common.callbacks import CheckpointCallback, ProgressBarCallback
+    from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, ProgressBarCallback
     from stable_baselines3.common.utils import set_random_seed
 
     out = Path(out)
@@ -340,14 +343,51 @@ def train_baseline(
                 record("running")
             return True
 
-    callbacks = [Checkpoints(max(checkpoint_every // n_envs, 1), str(out), name_prefix=prefix, save_replay_buffer=True)]
+    class StopOnSignal(BaseCallback):
+        """Ends ``learn`` after the env step in which SIGINT/SIGTERM arrived."""
+
+        def _on_step(self) -> bool:
+            if not stop_requested():
+                return True
+            model, loc = self.model, self.locals
+            if getattr(model, "replay_buffer", None) is not None and "buffer_actions" in loc:
+                # SB3's off-policy loop returns before storing the step's transition when a callback
+                # stops it; storing it here keeps the replay buffer level with num_timesteps.
+                model._update_info_buffer(loc["infos"], loc["dones"])
+                model._store_transition(
+                    model.replay_buffer,
+                    loc["buffer_actions"],
+                    loc["new_obs"],
+                    loc["rewards"],
+                    loc["dones"],
+                    loc["infos"],
+                )
+            return False
+
+    callbacks = [
+        Checkpoints(max(checkpoint_every // n_envs, 1), str(out), name_prefix=prefix, save_replay_buffer=True),
+        StopOnSignal(),
+    ]
     if progress:
         try:
             callbacks.append(ProgressBarCallback())
         except ImportError:
             warnings.warn("no progress bar: it needs tqdm and rich (pip install rich)", stacklevel=2)
     record("running")
-    model.learn(total_timesteps - start_steps, callback=callbacks, reset_num_timesteps=latest is None)
+    with stop_on_signals():
+        model.learn(total_timesteps - start_steps, callback=callbacks, reset_num_timesteps=latest is None)
+        if stop_requested():
+            steps = int(model.num_timesteps)
+            model.save(out / f"{prefix}_{steps}_steps.zip")
+            buffer = out / f"{prefix}_replay_buffer_{steps}_steps.pkl"
+            if getattr(model, "replay_buffer", None) is not None:
+                model.save_replay_buffer(buffer)
+                _prune_replay_buffers(out, prefix, buffer)
+            record("running")
+            env.close()
+            raise JobInterrupted(
+                stop_signal(), f"{prefix} stopped at {steps:,} of {total_timesteps:,} env steps; checkpoint in {out}"
+            )
     model.save(out / f"{prefix}.zip")
     if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
         model.save_replay_buffer(out / f"{prefix}_replay_buffer.pkl")
@@ -355,6 +395,29 @@ def train_baseline(
     record("done")
     env.close()
     return out / f"{prefix}.zip"
+
+
+def rollout_steps(algo: str, hyperparams: Mapping[str, Any] | None = None) -> int:
+    """Env steps SB3 collects between two checks of the budget: ``n_steps * n_envs`` for PPO,
+    ``train_freq * n_envs`` for the off-policy algorithms (budgets round up to multiples of it)."""
+    _check_algo(algo)
+    params = {**HYPERPARAMS[algo], **(hyperparams or {})}
+    n_envs = int(params.get("n_envs", 1))
+    if algo == "ppo":
+        return int(params.get("n_steps", 2048)) * n_envs
+    freq = params.get("train_freq", 1)
+    return (freq if isinstance(freq, int) else 1) * n_envs
+
+
+def planned_env_steps(
+    algo: str, total_timesteps: int, start_steps: int = 0, hyperparams: Mapping[str, Any] | None = None
+) -> int:
+    """The env steps a run of :func:`train_baseline` ends at: ``total_timesteps`` rounded up to
+    whole rollouts (:func:`rollout_steps`) counted from ``start_steps`` (a resumed run's)."""
+    if start_steps >= total_timesteps:
+        return start_steps
+    unit = rollout_steps(algo, hyperparams)
+    return start_steps + math.ceil((total_timesteps - start_steps) / unit) * unit
 
 
 def _finish_from(latest: tuple[int, Path, Path], out: Path, prefix: str) -> Path:
@@ -581,20 +644,45 @@ def _fmt_wall(seconds: float | None) -> str:
 
 
 def _plot(results: Mapping[str, Mapping[str, Any]], path: Path) -> None:
+    """Bars of success, energy and final distance per agent, with 95 % intervals over the tasks
+    (Wilson for the success rate, mean +- 1.96 standard errors for the others)."""
     from matplotlib.figure import Figure
+
+    from tradyn_agent.plots import wilson_interval
 
     names = list(results)
     panels = (
-        ("success_rate", "success @ 5 cm", 100.0, "%"),
-        ("energy", "throttle energy", 1.0, "sum u^2"),
-        ("final_distance", "final distance", 100.0, "cm"),
+        ("success_rate", "success", "success within 5 cm [%]", 100.0),
+        ("energy", "energy", "throttle energy [sum of u^2]", 1.0),
+        ("final_distance", "final_distance", "final distance to goal [cm]", 100.0),
     )
-    fig = Figure(figsize=(4 + 1.1 * len(names), 3.6), layout="constrained")
-    for ax, (key, title, scale, unit) in zip(fig.subplots(1, len(panels)), panels, strict=True):
-        ax.bar(range(len(names)), [results[n][key] * scale for n in names], color="tab:blue")
+    fig = Figure(figsize=(4.5 + 1.2 * len(names), 4.0), layout="constrained")
+    for ax, (key, episode_key, label, scale) in zip(fig.subplots(1, len(panels)), panels, strict=True):
+        means, low, high = [], [], []
+        for n in names:
+            values = np.asarray(results[n].get("per_episode", {}).get(episode_key, [results[n][key]]), dtype=float)
+            mean = float(results[n][key])
+            if key == "success_rate":
+                lo, hi = wilson_interval(values.sum(), len(values))
+            else:
+                half = 1.96 * values.std(ddof=1) / math.sqrt(len(values)) if len(values) > 1 else 0.0
+                lo, hi = mean - half, mean + half
+            means.append(mean * scale)
+            low.append((mean - float(lo)) * scale)
+            high.append((float(hi) - mean) * scale)
+        ax.bar(range(len(names)), means, color="tab:blue", yerr=[low, high], capsize=3, ecolor="black")
         ax.set_xticks(range(len(names)), names, rotation=45, ha="right", fontsize=8)
-        ax.set_title(title)
-        ax.set_ylabel(unit)
+        ax.set_ylabel(label)
+        if key == "success_rate":
+            ax.set_ylim(0, 105)
+        else:
+            ax.set_ylim(bottom=0)
+    first = next(iter(results.values()))
+    fig.suptitle(
+        f"{first.get('episodes', '?')} tasks per agent ({first.get('split', '?')} split, seed {first.get('seed', '?')}), "
+        f"{EPISODE_STEPS} steps each; bars: 95 % intervals over tasks",
+        fontsize=9,
+    )
     path.parent.mkdir(parents=True, exist_ok=True)
     fig.savefig(path, dpi=120)
 
@@ -661,6 +749,18 @@ def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
+    out, prefix = Path(args.out), f"{args.algo}_seed{args.seed}"
+    latest = _latest_checkpoint(out, prefix) if out.is_dir() else None
+    start = 0 if latest is None else latest[0]
+    if start >= args.timesteps:
+        print(f"nothing left to do: {prefix} in {out} is at {start:,} env steps, --timesteps is {args.timesteps:,}")
+    planned = planned_env_steps(args.algo, args.timesteps, start)
+    if planned != args.timesteps and start < args.timesteps:
+        unit = rollout_steps(args.algo)
+        print(
+            f"{args.algo} collects {unit:,} env steps per rollout: training runs from {start:,} to {planned:,} "
+            f"env steps (--timesteps {args.timesteps:,} rounded up)"
+        )
     path = train_baseline(
         args.algo, args.timesteps, args.seed, args.out, progress=not args.quiet, checkpoint_every=args.checkpoint_every
     )
@@ -680,16 +780,42 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
         agents["oracle"] = oracle_agent(preset=args.preset)
     agents["random"] = RandomPolicy(gym.make(ENV_ID).action_space, seed=args.seed)
     results = evaluate_agents(agents, args.episodes, args.seed, args.split)
-    md, png = write_report(results, args.out_md)
-    if args.out_json:
-        Path(args.out_json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.out_json).write_text(json.dumps(results, indent=2) + "\n")
-    for name, m in results.items():
-        print(
-            f"{name:>22}: success {100 * m['success_rate']:5.1f} %, energy {m['energy']:.2f}, "
-            f"distance {100 * m['final_distance']:.1f} cm, {1000 * m['decision_time_s']:.2f} ms/step"
-        )
-    print(f"wrote {md} and {png}")
+    out = Path(args.out)
+    written = list(write_report(results, Path(args.out_md) if args.out_md else out / "benchmarks.md"))
+    if args.write_docs:
+        written += write_report(results, Path("docs") / "benchmarks.md")
+    raw = Path(args.out_json) if args.out_json else out / "baselines.json"
+    raw.parent.mkdir(parents=True, exist_ok=True)
+    sb3_files = [describe_file(p) for p in sorted(Path(args.agents_dir).glob("*.zip")) if _MODEL_FILE.fullmatch(p.name)]
+    if args.no_mpc:
+        mpc = []
+    else:
+        from tradyn_agent.pretrained import load_pretrained
+
+        mpc = [load_pretrained("tradyn")]
+    provenance = run_metadata(
+        {"mpc": mpc, "sb3": sb3_files},
+        preset=None if args.no_mpc else args.preset,
+        tasks={"split": args.split, "seed": args.seed, "n_tasks": args.episodes},
+    )
+    raw.write_text(json.dumps({**results, "provenance": provenance}, indent=2) + "\n")
+    written.append(raw)
+    print(f"{args.episodes} tasks per agent ({args.split} split, seed {args.seed}), {EPISODE_STEPS} steps each:")
+    print(results_table(results))
+    print("wrote " + ", ".join(str(p) for p in written))
+
+
+def results_table(results: Mapping[str, Mapping[str, Any]]) -> str:
+    """The results of :func:`evaluate_agents` as a text table with units."""
+    from tradyn_agent.tables import text_table
+
+    headers = ["agent", "success @5 cm [%]", "energy [sum u^2]", "final distance [cm]", "decision [ms/step]"]
+    rows = [
+        [name, f"{100 * m['success_rate']:.1f}", f"{m['energy']:.2f}", f"{100 * m['final_distance']:.1f}"]
+        + [f"{1000 * m['decision_time_s']:.2f}"]
+        for name, m in results.items()
+    ]
+    return text_table(headers, rows)
 
 
 def register_cli(subparsers: argparse._SubParsersAction) -> None:
@@ -716,8 +842,16 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--episodes", type=positive_int, default=50, help="test tasks per agent (default: %(default)s)")
     e.add_argument("--seed", type=int, default=0, help="task-set seed (default: %(default)s)")
     e.add_argument("--split", choices=SPLITS, default="test", help="task-set split (default: %(default)s)")
-    e.add_argument("--out-md", default="docs/benchmarks.md", help="markdown report (default: %(default)s)")
-    e.add_argument("--out-json", default=None, help="also write the raw results to this JSON file")
+    e.add_argument(
+        "--out",
+        default="results/baselines",
+        help="folder for benchmarks.md, img/ and baselines.json (default: %(default)s)",
+    )
+    e.add_argument("--out-md", default=None, help="markdown report instead of OUT/benchmarks.md")
+    e.add_argument("--out-json", default=None, help="raw results instead of OUT/baselines.json")
+    e.add_argument(
+        "--write-docs", action="store_true", help="also update docs/benchmarks.md and docs/img/ (in a checkout)"
+    )
     e.add_argument("--no-mpc", action="store_true", help="skip the MPC agents (calibrated, uncalibrated, oracle)")
     e.add_argument("--preset", choices=("fast", "paper"), default="fast", help="planner preset for the MPC agents")
     e.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")

@@ -6,6 +6,7 @@ import argparse
 import sys
 import time
 from collections.abc import Callable, Sequence
+from pathlib import Path
 
 from tradyn_agent.argtypes import nonneg_float as _nonneg_float
 from tradyn_agent.argtypes import nonneg_int as _nonneg_int
@@ -57,7 +58,7 @@ _RECIPE_FLAGS = ("out", "seed", "threads", "quiet", "device", "recipe", "command
 
 
 def cmd_train(args: argparse.Namespace) -> None:
-    from tradyn_agent.train import TrainConfig, train
+    from tradyn_agent.train import TrainConfig, Trainer
 
     _set_threads(args.threads)
     if args.recipe:
@@ -87,7 +88,11 @@ def cmd_train(args: argparse.Namespace) -> None:
         init_from=args.init_from or "",
         seed=0 if args.seed is None else args.seed,
     )
-    out = train(cfg, resume=args.resume, progress=not args.quiet)
+    trainer = Trainer(cfg)
+    out = trainer.run(resume=args.resume, progress=not args.quiet)
+    if trainer.resumed_from >= cfg.steps:
+        print(f"nothing left to do: the run in {out} is at step {trainer.resumed_from}, --steps is {cfg.steps}")
+        return
     print(f"run folder: {out} (best weights: {out / 'best.safetensors'})")
 
 
@@ -155,9 +160,36 @@ def _noise_kwargs(args: argparse.Namespace) -> dict:
     return {"action_noise": args.action_noise, "observation_noise": args.observation_noise, "map_noise": args.map_noise}
 
 
-def cmd_evaluate_prediction(args: argparse.Namespace) -> None:
-    import json
+_PREDICTION_UNITS = {
+    "position_m": ("position", "cm", 100.0),
+    "velocity_mps": ("velocity", "m/s", 1.0),
+    "angle_deg": ("heading", "deg", 1.0),
+}
 
+
+def prediction_table(summary: dict) -> str:
+    """The mean prediction errors of :func:`~tradyn_agent.evaluation.evaluate_prediction` as a text
+    table: one row per variant, one column per metric with the values at each reported horizon."""
+    from tradyn_agent.tables import text_table
+
+    keys = list(next(iter(summary.values()), {}))
+    metrics = list(dict.fromkeys(k.rsplit("_at_", 1)[0] for k in keys))
+    horizons = list(dict.fromkeys(k.rsplit("_at_", 1)[1] for k in keys))
+    headers = ["variant"]
+    for m in metrics:
+        label, unit, _ = _PREDICTION_UNITS.get(m, (m, "", 1.0))
+        headers.append(f"{label} [{unit}] at {'/'.join(horizons)} steps")
+    rows = []
+    for v, r in summary.items():
+        cells = [v]
+        for m in metrics:
+            scale = _PREDICTION_UNITS.get(m, (m, "", 1.0))[2]
+            cells.append(" / ".join(f"{r[f'{m}_at_{h}'] * scale:.2f}" for h in horizons))
+        rows.append(cells)
+    return text_table(headers, rows)
+
+
+def cmd_evaluate_prediction(args: argparse.Namespace) -> None:
     from tradyn_agent.evaluation import evaluate_prediction
 
     _set_threads(args.threads)
@@ -170,7 +202,8 @@ def cmd_evaluate_prediction(args: argparse.Namespace) -> None:
         split=args.split,
         **_noise_kwargs(args),
     )
-    print(json.dumps(summary, indent=2))
+    print(f"mean prediction error on {args.tasks} tasks ({args.split} split, seed {args.seed}):")
+    print(prediction_table(summary))
     print(f"wrote {args.out}/prediction.png, prediction.csv, prediction.json")
 
 
@@ -192,6 +225,8 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
     from tradyn_agent.evaluation import evaluate_planning
 
     _set_threads(args.threads)
+    runs = Path(args.out) / "runs"
+    before = set(runs.glob("*.npz")) if runs.is_dir() else set()
     summary = evaluate_planning(
         _load_models(args),
         args.out,
@@ -205,19 +240,24 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
         variants=args.variants,
         **_noise_kwargs(args),
     )
-    for v, r in summary["variants"].items():
-        f = r["failures"]
-        print(
-            f"{v:7s} failures 10/5/1 cm: {f['10cm']}/{f['5cm']}/{f['1cm']} of {r['runs']}   mean energy {r['mean_energy']:.3f}"
-        )
+    from tradyn_agent.tables import text_table
+
+    rows = [
+        [v, r["runs"], f"{r['failures']['10cm']}/{r['failures']['5cm']}/{r['failures']['1cm']}"]
+        + [f"{r['mean_energy']:.3f}", f"{100 * r['median_final_distance_m']:.2f}", f"{r['seconds_per_run']:.0f}"]
+        for v, r in summary["variants"].items()
+    ]
+    headers = ["variant", "runs", "failures 10/5/1 cm", "mean energy [sum u^2]", "median distance [cm]", "time [s]"]
+    print(f"planning on {args.tasks} tasks ({args.split} split, seed {args.seed}), preset {args.preset}:")
+    print(text_table(headers, rows))
+    if before and set(runs.glob("*.npz")) == before:
+        print(f"nothing left to plan: every run was already in {runs}; the summary was rebuilt from them")
     print(f"wrote {args.out}/planning.json, planning.csv and figures")
     if args.json:
         print(json.dumps(summary, indent=2))
 
 
 def cmd_evaluate_noise(args: argparse.Namespace) -> None:
-    import json
-
     from tradyn_agent.evaluation import noise_study
 
     _set_threads(args.threads)
@@ -243,17 +283,28 @@ def cmd_evaluate_noise(args: argparse.Namespace) -> None:
         bf16=args.bf16,
         param_weight=args.param_weight,
     )
-    print(json.dumps(summary, indent=2))
+    from tradyn_agent.tables import text_table
+
+    rows = [
+        [kind, level, f"{100 * r.get('+T-C', float('nan')):.0f}", f"{100 * r.get('+T+C', float('nan')):.0f}"]
+        + [f"{r['mean_energy_+T+C']:.3f}"]
+        for kind, levels in summary.items()
+        for level, r in levels.items()
+    ]
+    headers = ["noise", "level", "success +T-C [%]", "success +T+C [%]", "energy +T+C [sum u^2]"]
+    print(f"noise study on {args.tasks} tasks ({args.split} split, seed {args.seed}), success within 5 cm:")
+    print(text_table(headers, rows))
+    print(f"wrote {args.out}/noise.json and noise.png")
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
-    from pathlib import Path
-
     import gymnasium as gym
+    import numpy as np
 
     import tradyn_env  # noqa: F401 - registers the env
     from tradyn_agent.policy import MPCPolicy, collect_calibration
-    from tradyn_env.render import save_gif
+    from tradyn_env.dynamics import DT
+    from tradyn_env.render import draw_annotated_frame, save_gif
 
     _set_threads(args.threads)
     out = Path(args.out)
@@ -262,15 +313,35 @@ def cmd_demo(args: argparse.Namespace) -> None:
     obs, info = env.reset(seed=args.seed)
     policy = MPCPolicy.from_pretrained(env, name=args.model, online_calibration=False)
     policy.calibrate(*collect_calibration(env, 10, seed=args.seed))
-    frames = [env.render()]
+    u = env.unwrapped
+    fps = 50  # GIF viewers slow down shorter frame delays than 20 ms
+    title = f"MPC with '{args.model}', terrain {u.terrain_index}, seed {args.seed} (GIF at {fps * DT:g}x real time)"
+    trail = [u.state[:2].copy()]
+
+    def frame(step: int) -> np.ndarray:
+        return draw_annotated_frame(
+            u.agent_terrain,
+            u.state,
+            u.goal,
+            np.array(trail),
+            u.config.success_radius,
+            title=title,
+            step=step,
+            distance=float(np.hypot(*(u.state[:2] - u.goal))),
+            energy=float(info.get("throttle_energy", 0.0)),
+            dt=DT,
+        )
+
+    frames = [frame(0)]
     done = False
     t0 = time.time()
     while not done:
         action, _ = policy.predict(obs)
         obs, _, terminated, truncated, info = env.step(action)
-        frames.append(env.render())
+        trail.append(u.state[:2].copy())
+        frames.append(frame(len(frames)))
         done = terminated or truncated
-    save_gif(frames, out / "demo.gif")
+    save_gif(frames, out / "demo.gif", fps=fps)
     from PIL import Image
 
     Image.fromarray(frames[-1]).save(out / "demo.png")
@@ -430,7 +501,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--init-from", default=None, help="start from these weights (fine-tuning) instead of a random init")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_train)
+    p.set_defaults(func=cmd_train, resume_flags=["--resume"])
 
     p = sub.add_parser("info", help="print a model's config and provenance (recipe, seed, version, data, errors)")
     p.add_argument("model", help="a shipped model name or a .safetensors file")
@@ -492,7 +563,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_evaluate_noise)
 
     p = sub.add_parser("demo", help="plan with the shipped model on a test terrain; write a GIF and a PNG")
-    p.add_argument("--out", default="demo", help="output folder (default: %(default)s)")
+    p.add_argument("--out", default="results/demo", help="output folder (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--terrain", type=_terrain_arg, default="test", help="'test', 'train' or a built-in index")
     p.add_argument("--model", default="tradyn", choices=["tradyn", "tradyn-no-lookup"])
@@ -509,13 +580,30 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+def _prog() -> str:
+    """How this process was started: ``tradyn`` or ``python -m tradyn_agent.cli``."""
+    return "python -m tradyn_agent.cli" if Path(sys.argv[0]).name in ("cli.py", "__main__.py") else "tradyn"
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point of the ``tradyn`` console script; returns the exit code."""
+    """Entry point of the ``tradyn`` console script; returns the exit code (130 / 143 when a
+    long job stopped on SIGINT / SIGTERM after its checkpoint)."""
+    from tradyn_agent.interrupts import JobInterrupted, resume_command
+
     parser = build_parser()
+    argv = list(sys.argv[1:] if argv is None else argv)
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], None] = args.func
+    prog = _prog() if argv == sys.argv[1:] else "tradyn"
     try:
         func(args)
+    except JobInterrupted as exc:
+        again = resume_command(argv, prog, add=getattr(args, "resume_flags", ()))
+        print(f"tradyn {args.command}: {exc.message}; resume with: {again}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"tradyn {args.command}: interrupted (nothing saved since the last checkpoint)", file=sys.stderr)
+        return 130
     except (ValueError, TypeError, FileNotFoundError, FileExistsError, FloatingPointError) as exc:
         print(f"tradyn {args.command}: error: {exc}", file=sys.stderr)
         return 2

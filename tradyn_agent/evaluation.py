@@ -9,7 +9,6 @@ tasks through the vector env, and seeded.
 from __future__ import annotations
 
 import dataclasses
-import hashlib
 import json
 import math
 import time
@@ -21,9 +20,11 @@ import torch
 from scipy.stats import wilcoxon
 from tqdm.auto import tqdm
 
+from tradyn_agent.interrupts import JobInterrupted, raise_if_stopped, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset
 from tradyn_agent.policy import MPCPolicy, OraclePolicy
+from tradyn_agent.provenance import model_fingerprint, run_metadata
 from tradyn_agent.tasksets import (
     SPLITS,
     TaskSet,
@@ -71,6 +72,14 @@ def _plot(name: str, *args) -> None:
     getattr(plots, name)(*args)
 
 
+def _caption(taskset: TaskSet, model_seeds: int = 1) -> str:
+    """A figure caption naming the task set and the number of model seeds."""
+    return (
+        f"{len(taskset.tasks)} tasks ({taskset.split} split, seed {taskset.seed}), "
+        f"{model_seeds} model seed{'s' if model_seeds != 1 else ''}"
+    )
+
+
 VARIANTS = ("-T-C", "-T+C", "+T-C", "+T+C")
 PLANNING_VARIANTS = VARIANTS + ("oracle",)
 """What ``evaluate_planning(variants=...)`` accepts: the model variants and the oracle."""
@@ -95,7 +104,9 @@ def run_planning(
 
     Returns arrays over tasks: ``final_distance`` (m), ``energy`` (sum of throttle^2),
     ``positions`` (n, steps + 1, 2), executed ``actions`` (n, steps, 2), ``seconds`` (wall time),
-    ``evaluations_per_step``.
+    ``evaluations_per_step``. Inside :func:`~tradyn_agent.interrupts.stop_on_signals`, a stop
+    request ends the run after the current control step with
+    :class:`~tradyn_agent.interrupts.JobInterrupted` (the unfinished run is not returned).
     """
     n = len(taskset.tasks)
     env = make_env(n, max_episode_steps=episode_steps, **env_kwargs)
@@ -107,7 +118,9 @@ def run_planning(
     executed = []
     start = np.ones(n, dtype=bool)
     t0 = time.time()
-    for _ in tqdm(range(episode_steps), desc=desc, unit="step", disable=not progress, leave=False):
+    for t in tqdm(range(episode_steps), desc=desc, unit="step", disable=not progress, leave=False):
+        if stop_requested():
+            raise JobInterrupted(stop_signal(), f"{desc} stopped at control step {t} of {episode_steps}")
         actions, _ = policy.predict(obs, episode_start=start)
         start[:] = False
         obs, _, _, _, info = env.step(actions)
@@ -196,7 +209,9 @@ def evaluate_planning(
     """The planning protocol for the four variants (+ oracle); resumable per (variant, model seed).
 
     Each run is stored with a fingerprint of what made it (model weights, preset, tasks, noise);
-    resuming with anything else is an error, not a silent reuse.
+    resuming with anything else is an error, not a silent reuse. On SIGINT/SIGTERM the current
+    control step finishes, the unfinished run is dropped (the stored ones are kept) and
+    :class:`~tradyn_agent.interrupts.JobInterrupted` is raised; the same call resumes.
 
     Args:
         models: ``{"lookup": [models...], "no-lookup": [models...]}`` (one per model seed; an
@@ -228,41 +243,47 @@ def evaluate_planning(
     if include_oracle:
         jobs.append(("oracle", 0, oracle_factory(preset, seed), False, common))
     results: dict[tuple[str, int], dict[str, np.ndarray]] = {}
-    for variant, i, factory, cal, meta in jobs:
-        path = out / "runs" / f"{variant}_seed{i}.npz"
-        key = json.dumps(meta, sort_keys=True, default=str)
-        if path.exists():
-            with np.load(path) as f:
-                stored = str(f["config"]) if "config" in f.files else None
-                if stored != key:
-                    raise ValueError(
-                        f"{path} was planned with another model, preset, task set or noise than this call "
-                        "(or by an older version); pass a new out folder or delete the file"
-                    )
-                results[(variant, i)] = {k: f[k] for k in f.files if k != "config"}
-            continue
-        if variants is not None and variant not in variants:
-            continue
-        res = run_planning(factory, taskset, cal, progress=progress, desc=f"{variant} seed {i}", **env_kwargs)
-        np.savez(path, config=np.array(key), **res)
-        results[(variant, i)] = res
-    return summarize_planning(results, out, taskset)
+    with stop_on_signals():
+        for variant, i, factory, cal, meta in jobs:
+            path = out / "runs" / f"{variant}_seed{i}.npz"
+            key = json.dumps(meta, sort_keys=True, default=str)
+            if path.exists():
+                results[(variant, i)] = _stored_run(path, key)
+                continue
+            if variants is not None and variant not in variants:
+                continue
+            stored = f"{len(results)} of {len(jobs)} runs stored in {out / 'runs'}"
+            raise_if_stopped(f"planning stopped before {variant} seed {i}; {stored}")
+            try:
+                res = run_planning(factory, taskset, cal, progress=progress, desc=f"{variant} seed {i}", **env_kwargs)
+            except JobInterrupted as exc:
+                raise JobInterrupted(exc.signum, f"planning {exc.message} (run dropped); {stored}") from None
+            tmp = path.with_suffix(".tmp")
+            with open(tmp, "wb") as f:  # whole files only: a run file is complete or absent
+                np.savez(f, config=np.array(key), **res)
+            tmp.replace(path)
+            results[(variant, i)] = res
+    provenance = run_metadata(models, taskset, preset, env=env_kwargs, bf16=bf16)
+    return summarize_planning(results, out, taskset, provenance)
 
 
-def model_fingerprint(model: TradynModel | Sequence[TradynModel]) -> str:
-    """SHA-256 of a model's config and weights, or of an ensemble's members in order (identifies
-    the model a stored run used)."""
-    if isinstance(model, (list, tuple)):
-        return hashlib.sha256(" ".join(model_fingerprint(m) for m in model).encode()).hexdigest()
-    digest = hashlib.sha256(json.dumps(dataclasses.asdict(model.config), sort_keys=True).encode())
-    for name, tensor in sorted(model.state_dict().items()):
-        digest.update(name.encode())
-        digest.update(tensor.detach().cpu().contiguous().numpy().tobytes())
-    return digest.hexdigest()
+def _stored_run(path: Path, key: str) -> dict[str, np.ndarray]:
+    """The arrays of a stored planning run, checked against the fingerprint ``key`` of this call."""
+    with np.load(path) as f:
+        stored = str(f["config"]) if "config" in f.files else None
+        if stored != key:
+            raise ValueError(
+                f"{path} was planned with another model, preset, task set or noise than this call "
+                "(or by an older version); pass a new out folder or delete the file"
+            )
+        return {k: f[k] for k in f.files if k != "config"}
 
 
-def summarize_planning(results: dict[tuple[str, int], dict[str, np.ndarray]], out: Path, taskset: TaskSet) -> dict:
-    """Write ``planning.csv`` (per task), ``planning.json`` (summary) and figures; returns the summary."""
+def summarize_planning(
+    results: dict[tuple[str, int], dict[str, np.ndarray]], out: Path, taskset: TaskSet, provenance: dict | None = None
+) -> dict:
+    """Write ``planning.csv`` (per task), ``planning.json`` (summary, with ``provenance`` from
+    :func:`~tradyn_agent.provenance.run_metadata`) and figures; returns the summary."""
     import csv
 
     variants = sorted(
@@ -302,10 +323,12 @@ def summarize_planning(results: dict[tuple[str, int], dict[str, np.ndarray]], ou
                 summary["energy_vs_oracle_+T+C"] = float(
                     energies["+T+C"][both].mean() / energies["oracle"][both].mean()
                 )
+    summary["provenance"] = provenance if provenance is not None else run_metadata(taskset=taskset)
     (out / "planning.json").write_text(json.dumps(summary, indent=2))
     _plot("plot_trajectories", results, taskset, out / "planning_trajectories.png")
     if "comparison" in summary:
-        _plot("plot_comparison", summary["comparison"], out / "planning_comparison.png")
+        seeds = len({i for _, i in results})
+        _plot("plot_comparison", summary["comparison"], out / "planning_comparison.png", _caption(taskset, seeds))
     return summary
 
 
@@ -388,8 +411,10 @@ def evaluate_prediction(
         }
         for v, c in curves.items()
     }
-    (out / "prediction.json").write_text(json.dumps(summary, indent=2))
-    _plot("plot_prediction", curves, out / "prediction.png")
+    provenance = run_metadata(models, taskset, horizon_steps=horizon, env=env_kwargs)
+    (out / "prediction.json").write_text(json.dumps(summary | {"provenance": provenance}, indent=2))
+    seeds = max(len(models.get(k, [])) for k in ("lookup", "no-lookup"))
+    _plot("plot_prediction", curves, out / "prediction.png", _caption(taskset, seeds))
     return summary
 
 
@@ -424,6 +449,8 @@ def noise_study(
     (``seed`` also seeds the data). ``param_weight`` is the fine-tuning's
     auxiliary robot-parameter loss weight (``TrainConfig.param_weight``). Writes ``noise.json`` and
     ``noise.png``; returns the summary ``{kind: {level: {"+T+C": success, "+T-C": success}}}``.
+    On SIGINT/SIGTERM the fine-tuning or planning in progress stops after its checkpoint and
+    :class:`~tradyn_agent.interrupts.JobInterrupted` is raised; the same call resumes.
     """
     from tradyn_agent.data import DataConfig, generate_dataset
     from tradyn_agent.train import TrainConfig, train
@@ -432,50 +459,65 @@ def noise_study(
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     summary: dict = {}
-    for kind, values in levels.items():
-        if kind not in NOISE_KINDS:
-            raise ValueError(f"unknown noise kind {kind!r}; choose from {sorted(NOISE_KINDS)}")
-        for level in values:
-            tag = f"{kind}-{level:g}"
-            env_kwargs = {NOISE_KINDS[kind]: float(level)}
-            run = out / tag / "train"
-            if _unfinished(run, finetune_steps):
-                data = generate_dataset(
-                    DataConfig(n_train=n_train, n_val=n_val, seed=seed, **env_kwargs), progress=progress
-                )
-                # Fine-tuning a trained model: no KL warm-up (it would start at a tenth of the
-                # weight) and a lower learning rate than from scratch.
-                cfg = TrainConfig(
-                    out=str(run),
-                    init_from=str(init_from),
-                    steps=finetune_steps,
-                    lr=3e-4,
-                    kl_warmup_steps=0,
-                    bf16=True,
+    with stop_on_signals():
+        for kind, values in levels.items():
+            if kind not in NOISE_KINDS:
+                raise ValueError(f"unknown noise kind {kind!r}; choose from {sorted(NOISE_KINDS)}")
+            for level in values:
+                tag = f"{kind}-{level:g}"
+                env_kwargs = {NOISE_KINDS[kind]: float(level)}
+                run = out / tag / "train"
+                raise_if_stopped(f"noise study stopped before {tag}; the finished levels are stored in {out}")
+                if _unfinished(run, finetune_steps):
+                    data = generate_dataset(
+                        DataConfig(n_train=n_train, n_val=n_val, seed=seed, **env_kwargs), progress=progress
+                    )
+                    raise_if_stopped(f"noise study stopped after generating the {tag} data (not kept)")
+                    # Fine-tuning a trained model: no KL warm-up (it would start at a tenth of the
+                    # weight) and a lower learning rate than from scratch.
+                    cfg = TrainConfig(
+                        out=str(run),
+                        init_from=str(init_from),
+                        steps=finetune_steps,
+                        lr=3e-4,
+                        kl_warmup_steps=0,
+                        bf16=True,
+                        seed=seed,
+                        val_every=max(1, finetune_steps // 4),
+                        val_size=256,
+                        param_weight=param_weight,
+                    )
+                    train(cfg, resume=(run / "last.pt").exists(), progress=progress, dataset=data)
+                model = TradynModel.load(run / "best.safetensors")
+                result = evaluate_planning(
+                    {"lookup": [model]},
+                    out / tag,
+                    n_tasks=n_tasks,
                     seed=seed,
-                    val_every=max(1, finetune_steps // 4),
-                    val_size=256,
-                    param_weight=param_weight,
+                    split=split,
+                    preset=preset,
+                    include_oracle=False,
+                    progress=progress,
+                    bf16=bf16,
+                    **env_kwargs,
                 )
-                train(cfg, resume=(run / "last.pt").exists(), progress=progress, dataset=data)
-            model = TradynModel.load(run / "best.safetensors")
-            result = evaluate_planning(
-                {"lookup": [model]},
-                out / tag,
-                n_tasks=n_tasks,
-                seed=seed,
-                split=split,
-                preset=preset,
-                include_oracle=False,
-                progress=progress,
-                bf16=bf16,
-                **env_kwargs,
-            )
-            summary.setdefault(kind, {})[f"{level:g}"] = {
-                v: 1.0 - r["failures"]["5cm"] / r["runs"] for v, r in result["variants"].items()
-            } | {"mean_energy_+T+C": result["variants"]["+T+C"]["mean_energy"]}
-    (out / "noise.json").write_text(json.dumps(summary, indent=2))
-    _plot("plot_noise", summary, out / "noise.png")
+                summary.setdefault(kind, {})[f"{level:g}"] = {
+                    v: 1.0 - r["failures"]["5cm"] / r["runs"] for v, r in result["variants"].items()
+                } | {"mean_energy_+T+C": result["variants"]["+T+C"]["mean_energy"]}
+    provenance = run_metadata(
+        [TradynModel.load(init_from)],
+        preset=preset,
+        tasks={"split": split, "seed": seed, "n_tasks": n_tasks},
+        finetune_steps=finetune_steps,
+        n_train=n_train,
+        n_val=n_val,
+        data_seed=seed,
+        param_weight=param_weight,
+        bf16=bf16,
+    )
+    (out / "noise.json").write_text(json.dumps(summary | {"provenance": provenance}, indent=2))
+    caption = f"{n_tasks} tasks ({split} split, seed {seed}), fine-tuned {finetune_steps} steps"
+    _plot("plot_noise", summary, out / "noise.png", n_tasks, caption)
     return summary
 
 

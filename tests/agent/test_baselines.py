@@ -8,6 +8,8 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import os
+import signal
 from pathlib import Path
 
 import gymnasium as gym
@@ -31,7 +33,9 @@ from tradyn_agent.baselines import (  # noqa: E402
     load_sb3_agents,
     mpc_agent,
     oracle_agent,
+    planned_env_steps,
     register_cli,
+    rollout_steps,
     train_baseline,
     write_report,
 )
@@ -92,6 +96,49 @@ def test_resume_continues_from_the_newest_checkpoint(tmp_path):
     assert [p.name for p in tmp_path.glob("*replay_buffer*")] == ["sac_seed1_replay_buffer.pkl"]
     rows = (tmp_path / "sac_seed1_env0.monitor.csv").read_text().splitlines()[2:]
     assert len(rows) == 6  # 300 steps of 50-step episodes, appended across both runs
+
+
+def test_interrupted_training_checkpoints_and_resumes(tmp_path, monkeypatch):
+    from tradyn_agent.interrupts import JobInterrupted
+    from tradyn_env.env import TerrainUnicycleEnv
+
+    step, calls = TerrainUnicycleEnv.step, []
+
+    def step_then_sigterm(self, action):
+        calls.append(1)
+        if len(calls) == 120:
+            os.kill(os.getpid(), signal.SIGTERM)
+        return step(self, action)
+
+    monkeypatch.setattr(TerrainUnicycleEnv, "step", step_then_sigterm)
+    with pytest.raises(JobInterrupted) as exc:
+        train_baseline("sac", 300, 0, tmp_path, progress=False, checkpoint_every=1000, hyperparams=TINY)
+    assert exc.value.exit_code == 143 and "sac_seed0 stopped at 120 of 300 env steps" in exc.value.message
+    assert SAC.load(tmp_path / "sac_seed0_120_steps.zip").num_timesteps == 120
+    assert (tmp_path / "sac_seed0_replay_buffer_120_steps.pkl").is_file()
+    monkeypatch.setattr(TerrainUnicycleEnv, "step", step)
+    path = train_baseline("sac", 300, 0, tmp_path, progress=False, checkpoint_every=1000, hyperparams=TINY)
+    model = SAC.load(path)
+    model.load_replay_buffer(tmp_path / "sac_seed0_replay_buffer.pkl")
+    assert model.num_timesteps == 300 and model.replay_buffer.size() == 300
+
+
+def test_budgets_round_up_to_whole_rollouts():
+    assert rollout_steps("ppo") == 512 * 4 and rollout_steps("sac") == 1
+    assert planned_env_steps("ppo", 3000) == 4096
+    assert planned_env_steps("ppo", 5000, start_steps=4096) == 4096 + 2048
+    assert planned_env_steps("sac", 3000) == 3000 and planned_env_steps("ppo", 10, start_steps=20) == 20
+
+
+def test_cli_announces_a_rounded_budget(tmp_path, capsys, monkeypatch):
+    import tradyn_agent.baselines as baselines
+
+    monkeypatch.setattr(baselines, "train_baseline", lambda *a, **k: tmp_path / "ppo_seed0.zip")
+    args = _parser().parse_args(["baselines", "train", "--algo", "ppo", "--timesteps", "3000", "--out", str(tmp_path)])
+    args.func(args)
+    assert (
+        "ppo collects 2,048 env steps per rollout: training runs from 0 to 4,096 env steps" in capsys.readouterr().out
+    )
 
 
 def test_resume_refuses_other_hyperparameters(tmp_path):
@@ -289,6 +336,8 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
     )
     args.func(args)
     assert (tmp_path / "sac_seed0.zip").is_file() and "100 env steps" in capsys.readouterr().out
+    args.func(args)
+    assert f"nothing left to do: sac_seed0 in {tmp_path} is at 100 env steps" in capsys.readouterr().out
     md = tmp_path / "docs" / "benchmarks.md"
     raw = tmp_path / "results.json"
     args = parser.parse_args(
@@ -296,8 +345,30 @@ def test_cli_train_and_evaluate(tmp_path, capsys):
         + ["--out-md", str(md), "--out-json", str(raw)]
     )
     args.func(args)
-    assert set(json.loads(raw.read_text())) == {"sac_seed0", "random"}
+    saved = json.loads(raw.read_text())
+    assert set(saved) == {"sac_seed0", "random", "provenance"}
+    prov = saved["provenance"]
+    assert prov["tasks"] == {"split": "test", "seed": 0, "n_tasks": 1} and prov["tradyn_version"]
+    assert [m["name"] for m in prov["models"]["sb3"]] == ["sac_seed0"] and len(prov["models"]["sb3"][0]["sha256"]) == 64
     assert "| sac_seed0 |" in md.read_text() and "| random |" in md.read_text()
+    printed = capsys.readouterr().out
+    assert "success @5 cm [%]" in printed and "sac_seed0" in printed
+
+
+def test_cli_evaluate_writes_under_out_not_docs(tmp_path, capsys, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    parser = _parser()
+    args = parser.parse_args(["baselines", "evaluate", "--agents-dir", str(tmp_path), "--episodes", "1", "--no-mpc"])
+    args.func(args)
+    out = tmp_path / "results" / "baselines"
+    assert (out / "benchmarks.md").is_file() and (out / "baselines.json").is_file()
+    assert (out / "img" / "benchmarks-baselines.png").is_file()
+    assert not (tmp_path / "docs").exists()
+    args = parser.parse_args(
+        ["baselines", "evaluate", "--agents-dir", str(tmp_path), "--episodes", "1", "--no-mpc"] + ["--write-docs"]
+    )
+    args.func(args)
+    assert (tmp_path / "docs" / "benchmarks.md").is_file()
 
 
 def test_cli_rejects_bad_values(tmp_path, capsys):
