@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+from pathlib import Path
 
 
 def positive_int(text: str) -> int:
@@ -42,3 +43,33 @@ def terrain_arg(text: str) -> int | str:
         return int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(f"expected 'train', 'test' or a built-in index 0..99, got {text!r}") from None
+
+
+def terrain_or_png_arg(text: str):
+    """``'train'``, ``'test'``, a built-in index, or a PNG file read as a ``Terrain``."""
+    if text in ("train", "test") or text.lstrip("-").isdigit():
+        return terrain_arg(text)
+    path = Path(text)
+    if not path.is_file():
+        raise argparse.ArgumentTypeError(
+            f"expected 'train', 'test', a built-in index 0..99 or a PNG file, got {text!r} (no such file)"
+        )
+    from tradyn_env.terrain import Terrain
+
+    try:
+        return Terrain.from_png(path)
+    except (ValueError, TypeError, OSError) as exc:
+        raise argparse.ArgumentTypeError(f"cannot read {text!r} as a terrain map: {exc}") from None
+
+
+def add_threads_arg(parser: argparse.ArgumentParser, kind: str) -> None:
+    """``--threads`` with the default of ``kind`` (see :func:`tradyn_agent.runtime.default_threads`) in its help."""
+    from tradyn_agent.runtime import default_threads
+
+    what = {"single": "single-task planning", "batched": "batched work: all cores", "training": "training: all cores"}
+    parser.add_argument(
+        "--threads",
+        type=positive_int,
+        default=None,
+        help=f"torch CPU threads (default: {default_threads(kind)}, for {what[kind]}; see docs/performance.md#threads)",
+    )

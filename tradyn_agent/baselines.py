@@ -34,7 +34,7 @@ import numpy as np
 from gymnasium import spaces
 
 import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0
-from tradyn_agent.argtypes import positive_int
+from tradyn_agent.argtypes import add_threads_arg, positive_int
 from tradyn_agent.tasksets import SPLITS, TaskSet, make_tasks, single_task_options
 
 if TYPE_CHECKING:
@@ -429,7 +429,9 @@ def mpc_agent(calibrate: bool, preset: str | PlannerConfig = "fast", name: str =
     from tradyn_agent.policy import MPCPolicy
 
     def make(env: gym.Env) -> PolicyLike:
-        return MPCPolicy.from_pretrained(env, name=name, calibrate=calibrate, preset=preset, online_calibration=False)
+        return MPCPolicy.from_pretrained(
+            env, model=name, use_context=calibrate, preset=preset, online_calibration=False
+        )
 
     return Agent(make=make, on_reset=calibrate_on_reset if calibrate else None)
 
@@ -655,6 +657,9 @@ def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
+    from tradyn_agent.runtime import set_threads
+
+    set_threads(args.threads, "training")
     path = train_baseline(
         args.algo, args.timesteps, args.seed, args.out, progress=not args.quiet, checkpoint_every=args.checkpoint_every
     )
@@ -663,10 +668,9 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
-    if args.threads:
-        import torch
+    from tradyn_agent.runtime import set_threads
 
-        torch.set_num_threads(args.threads)
+    set_threads(args.threads, "single")  # one episode at a time: single-task planning
     agents: dict[str, Agent | PolicyLike] = dict(load_sb3_agents(args.agents_dir))
     if not args.no_mpc:
         agents["mpc (calibrated)"] = mpc_agent(calibrate=True, preset=args.preset)
@@ -700,6 +704,7 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="runs/baselines", help="output folder (default: %(default)s)")
     t.add_argument("--checkpoint-every", type=positive_int, default=None, help="env steps between checkpoints")
+    add_threads_arg(t, "training")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_train)
 
@@ -714,5 +719,5 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--out-json", default=None, help="also write the raw results to this JSON file")
     e.add_argument("--no-mpc", action="store_true", help="skip the MPC agents (calibrated, uncalibrated, oracle)")
     e.add_argument("--preset", choices=("fast", "paper"), default="fast", help="planner preset for the MPC agents")
-    e.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
+    add_threads_arg(e, "single")
     e.set_defaults(func=_cmd_evaluate)

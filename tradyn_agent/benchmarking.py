@@ -18,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from tradyn_agent.argtypes import positive_int
 from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
 from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
 from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
@@ -148,7 +149,7 @@ def bench_planning(presets: tuple[str, ...] = ("fast", "paper"), steps: int = 3)
     out = {}
     for key, preset, bf16, name in runs:
         env = gym.make("TerrainUnicycle-v0", terrain="test")
-        policy = MPCPolicy.from_pretrained(env, name=name, preset=preset, bf16=bf16)
+        policy = MPCPolicy.from_pretrained(env, model=name, preset=preset, bf16=bf16)
         obs, _ = env.reset(seed=0)
         policy.predict(obs)  # warm-up (terrain table, kernels)
         times = []
@@ -193,10 +194,17 @@ BENCHMARKS = {
 }
 
 
+BENCHMARK_THREADS = {"data": "batched", "training": "training", "training-memory": "training", "planning": "single"}
+"""The kind of work of each benchmark: its default threads (:func:`tradyn_agent.runtime.default_threads`)."""
+
+
 def cmd_benchmark(args: argparse.Namespace) -> None:
+    from tradyn_agent.runtime import set_threads
+
     names = list(BENCHMARKS) if args.which == "all" else [args.which]
     results = {}
     for name in names:
+        set_threads(args.threads, BENCHMARK_THREADS[name])
         t = time.time()
         results[name] = BENCHMARKS[name]()
         print(f"{name}: {json.dumps(results[name], default=float)} ({time.time() - t:.0f} s)")
@@ -217,4 +225,11 @@ def register_cli(subparsers) -> None:
         "which", nargs="?", default="all", choices=["all", *BENCHMARKS], help="which benchmark (default: all)"
     )
     p.add_argument("--write", default=None, help="markdown file to update (e.g. docs/performance.md)")
+    p.add_argument(
+        "--threads",
+        type=positive_int,
+        default=None,
+        help="torch CPU threads (default: each benchmark's kind of work: 1 for planning, all cores for data and "
+        "training; see docs/performance.md#threads)",
+    )
     p.set_defaults(func=cmd_benchmark)

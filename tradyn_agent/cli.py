@@ -7,23 +7,19 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 
+from tradyn_agent.argtypes import add_threads_arg as _add_threads_arg
 from tradyn_agent.argtypes import nonneg_float as _nonneg_float
 from tradyn_agent.argtypes import nonneg_int as _nonneg_int
 from tradyn_agent.argtypes import positive_int as _positive_int
-from tradyn_agent.argtypes import terrain_arg as _terrain_arg
+from tradyn_agent.argtypes import terrain_or_png_arg as _terrain_or_png_arg
 from tradyn_agent.planning import PRESETS
-
-
-def _set_threads(n: int | None) -> None:
-    if n:
-        import torch
-
-        torch.set_num_threads(n)
+from tradyn_agent.runtime import set_threads as _set_threads
 
 
 def cmd_generate_data(args: argparse.Namespace) -> None:
     from tradyn_agent.data import DataConfig, generate_dataset, save_dataset
 
+    _set_threads(args.threads, "batched")
     cfg = DataConfig(
         n_train=args.n_train,
         n_val=args.n_val,
@@ -54,9 +50,13 @@ def cmd_merge_data(args: argparse.Namespace) -> None:
 
 
 def cmd_train(args: argparse.Namespace) -> None:
+    from tradyn_agent.runtime import resolve_device
     from tradyn_agent.train import TrainConfig, train
 
-    _set_threads(args.threads)
+    _set_threads(args.threads, "training")
+    resolve_device(args.device)
+    if _nothing_left(args):
+        return
     cfg = TrainConfig(
         data=args.data,
         out=args.out,
@@ -85,9 +85,31 @@ def cmd_train(args: argparse.Namespace) -> None:
     print(f"run folder: {out} (best weights: {out / 'best.safetensors'})")
 
 
+def _nothing_left(args: argparse.Namespace) -> bool:
+    """Check the run folder against --resume and --steps (CLI advice); True if the run is already done."""
+    from pathlib import Path
+
+    ckpt = Path(args.out) / "last.pt"
+    if not ckpt.exists():
+        return False
+    if not args.resume:
+        raise FileExistsError(f"{ckpt} exists: add --resume to continue that run, or choose another --out")
+    import torch
+
+    step = int(torch.load(ckpt, map_location="cpu", weights_only=True)["step"])
+    if step < args.steps:
+        return False
+    print(
+        f"nothing left to do: the run in {args.out} is at step {step} and --steps is {args.steps}; "
+        f"pass a larger --steps to train on"
+    )
+    return True
+
+
 def cmd_interpolate(args: argparse.Namespace) -> None:
     from tradyn_agent.model import TradynModel, interpolate_weights
 
+    _set_threads(args.threads, "single")
     mixed = interpolate_weights(TradynModel.load(args.base), TradynModel.load(args.tuned), args.alpha)
     print(f"wrote {mixed.save(args.out)}: (1 - {args.alpha}) * {args.base} + {args.alpha} * {args.tuned}")
 
@@ -125,7 +147,7 @@ def cmd_evaluate_prediction(args: argparse.Namespace) -> None:
 
     from tradyn_agent.evaluation import evaluate_prediction
 
-    _set_threads(args.threads)
+    _set_threads(args.threads, "batched")
     summary = evaluate_prediction(
         _load_models(args),
         args.out,
@@ -156,7 +178,7 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
 
     from tradyn_agent.evaluation import evaluate_planning
 
-    _set_threads(args.threads)
+    _set_threads(args.threads, "batched")
     summary = evaluate_planning(
         _load_models(args),
         args.out,
@@ -185,7 +207,7 @@ def cmd_evaluate_noise(args: argparse.Namespace) -> None:
 
     from tradyn_agent.evaluation import noise_study
 
-    _set_threads(args.threads)
+    _set_threads(args.threads, "batched")
     levels = {k: v for k, v in (("action", args.action), ("observation", args.observation), ("map", args.map)) if v}
     if not levels:
         raise ValueError("give at least one of --action, --observation, --map (noise levels)")
@@ -211,6 +233,16 @@ def cmd_evaluate_noise(args: argparse.Namespace) -> None:
     print(json.dumps(summary, indent=2))
 
 
+def _model_list(text: str) -> str | list[str]:
+    """``--model``: a shipped name, a model file, or comma-separated ones (an ensemble)."""
+    names = [t.strip() for t in text.split(",") if t.strip()]
+    if not names:
+        raise argparse.ArgumentTypeError(
+            f"expected a shipped model name, a model file or a comma-separated list, got {text!r}"
+        )
+    return names[0] if len(names) == 1 else names
+
+
 def cmd_demo(args: argparse.Namespace) -> None:
     from pathlib import Path
 
@@ -220,12 +252,12 @@ def cmd_demo(args: argparse.Namespace) -> None:
     from tradyn_agent.policy import MPCPolicy, collect_calibration
     from tradyn_env.render import save_gif
 
-    _set_threads(args.threads)
+    _set_threads(args.threads, "single")
     out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     env = gym.make("TerrainUnicycle-v0", terrain=args.terrain, render_mode="rgb_array")
     obs, info = env.reset(seed=args.seed)
-    policy = MPCPolicy.from_pretrained(env, name=args.model, online_calibration=False)
+    policy = MPCPolicy.from_pretrained(env, model=args.model, online_calibration=False)
+    out.mkdir(parents=True, exist_ok=True)
     policy.calibrate(*collect_calibration(env, 10, seed=args.seed))
     frames = [env.render()]
     done = False
@@ -239,7 +271,9 @@ def cmd_demo(args: argparse.Namespace) -> None:
     from PIL import Image
 
     Image.fromarray(frames[-1]).save(out / "demo.png")
-    print(f"terrain {env.unwrapped.terrain_index}, robot {env.unwrapped.robot}")
+    base = env.unwrapped
+    where = f"terrain {base.terrain_index}" if base.terrain_index is not None else f"terrain {base.terrain.name}"
+    print(f"{where}, robot {base.robot}, model {args.model}")
     print(
         f"throttle energy {info['throttle_energy']:.3f}, final distance {info['distance'] * 100:.2f} cm, success (5 cm): {info['is_success']}"
     )
@@ -272,7 +306,7 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
         "--tasks", type=_positive_int, default=150, help="evaluation tasks on the test terrains (default: %(default)s)"
     )
     _add_task_set_args(p)
-    p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
+    _add_threads_arg(p, "batched")
     p.add_argument("--action-noise", type=_nonneg_float, default=0.0)
     p.add_argument("--observation-noise", type=_nonneg_float, default=0.0)
     p.add_argument("--map-noise", type=_nonneg_float, default=0.0)
@@ -322,6 +356,7 @@ def build_parser() -> argparse.ArgumentParser:
         default="",
         help="plan the planned settings with this model (shipped name or .safetensors) instead of the oracle",
     )
+    _add_threads_arg(p, "batched")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_generate_data)
 
@@ -383,8 +418,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--time-budget-min", type=_nonneg_float, default=0.0, help="stop after this many minutes (0: no limit)"
     )
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--device", default="cpu")
-    p.add_argument("--threads", type=_positive_int, default=None, help="torch CPU threads")
+    p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: %(default)s)")
+    _add_threads_arg(p, "training")
     p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
     p.add_argument("--init-from", default=None, help="start from these weights (fine-tuning) instead of a random init")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -395,6 +430,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--tuned", required=True, help="fine-tuned weights (.safetensors)")
     p.add_argument("--alpha", type=float, default=0.5, help="weight of --tuned (default: %(default)s)")
     p.add_argument("--out", required=True, help="output .safetensors")
+    _add_threads_arg(p, "single")
     p.set_defaults(func=cmd_interpolate)
 
     ev = sub.add_parser("evaluate", help="the paper's evaluation protocols").add_subparsers(
@@ -439,7 +475,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--n-val", type=_positive_int, default=500)
     p.add_argument("--tasks", type=_positive_int, default=50)
     _add_task_set_args(p)
-    p.add_argument("--threads", type=_positive_int, default=None)
+    _add_threads_arg(p, "batched")
     p.add_argument("--bf16", action="store_true", help="bfloat16 matrix products in planning")
     p.add_argument("--out", default="results/noise")
     p.add_argument("--quiet", action="store_true")
@@ -448,9 +484,20 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("demo", help="plan with the shipped model on a test terrain; write a GIF and a PNG")
     p.add_argument("--out", default="demo", help="output folder (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--terrain", type=_terrain_arg, default="test", help="'test', 'train' or a built-in index")
-    p.add_argument("--model", default="tradyn", choices=["tradyn", "tradyn-no-lookup"])
-    p.add_argument("--threads", type=_positive_int, default=None)
+    p.add_argument(
+        "--terrain",
+        type=_terrain_or_png_arg,
+        default="test",
+        help="'test' or 'train' (a random map of that set), a built-in index 0..99, or a PNG file (default: %(default)s)",
+    )
+    p.add_argument(
+        "--model",
+        type=_model_list,
+        default="tradyn",
+        help="a shipped model (tradyn, tradyn-no-lookup), a .safetensors file, or comma-separated ones "
+        "planned as an ensemble (default: %(default)s)",
+    )
+    _add_threads_arg(p, "single")
     p.set_defaults(func=cmd_demo)
 
     from tradyn_agent.baselines import register_cli as register_baselines
@@ -468,7 +515,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     func: Callable[[argparse.Namespace], None] = args.func
     try:
         func(args)
-    except (ValueError, TypeError, FileNotFoundError, FileExistsError, FloatingPointError) as exc:
+    except (ValueError, TypeError, FileNotFoundError, FileExistsError, IsADirectoryError, FloatingPointError) as exc:
         print(f"tradyn {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except ImportError as exc:  # optional extras: stable-baselines3 ([sb3]), matplotlib ([plot])

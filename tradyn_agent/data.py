@@ -258,7 +258,14 @@ def _planned_trajectories(
         if model is None:
             policy = OraclePolicy.from_env(env, seed=plan_seed, episode_length=steps)
         else:
-            policy = MPCPolicy(model, lambda: env.agent_terrains, seed=plan_seed, episode_length=steps, bf16=True)
+            policy = MPCPolicy(
+                model,
+                lambda: env.agent_terrains,
+                seed=plan_seed,
+                online_calibration=False,
+                episode_length=steps,
+                bf16=True,
+            )
             cal_actions = colored_noise_actions(rng, N_CALIBRATION, (n,)).astype(np.float32)
             policy.calibrate(*record_calibration(env, obs, cal_actions))
         start = np.ones(n, dtype=bool)

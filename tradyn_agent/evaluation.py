@@ -166,7 +166,7 @@ def model_policy_factory(
             lambda: env.agent_terrains,
             preset=preset,
             seed=seed,
-            calibrate=calibrate,
+            use_context=calibrate,
             online_calibration=online_calibration,
             bf16=bf16,
         )

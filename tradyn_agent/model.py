@@ -38,9 +38,9 @@ _SCALE = (0.5, 0.5, 5.0, 1.0, 1.0)
 PALETTE_EMBED_MAX = 65_536
 """Palettes up to this size (or the batch size) are embedded once per rollout, larger ones per step."""
 ACTION_GATE_BYTES = 64 * 2**20
-"""Memory for the action gates that :meth:`TradynModel.predict` precomputes per block of steps."""
+"""Memory for the action gates that :meth:`TradynModel.predict_normalised` precomputes per block of steps."""
 STATIC_GATE_BYTES = 64 * 2**20
-"""Largest (beta rows x palette) gate table that :meth:`TradynModel.predict` builds per rollout."""
+"""Largest (beta rows x palette) gate table that :meth:`TradynModel.predict_normalised` builds per rollout."""
 
 
 @dataclass(frozen=True)
@@ -266,7 +266,7 @@ class TradynModel(nn.Module):
             eps = torch.randn(mean_b.shape, generator=generator, device=dev)
             beta = mean_b + var_b.sqrt() * eps
         beta = beta.expand(b, -1)
-        mean, var = self.predict(x0, u, beta, table, ids)
+        mean, var = self.predict_normalised(x0, u, beta, table, ids)
         return mean * self.state_scale + self.state_offset, var * self.state_scale**2
 
     def terrain_table(
@@ -290,7 +290,7 @@ class TradynModel(nn.Module):
         maps = list({id(t): t for t in terrains}.values())
         return TerrainTable(maps, dev), torch.as_tensor(ids, dtype=torch.int64, device=dev)
 
-    def predict(
+    def predict_normalised(
         self,
         x0: torch.Tensor,
         u: torch.Tensor,
@@ -419,6 +419,18 @@ class TradynModel(nn.Module):
         mean = torch.stack(means, dim=1)
         return mean, (torch.stack(variances, dim=1) if return_var else None)
 
+    def predict(self, *args, **kwargs) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """Deprecated name of :meth:`predict_normalised` (physical units: :meth:`rollout`)."""
+        import warnings
+
+        warnings.warn(
+            "TradynModel.predict is now predict_normalised (normalised units; rollout speaks physical units); "
+            "the old name goes in the next version",
+            DeprecationWarning,
+            stacklevel=2,
+        )
+        return self.predict_normalised(*args, **kwargs)
+
     # -- persistence ----------------------------------------------------------------------------
     def save(self, path: str | PathLike) -> Path:
         """Write weights (safetensors) with the JSON config and format version in its header."""
@@ -439,6 +451,10 @@ class TradynModel(nn.Module):
         from safetensors import safe_open
 
         path = Path(path)
+        if path.is_dir():
+            inside = sorted(q.name for q in path.glob("*.safetensors"))
+            hint = f" (it holds {', '.join(inside)})" if inside else ""
+            raise IsADirectoryError(f"{path} is a folder; expected a .safetensors model file{hint}")
         if not path.exists():
             raise FileNotFoundError(f"model file not found: {path}")
         try:

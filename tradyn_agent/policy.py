@@ -15,15 +15,20 @@ Both policies replan every step with a receding horizon shrunk to the steps left
 from __future__ import annotations
 
 import abc
+import warnings
 from collections.abc import Callable, Sequence
+from os import PathLike
 
 import gymnasium as gym
 import numpy as np
 import torch
 
+from tradyn_agent.envaccess import env_views, local_subenvs
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset, optimize, planning_cost, shift_warm_start
+from tradyn_agent.runtime import resolve_device
+from tradyn_env import MAX_EPISODE_STEPS
 from tradyn_env.dynamics import exact_step_arrays
 from tradyn_env.env import TerrainUnicycleEnv
 from tradyn_env.noise import colored_noise_actions
@@ -31,18 +36,14 @@ from tradyn_env.terrain import Terrain, TerrainStack
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
 TerrainSource = Terrain | Sequence[Terrain] | Callable[[], Terrain | Sequence[Terrain]]
+ModelSource = str | PathLike | TradynModel | Sequence[str | PathLike | TradynModel]
+"""A shipped model's name, a model file, a loaded model, or a list of them (an ensemble)."""
+Clock = Callable[[], int | np.ndarray]
+ONLINE_CALIBRATION = True
+"""Default of ``online_calibration`` (constructor and :meth:`MPCPolicy.from_pretrained`): add the
+transitions seen in the episode to the context (pass False for the paper's protocol)."""
 MAX_ROWS = 1 << 16
 """Candidate rollouts evaluated at once; larger batches are chunked to bound memory (~0.5 GB)."""
-
-
-def _env_views(env: gym.Env) -> tuple[Callable[[], Terrain | list[Terrain]], Callable[[], int | np.ndarray]]:
-    """The agent's map(s) and the steps-since-reset clock of a single or vector TerrainUnicycle env."""
-    base = env.unwrapped
-    if isinstance(base, TerrainUnicycleVectorEnv):
-        return (lambda: base.agent_terrains), (lambda: base.steps)
-    if isinstance(base, TerrainUnicycleEnv):
-        return (lambda: base.agent_terrain), (lambda: base.elapsed_steps)
-    raise TypeError(f"env must be a TerrainUnicycle env, got {type(base).__name__}")
 
 
 def _split_observation(observation) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -77,18 +78,28 @@ class _RecedingHorizonPolicy(abc.ABC):
     decides the steps left and detects new episodes, so plain loops need no ``episode_start``.
     """
 
-    clock: Callable[[], int | np.ndarray] | None = None
-
-    def __init__(self, preset: str | PlannerConfig, episode_length: int, seed: int, device: str | torch.device) -> None:
+    def __init__(
+        self,
+        preset: str | PlannerConfig,
+        episode_length: int,
+        seed: int,
+        device: str | torch.device,
+        clock: Clock | None = None,
+    ) -> None:
         self.planner = get_preset(preset)
-        if isinstance(episode_length, bool) or not isinstance(episode_length, int) or episode_length < 1:
+        if isinstance(episode_length, bool) or not isinstance(episode_length, (int, np.integer)) or episode_length < 1:
             raise ValueError(f"episode_length must be a positive integer, got {episode_length!r}")
-        self.episode_length = episode_length
-        self.device = torch.device(device)
+        if clock is not None and not callable(clock):
+            raise TypeError(f"clock must be a callable returning the steps since reset, got {type(clock).__name__}")
+        self.episode_length = int(episode_length)
+        self.clock = clock
+        """Returns the env's steps since reset (int or (n,)); None: count steps, trust ``episode_start``."""
+        self.device = resolve_device(device)
         self.rng = np.random.default_rng(seed)
         self.evaluations = 0
         """Candidate rollouts evaluated so far (summed over tasks)."""
         self._n = 0
+        self._unnormalise: Callable | None = None  # set from the env: undoes VecNormalize on observations
 
     # -- to implement -----------------------------------------------------------------------------
     @abc.abstractmethod
@@ -114,20 +125,29 @@ class _RecedingHorizonPolicy(abc.ABC):
         self._plans: list[torch.Tensor | None] = [None] * n
         self._start(np.arange(n))
 
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """Plan and return ``(actions, state)`` (SB3's contract; ``state`` is returned unchanged).
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Plan and return ``(actions, state)`` (SB3's ``PolicyPredictor``; ``state`` is returned unchanged).
 
         Args:
             observation: (10,) or (n, 10) env observations, or a goal-conditioned dict.
             state: ignored (kept for SB3 compatibility); ``state=None`` with ``episode_start``
                 None on a new batch size starts new episodes.
-            episode_start: (n,) bools; True clears that env's online transitions and warm start
-                (the calibration set by ``calibrate`` is kept).
+            episode_start: (n,) bools (as ``evaluate_policy`` passes them); True clears that env's
+                online transitions and warm start (the calibration set by ``calibrate`` is kept).
+                With a ``clock`` (``from_pretrained``), a clock at 0 also starts an episode.
             deterministic: accepted for compatibility; planning is seeded either way.
 
         Returns:
             actions (2,) or (n, 2) float32 in [-1, 1], and ``state``.
         """
+        if self._unnormalise is not None:
+            observation = self._unnormalise(observation)
         obs, goal, single = _split_observation(observation)
         n = obs.shape[0]
         if n != self._n:
@@ -175,6 +195,9 @@ class _RecedingHorizonPolicy(abc.ABC):
 class MPCPolicy(_RecedingHorizonPolicy):
     """MPC with a TRADYN model (``predict`` follows Stable-Baselines3).
 
+    Build it with :meth:`from_pretrained` from an env (it reads the agent's maps, the episode
+    clock and the time limit from the env), or with the constructor from explicit parts.
+
     Args:
         model: a trained :class:`TradynModel`, or a sequence of them (an ensemble: each member
             infers its own belief from the same context, and the planner minimises the members'
@@ -184,11 +207,15 @@ class MPCPolicy(_RecedingHorizonPolicy):
         preset: ``"fast"`` (iCEM, default), ``"paper"`` (the authors' CEM) or a ``PlannerConfig``.
         device: torch device for planning.
         seed: seeds the candidate noise.
-        calibrate: use context at all; False is the uncalibrated variant (empty context).
+        use_context: infer the robot from context at all; False is the uncalibrated variant
+            (empty context, :meth:`calibrate` has no effect).
         online_calibration: add the transitions observed during an episode to the context.
         episode_length: steps per episode (the horizon shrinks to the steps left).
+        clock: returns the env's steps since reset (an int or (n,) ints); with it the policy
+            knows the steps left and notices new episodes without ``episode_start``.
         bf16: bfloat16 for the GRU's matrix products (faster on CPUs with AMX; gates, hidden state
             and decoders stay float32).
+        calibrate: deprecated name of ``use_context``.
 
     Example:
         >>> import gymnasium as gym, tradyn_env
@@ -196,7 +223,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         >>> env = gym.make("TerrainUnicycle-v0", terrain="test")
         >>> policy = MPCPolicy.from_pretrained(env)
         >>> obs, info = env.reset(seed=0)
-        >>> action, _ = policy.predict(obs, episode_start=[True])
+        >>> action, _ = policy.predict(obs)
         >>> action.shape
         (2,)
     """
@@ -208,54 +235,97 @@ class MPCPolicy(_RecedingHorizonPolicy):
         preset: str | PlannerConfig = "fast",
         device: str | torch.device = "cpu",
         seed: int = 0,
-        calibrate: bool = True,
-        online_calibration: bool = False,
-        episode_length: int = 50,
+        use_context: bool = True,
+        online_calibration: bool = ONLINE_CALIBRATION,
+        episode_length: int = MAX_EPISODE_STEPS,
+        clock: Clock | None = None,
         bf16: bool = False,
+        *,
+        calibrate: bool | None = None,
     ) -> None:
+        if calibrate is not None:
+            warnings.warn(
+                "MPCPolicy(calibrate=...) is now use_context=...; the old name goes in the next version",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            use_context = calibrate
         members = list(model) if isinstance(model, (list, tuple)) else [model]
         bad = [type(m).__name__ for m in members if not isinstance(m, TradynModel)]
         if bad or not members:
             raise TypeError(
                 f"model must be a TradynModel or a non-empty sequence of them, got {bad or 'an empty sequence'}"
+                " (MPCPolicy.from_pretrained also takes names and files)"
             )
         if len({m.config.terrain_lookup for m in members}) > 1:
             raise ValueError("an ensemble must not mix models with and without terrain lookup")
-        super().__init__(preset, episode_length, seed, device)
+        super().__init__(preset, episode_length, seed, device, clock)
         self.models = [m.to(self.device).eval() for m in members]
         """The ensemble's members (one for a single model)."""
         self.model = self.models[0]
         self.terrain_source = terrain
-        self.use_context = bool(calibrate)
+        self.use_context = bool(use_context)
         self.online_calibration = bool(online_calibration) and self.use_context
         self.bf16 = bool(bf16)
         self._calibration: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._maps: list[Terrain] = []
         self._table: TerrainTable | None = None
         self._table_key: tuple[int, ...] = ()
+        self._maps_at_starts_only = False  # set for envs in other processes (each read copies the maps)
 
     @classmethod
     def from_pretrained(
         cls,
-        env: gym.Env,
-        name: str = "tradyn",
-        calibrate: bool = True,
+        env,
+        model: ModelSource = "tradyn",
+        use_context: bool = True,
         preset: str | PlannerConfig = "fast",
+        *,
+        name: str | None = None,
+        calibrate: bool | None = None,
         **kwargs,
     ) -> MPCPolicy:
-        """A policy with a shipped model (``"tradyn"`` or ``"tradyn-no-lookup"``) that reads the
-        agent's (possibly noisy) map from ``env``.
+        """A policy that reads the agent's (possibly noisy) maps, the episode clock and the time
+        limit from ``env``.
 
-        With ``calibrate=True`` the policy also calibrates online from its own transitions
-        (call :meth:`calibrate` with :func:`collect_calibration` for the paper's protocol).
+        Args:
+            env: a ``TerrainUnicycle-v0`` env (wrapped or not), a Gymnasium vector env (native,
+                ``SyncVectorEnv`` or ``AsyncVectorEnv``) or a Stable-Baselines3 ``VecEnv``
+                (``DummyVecEnv``, ``SubprocVecEnv``, also wrapped, e.g. by ``VecNormalize``,
+                whose observation normalisation the policy undoes).
+            model: a shipped name (``"tradyn"``, ``"tradyn-no-lookup"``), a model file written by
+                ``tradyn train`` / :meth:`TradynModel.save`, a loaded :class:`TradynModel`, or a
+                list of any of these (an ensemble).
+            use_context: as for the constructor.
+            preset: planner preset or ``PlannerConfig``.
+            name: deprecated name of ``model``.
+            calibrate: deprecated name of ``use_context``.
+            kwargs: other constructor arguments (``episode_length`` and ``clock`` default to the env's).
+
+        Online calibration is on by default (:data:`ONLINE_CALIBRATION`); for the paper's protocol
+        pass ``online_calibration=False`` and call :meth:`calibrate` with :func:`collect_calibration`.
         """
-        from tradyn_agent.pretrained import load_pretrained
-
-        source, clock = _env_views(env)
-        kwargs.setdefault("online_calibration", calibrate)
-        model = load_pretrained(name)
-        policy = cls(model, source, preset=preset, calibrate=calibrate, **kwargs)
-        policy.clock = clock
+        if name is not None:
+            warnings.warn(
+                "MPCPolicy.from_pretrained(name=...) is now model=...; the old name goes in the next version",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            model = name
+        if calibrate is not None:
+            warnings.warn(
+                "MPCPolicy.from_pretrained(calibrate=...) is now use_context=...; the old name goes in the next version",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            use_context = calibrate
+        views = env_views(env)
+        kwargs.setdefault("clock", views.clock)
+        if views.episode_length is not None:
+            kwargs.setdefault("episode_length", views.episode_length)
+        policy = cls(resolve_models(model), views.terrain, preset=preset, use_context=use_context, **kwargs)
+        policy._maps_at_starts_only = views.remote
+        policy._unnormalise = views.unnormalise
         return policy
 
     # -- calibration ------------------------------------------------------------------------------
@@ -312,7 +382,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
             self._table_key = key
 
     def _observe(self, obs: np.ndarray) -> None:
-        if callable(self.terrain_source):
+        if callable(self.terrain_source) and not self._maps_at_starts_only:
             self._refresh_maps()  # cheap unless the env switched maps without an episode_start
         if self.online_calibration and self._prev_obs is not None:
             for r in range(self._n):
@@ -389,7 +459,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
             raise ValueError(f"actions must be finite and in [-1, 1], got values in [{u.min()}, {u.max()}]")
         if n != self._n:
             self.reset(n)
-        elif callable(self.terrain_source):
+        elif callable(self.terrain_source) and not self._maps_at_starts_only:
             self._refresh_maps()
         x0 = torch.as_tensor(obs, device=self.device)
         u_t = torch.as_tensor(u, device=self.device)
@@ -397,7 +467,9 @@ class MPCPolicy(_RecedingHorizonPolicy):
         xy = 0.0
         for i, m in enumerate(self.models):
             with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-                mean, _ = m.predict(x0, u_t, self.belief(np.arange(n), i), self._table, ids, return_var=False)
+                mean, _ = m.predict_normalised(
+                    x0, u_t, self.belief(np.arange(n), i), self._table, ids, return_var=False
+                )
             xy = xy + (mean[..., :2].float() * m.state_scale[:2] + m.state_offset[:2]).cpu().numpy()
         xy = xy / len(self.models)
         return xy[0] if single else xy
@@ -423,7 +495,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
                     sl = slice(s, s + MAX_ROWS)
                     first, last = int(rows_task[sl][0]), int(rows_task[sl][-1])  # the chunk's tasks
                     with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=self.bf16):
-                        mean, _ = m.predict(
+                        mean, _ = m.predict_normalised(
                             rows_x0[sl],
                             flat[sl],
                             beta[first : last + 1],
@@ -440,6 +512,24 @@ class MPCPolicy(_RecedingHorizonPolicy):
         return objective
 
 
+def resolve_models(model: ModelSource, device: torch.device | str = "cpu") -> TradynModel | list[TradynModel]:
+    """A loaded model (or a list of them) from names, files or models; see :data:`ModelSource`."""
+    from tradyn_agent.pretrained import load_model
+
+    def one(m) -> TradynModel:
+        if isinstance(m, TradynModel):
+            return m
+        if isinstance(m, (str, PathLike)):
+            return load_model(m, device)
+        raise TypeError(f"model must be a shipped name, a model file or a TradynModel, got {type(m).__name__}")
+
+    if isinstance(model, (list, tuple)):
+        if not model:
+            raise ValueError("model is an empty list; give at least one name, file or TradynModel")
+        return [one(m) for m in model]
+    return one(model)
+
+
 class OraclePolicy(_RecedingHorizonPolicy):
     """The same planner on the true simulator with the true robot parameters and friction.
 
@@ -453,28 +543,34 @@ class OraclePolicy(_RecedingHorizonPolicy):
         tasks: Callable[[], list[tuple[np.ndarray, np.ndarray, Terrain]]],
         preset: str | PlannerConfig = "fast",
         seed: int = 0,
-        episode_length: int = 50,
+        episode_length: int = MAX_EPISODE_STEPS,
+        clock: Clock | None = None,
     ) -> None:
-        super().__init__(preset, episode_length, seed, "cpu")
+        super().__init__(preset, episode_length, seed, "cpu", clock)
         self.tasks = tasks
 
     @classmethod
     def from_env(
-        cls, env: gym.Env, preset: str | PlannerConfig = "fast", seed: int = 0, episode_length: int = 50
+        cls, env: gym.Env, preset: str | PlannerConfig = "fast", seed: int = 0, episode_length: int | None = None
     ) -> OraclePolicy:
-        """An oracle reading the true state, robot and terrain of ``env`` (single or vector env)."""
+        """An oracle reading the true state, robot and terrain of ``env`` (single or native vector
+        env, wrapped or not); ``episode_length`` defaults to the env's time limit."""
         base = env.unwrapped
         if not isinstance(base, (TerrainUnicycleEnv, TerrainUnicycleVectorEnv)):
-            raise TypeError(f"env must be a TerrainUnicycle env, got {type(base).__name__}")
+            raise TypeError(
+                f"env must be a TerrainUnicycle env or TerrainUnicycleVectorEnv (the oracle reads their true state), "
+                f"got {type(base).__name__}"
+            )
 
         def source() -> list[tuple[np.ndarray, np.ndarray, Terrain]]:
             if isinstance(base, TerrainUnicycleVectorEnv):
                 return [(base.states[i].copy(), t.robot.as_array(), t.terrain) for i, t in enumerate(base.tasks)]
             return [(base.state, base.robot.as_array(), base.terrain)]
 
-        policy = cls(source, preset=preset, seed=seed, episode_length=episode_length)
-        policy.clock = _env_views(env)[1]
-        return policy
+        views = env_views(env)
+        if episode_length is None:
+            episode_length = views.episode_length or MAX_EPISODE_STEPS
+        return cls(source, preset=preset, seed=seed, episode_length=episode_length, clock=views.clock)
 
     def _start(self, rows: np.ndarray) -> None:
         return None  # the oracle keeps nothing per episode besides the warm starts
@@ -506,20 +602,47 @@ class OraclePolicy(_RecedingHorizonPolicy):
         return objective
 
 
-def collect_calibration(
-    env: gym.Env, n: int = 10, seed: int | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def collect_calibration(env, n: int = 10, seed: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Record ``n`` colored-noise transitions from the current task's start state, then put the env
     back into the same task (same start, goal, robot and terrain).
 
-    Call it right after ``env.reset``. Returns ``(obs (n, 10), actions (n, 2), next_obs (n, 10))``,
-    which :meth:`MPCPolicy.calibrate` accepts. ``env`` must be a single ``TerrainUnicycle-v0``.
+    Call it right after ``env.reset``. ``env`` is a single ``TerrainUnicycle-v0`` (wrapped or not),
+    or a vector env whose sub-envs run in this process (native, Gymnasium ``SyncVectorEnv``, SB3
+    ``DummyVecEnv``, also under ``VecNormalize``; the transitions are in physical units).
+
+    Returns:
+        ``(obs, actions, next_obs)``: ``(n, 10), (n, 2), (n, 10)`` for a single env and
+        ``(n_envs, n, 10), (n_envs, n, 2), (n_envs, n, 10)`` for a vector env (sub-env ``i``
+        draws its noise from ``seed + i``), which :meth:`MPCPolicy.calibrate` accepts.
     """
-    base = env.unwrapped
-    if not isinstance(base, TerrainUnicycleEnv):
-        raise TypeError(f"collect_calibration needs a single TerrainUnicycle env, got {type(base).__name__}")
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+    if isinstance(n, bool) or not isinstance(n, (int, np.integer)) or n < 1:
         raise ValueError(f"n must be a positive integer, got {n!r}")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer))):
+        raise TypeError(f"seed must be an int or None, got {seed!r}")
+    n = int(n)
+    base = getattr(env, "unwrapped", None)
+    if isinstance(base, TerrainUnicycleEnv):
+        return _collect_single(env, base, n, seed)
+    if isinstance(base, TerrainUnicycleVectorEnv):
+        from tradyn_agent.tasksets import record_calibration, task_options
+
+        if base.steps.any():
+            raise ValueError("collect_calibration must be called right after reset (some robots have moved)")
+        obs, _ = base.reset(options=task_options(base.tasks))  # the same tasks: their start observations
+        rng = np.random.default_rng(seed)
+        return record_calibration(base, obs, colored_noise_actions(rng, n, (base.num_envs,)).astype(np.float32))
+    subenvs = local_subenvs(env)
+    if subenvs is None:
+        raise TypeError(
+            "collect_calibration needs a TerrainUnicycle-v0 env or a vector env whose sub-envs run in this process "
+            f"(native, SyncVectorEnv, DummyVecEnv), got {type(env).__name__}; with sub-envs in worker processes, "
+            "record calibration in each worker, or plan with online_calibration=True instead"
+        )
+    parts = [collect_calibration(e, n, None if seed is None else int(seed) + i) for i, e in enumerate(subenvs)]
+    return tuple(np.stack([p[j] for p in parts]) for j in range(3))
+
+
+def _collect_single(env: gym.Env, base: TerrainUnicycleEnv, n: int, seed: int | None):
     task = {
         "state": base.start,
         "goal": base.goal,

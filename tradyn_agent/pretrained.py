@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import difflib
 from importlib import resources
+from os import PathLike
 from pathlib import Path
 
 import torch
@@ -32,7 +34,7 @@ def load_pretrained(name: str = "tradyn", device: torch.device | str = "cpu") ->
     if name in REMOVED:
         raise ValueError(REMOVED[name])
     if name not in PRETRAINED:
-        raise ValueError(f"unknown pretrained model {name!r}; available: {sorted(PRETRAINED)}")
+        raise ValueError(f"unknown pretrained model {name!r}{_did_you_mean(name)}; shipped: {', '.join(PRETRAINED)}")
     path = resources.files("tradyn_agent") / "pretrained" / PRETRAINED[name]
     if not path.is_file():
         raise FileNotFoundError(
@@ -42,10 +44,20 @@ def load_pretrained(name: str = "tradyn", device: torch.device | str = "cpu") ->
         return TradynModel.load(p, device=device)
 
 
-def load_model(name_or_path: str, device: torch.device | str = "cpu") -> TradynModel:
+def _did_you_mean(name: str) -> str:
+    close = difflib.get_close_matches(str(name), list(PRETRAINED), n=1)
+    return f" (did you mean {close[0]!r}?)" if close else ""
+
+
+def load_model(name_or_path: str | PathLike, device: torch.device | str = "cpu") -> TradynModel:
     """A shipped model by name (see :data:`PRETRAINED`) or a model file written by ``TradynModel.save``."""
-    if name_or_path in PRETRAINED or name_or_path in REMOVED:
+    if isinstance(name_or_path, str) and (name_or_path in PRETRAINED or name_or_path in REMOVED):
         return load_pretrained(name_or_path, device)
-    if not Path(name_or_path).is_file():
-        raise FileNotFoundError(f"{name_or_path!r} is neither a shipped model {sorted(PRETRAINED)} nor a model file")
+    if not isinstance(name_or_path, (str, PathLike)):
+        raise TypeError(f"expected a shipped model name or a model file path, got {type(name_or_path).__name__}")
+    if not Path(name_or_path).exists():
+        raise FileNotFoundError(
+            f"{str(name_or_path)!r} is neither a shipped model{_did_you_mean(name_or_path)} "
+            f"({', '.join(PRETRAINED)}) nor an existing model file"
+        )
     return TradynModel.load(name_or_path, device)

@@ -18,6 +18,7 @@ import csv
 import json
 import math
 import time
+import warnings
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
@@ -405,8 +406,15 @@ class Trainer:
         self.out.mkdir(parents=True, exist_ok=True)
         if resume and self.ckpt_path.exists():
             self.load_checkpoint()
+            if self.step >= cfg.steps:
+                warnings.warn(
+                    f"nothing left to do: the run in {self.out} is at step {self.step} and steps={cfg.steps}; "
+                    "raise TrainConfig.steps to train on",
+                    stacklevel=2,
+                )
+                return self.out
         elif self.ckpt_path.exists() and not resume:
-            raise FileExistsError(f"{self.ckpt_path} exists: pass resume=True (--resume) or choose another --out")
+            raise FileExistsError(f"{self.ckpt_path} exists: pass resume=True to continue it, or choose another out")
         if self.step == 0 and cfg.pretrain_context_steps > 0:
             errs = pretrain_context(
                 self.model,

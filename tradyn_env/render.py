@@ -86,15 +86,28 @@ def save_gif(frames: Sequence[np.ndarray], path: str | PathLike, fps: int = 20) 
 def record_episode_gif(
     env, policy, path: str | PathLike, seed: int | None = None, options: dict | None = None, fps: int = 20
 ) -> dict:
-    """Run one episode of ``env`` (render_mode ``"rgb_array"``) with ``policy(obs) -> action`` and save a GIF.
+    """Run one episode of ``env`` (render_mode ``"rgb_array"``) and save it as a GIF.
 
-    Returns the last step's ``info``.
+    ``policy`` is anything with Stable-Baselines3's ``predict(obs) -> (action, state)`` (an SB3
+    model, ``MPCPolicy``) or a plain callable ``policy(obs) -> action``. Returns the last step's ``info``.
     """
+    if hasattr(policy, "predict"):
+        state, start = None, np.ones(1, dtype=bool)
+
+        def act(obs):
+            nonlocal state, start
+            action, state = policy.predict(obs, state=state, episode_start=start, deterministic=True)
+            start = np.zeros(1, dtype=bool)
+            return action
+    elif callable(policy):
+        act = policy
+    else:
+        raise TypeError(f"policy must have a predict(obs) method or be callable, got {type(policy).__name__}")
     obs, info = env.reset(seed=seed, options=options)
     frames = [env.render()]
     done = False
     while not done:
-        obs, _, terminated, truncated, info = env.step(policy(obs))
+        obs, _, terminated, truncated, info = env.step(act(obs))
         frames.append(env.render())
         done = terminated or truncated
     save_gif(frames, path, fps=fps)

@@ -71,7 +71,7 @@ def test_prediction_loop_matches_fused_gru(rng):
     beta = torch.randn(3, 16)
     table = TerrainTable([tradyn_env.builtin_terrain(0)])
     with torch.no_grad():
-        mean, var = m.predict(x0, u, beta, table, torch.zeros(3, dtype=torch.int64))
+        mean, var = m.predict_normalised(x0, u, beta, table, torch.zeros(3, dtype=torch.int64))
         gin = torch.cat([m.e_u(u), m.e_beta(beta)[:, None].expand(-1, 6, -1)], -1)
         out, _ = m.gru(gin, m.encode_state(x0)[None])
         ref_mean, ref_var = m.decode(out)
@@ -166,12 +166,12 @@ def test_final_only_matches_full_rollout(model, rng):
     ids = torch.zeros(3, dtype=torch.int64)
     beta = torch.randn(3, 16)
     with torch.no_grad():
-        full, _ = model.predict(x0, u, beta, table, ids, return_var=False)
-        last, var = model.predict(x0, u, beta, table, ids, return_var=False, final_only=True)
+        full, _ = model.predict_normalised(x0, u, beta, table, ids, return_var=False)
+        last, var = model.predict_normalised(x0, u, beta, table, ids, return_var=False, final_only=True)
     assert var is None and last.shape == (3, 1, 5)
     torch.testing.assert_close(last[:, 0], full[:, -1])
     with pytest.raises(ValueError, match="final_only"):
-        model.predict(x0, u, beta, table, ids, final_only=True)
+        model.predict_normalised(x0, u, beta, table, ids, final_only=True)
 
 
 def test_float_map_rollout_matches_embedded_palette(model, rng, monkeypatch):
@@ -187,9 +187,9 @@ def test_float_map_rollout_matches_embedded_palette(model, rng, monkeypatch):
     beta = torch.zeros(6, model.config.beta_dim)
     ids = torch.zeros(6, dtype=torch.int64)
     with torch.no_grad():
-        per_step, _ = model.predict(x0, u, beta, table, ids, return_var=False)
+        per_step, _ = model.predict_normalised(x0, u, beta, table, ids, return_var=False)
         monkeypatch.setattr(model_module, "PALETTE_EMBED_MAX", 10**7)
-        embedded, _ = model.predict(x0, u, beta, table, ids, return_var=False)
+        embedded, _ = model.predict_normalised(x0, u, beta, table, ids, return_var=False)
     torch.testing.assert_close(per_step, embedded, rtol=1e-5, atol=1e-6)
 
 
@@ -206,9 +206,9 @@ def test_bf16_rollout_stays_close_to_float32(rng):
     u = torch.as_tensor(rng.uniform(-1, 1, (64, 30, 2)), dtype=torch.float32)
     beta = torch.as_tensor(rng.normal(0, 0.5, (64, model.config.beta_dim)), dtype=torch.float32)
     with torch.inference_mode():
-        exact, _ = model.predict(x0, u, beta, table, ids, return_var=False)
+        exact, _ = model.predict_normalised(x0, u, beta, table, ids, return_var=False)
         with torch.autocast("cpu", dtype=torch.bfloat16):
-            low, _ = model.predict(x0, u, beta, table, ids, return_var=False)
+            low, _ = model.predict_normalised(x0, u, beta, table, ids, return_var=False)
     assert low.dtype == torch.float32
     err_m = ((low - exact)[..., :2] * model.state_scale[:2]).norm(dim=-1)[:, -1]
     assert err_m.mean() < 0.005 and err_m.max() < 0.03
@@ -225,13 +225,13 @@ def test_grouped_beta_matches_per_row_beta(model, rng):
     beta = torch.as_tensor(rng.normal(0, 1, (3, model.config.beta_dim)), dtype=torch.float32)
     index = torch.arange(3).repeat_interleave(4)
     with torch.no_grad():
-        grouped, _ = model.predict(x0, u, beta, table, ids, return_var=False, beta_index=index)
-        per_row, _ = model.predict(x0, u, beta[index], table, ids, return_var=False)
+        grouped, _ = model.predict_normalised(x0, u, beta, table, ids, return_var=False, beta_index=index)
+        per_row, _ = model.predict_normalised(x0, u, beta[index], table, ids, return_var=False)
     torch.testing.assert_close(grouped, per_row, rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="beta_index"):
-        model.predict(x0, u, beta, table, ids, beta_index=index[:5])
+        model.predict_normalised(x0, u, beta, table, ids, beta_index=index[:5])
     with pytest.raises(ValueError, match="beta_index must lie"):
-        model.predict(x0, u, beta, table, ids, beta_index=index + 1)
+        model.predict_normalised(x0, u, beta, table, ids, beta_index=index + 1)
 
 
 def test_interpolate_weights():

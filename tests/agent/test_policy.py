@@ -80,7 +80,7 @@ def test_online_calibration_collects_transitions(env):
 
 
 def test_uncalibrated_ignores_context(env):
-    policy = MPCPolicy.from_pretrained(env, calibrate=False, preset=TINY_PLANNER)
+    policy = MPCPolicy.from_pretrained(env, use_context=False, preset=TINY_PLANNER)
     env.reset(seed=0)
     policy.calibrate(*collect_calibration(env, 5))
     policy.predict(env.unwrapped.last_obs)
@@ -194,7 +194,7 @@ def test_ensemble_prediction_is_the_members_mean(env):
 def test_removed_shipped_names_say_why(env):
     for name in ("tradyn-ensemble", "tradyn-onpolicy"):
         with pytest.raises(ValueError, match="removed in tradyn 0.2.0.*own model files"):
-            MPCPolicy.from_pretrained(env, name=name)
+            MPCPolicy.from_pretrained(env, model=name)
 
 
 def test_bad_ensembles(env):

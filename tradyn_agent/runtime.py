@@ -1,0 +1,65 @@
+"""Where torch runs: CPU threads per kind of work, and devices checked before use.
+
+Thread defaults come from ``benchmarks/bench_threads.py`` (table in ``docs/performance.md``):
+a single task's planning is a chain of small matrix products that a second thread barely speeds
+up on an idle machine and slows down many times beside another busy process, so it gets one
+thread; batched planning and training have products large enough to share.
+"""
+
+from __future__ import annotations
+
+import os
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    import torch
+
+THREAD_KINDS = ("single", "batched", "training")
+"""``single``: one task's planning (demo, one MPC step); ``batched``: many tasks planned at once
+(evaluations, data generation); ``training``: gradient steps (train, fine-tuning, SB3 baselines)."""
+
+
+def available_cores() -> int:
+    """CPU cores this process may run on (its affinity mask where the OS has one)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # macOS, Windows
+        return os.cpu_count() or 1
+
+
+def default_threads(kind: str) -> int:
+    """The torch CPU threads a ``kind`` of work uses unless told otherwise (see :data:`THREAD_KINDS`)."""
+    if kind not in THREAD_KINDS:
+        raise ValueError(f"kind must be one of {list(THREAD_KINDS)}, got {kind!r}")
+    if kind == "single":
+        return 1
+    return available_cores()
+
+
+def set_threads(threads: int | None, kind: str) -> int:
+    """Set torch's CPU threads to ``threads``, or to :func:`default_threads` of ``kind`` if None; returns it."""
+    import torch
+
+    n = default_threads(kind) if threads is None else threads
+    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
+        raise ValueError(f"threads must be a positive integer, got {threads!r}")
+    torch.set_num_threads(n)
+    return n
+
+
+def resolve_device(device: str | torch.device) -> torch.device:
+    """``device`` as a torch device this build and machine can use (ValueError in one line otherwise)."""
+    import torch
+
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise ValueError(f"device must be a torch device such as 'cpu' or 'cuda', got {device!r} ({exc})") from None
+    if dev.type == "cuda" and not torch.cuda.is_available():
+        why = "this torch build has no CUDA" if torch.version.cuda is None else "no CUDA GPU is visible"
+        raise ValueError(f"device {str(device)!r} is not available: {why}; use 'cpu'")
+    if dev.type == "cuda" and dev.index is not None and dev.index >= torch.cuda.device_count():
+        raise ValueError(f"device {str(device)!r} is not available: {torch.cuda.device_count()} CUDA device(s) visible")
+    if dev.type == "mps" and not torch.backends.mps.is_available():
+        raise ValueError(f"device {str(device)!r} is not available on this machine; use 'cpu'")
+    return dev
