@@ -4,6 +4,9 @@ on the machine as it is and beside one competing CPU-bound process.
     python benchmarks/bench_threads.py                 # prints the table
     python benchmarks/bench_threads.py --write-docs    # also writes the `bench-threads` section of docs/performance.md
 
+Each measurement is kept in ``--cache`` (JSON) as soon as it is taken and reused by the next run
+(``--fresh`` starts over): on a busy machine a full run takes long, and an interrupted one resumes.
+
 The competing process (``python -c "while True: pass"``) is started before and killed after each
 loaded measurement. The load average (``os.getloadavg``) before each measurement is recorded: on
 a shared machine "idle" means "as it is", and the table says how busy it was.
@@ -12,6 +15,7 @@ a shared machine "idle" means "as it is", and the table says how busy it was.
 from __future__ import annotations
 
 import argparse
+import json
 import os
 import platform
 import statistics
@@ -112,36 +116,54 @@ def measure(fn: Callable[[], float], threads: int, loaded: bool) -> tuple[float,
             hog.wait()
 
 
+def _commit() -> str:
+    out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
+    return out.stdout.strip() or "unknown"
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="timed MPC or training steps per measurement (median)")
     parser.add_argument("--threads", type=int, nargs="+", default=sorted({1, 2, available_cores()}))
     parser.add_argument("--only", nargs="+", default=None, help="run only these workloads")
     parser.add_argument("--write-docs", action="store_true", help="write the table into docs/performance.md")
+    parser.add_argument("--cache", default="results/bench_threads.json", help="measurements kept between runs")
+    parser.add_argument("--fresh", action="store_true", help="ignore the cache's measurements")
     args = parser.parse_args()
     load_pretrained("tradyn")  # file access out of the timings
     workloads = {
         "demo (whole episode)": ("single", run_demo),
         "one MPC step (1 task)": ("single", _step_timer(1, args.repeats)),
-        f"one MPC step ({BATCH_TASKS} tasks)": ("batched", _step_timer(BATCH_TASKS, max(2, args.repeats // 2))),
+        f"one MPC step ({BATCH_TASKS} tasks)": ("batched", _step_timer(BATCH_TASKS, args.repeats)),
         "training step (batch 128)": ("training", _train_timer(args.repeats)),
     }
     if args.only:
         workloads = {k: v for k, v in workloads.items() if any(o in k for o in args.only)}
+    cache_path = Path(args.cache)
+    cache = {} if args.fresh or not cache_path.exists() else json.loads(cache_path.read_text())
     rows = []
-    load_start = os.getloadavg()
     for name, (kind, fn) in workloads.items():
         cells = {}
         for loaded in (False, True):
             for n in args.threads:
-                cells[(loaded, n)] = measure(fn, n, loaded)
-                print(
-                    f"{name:28s} {'loaded' if loaded else 'as is':6s} {n} threads: "
-                    f"{cells[(loaded, n)][0]:.3f} s (load {cells[(loaded, n)][1]:.2f})",
-                    flush=True,
-                )
+                key = f"{name}|{'loaded' if loaded else 'as is'}|{n}"
+                if key not in cache:
+                    seconds, load = measure(fn, n, loaded)
+                    cache[key] = {
+                        "seconds": seconds,
+                        "load": load,
+                        "repeats": args.repeats,
+                        "time": time.strftime("%H:%M"),
+                        "commit": _commit(),
+                    }
+                    cache_path.parent.mkdir(parents=True, exist_ok=True)
+                    cache_path.write_text(json.dumps(cache, indent=1))
+                cells[(loaded, n)] = (cache[key]["seconds"], cache[key]["load"])
+                print(f"{key}: {cells[(loaded, n)][0]:.3f} s (load {cells[(loaded, n)][1]:.2f})", flush=True)
         rows.append((name, kind, cells))
-    load_end = os.getloadavg()
+    used = [cache[f"{name}|{c}|{n}"] for name in workloads for c in ("as is", "loaded") for n in args.threads]
+    loads = [c["load"] for c in used]
+    commits = sorted({c["commit"] for c in used})
 
     head = (
         " | ".join(f"{n} thr, as is" for n in args.threads)
@@ -154,12 +176,13 @@ def main() -> None:
     ]
     for name, kind, cells in rows:
         vals = [cells[(loaded, n)] for loaded in (False, True) for n in args.threads]
+        reps = sorted({cache[f"{name}|{c}|{n}"]["repeats"] for c in ("as is", "loaded") for n in args.threads})
+        label = name if name.startswith("demo") else f"{name}, median of {'/'.join(map(str, reps))}"
         lines.append(
-            f"| {name} | {default_threads(kind)} ({kind}) | "
+            f"| {label} | {default_threads(kind)} ({kind}) | "
             + " | ".join(f"{s:.3g} s (load {ld:.1f})" for s, ld in vals)
             + " |"
         )
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     cpu = platform.processor() or platform.machine()
     try:
         cpu = next(ln.split(":", 1)[1].strip() for ln in open("/proc/cpuinfo") if ln.startswith("model name"))
@@ -169,12 +192,12 @@ def main() -> None:
         [
             "## Threads",
             "",
-            f"Measured with `python benchmarks/bench_threads.py --repeats {args.repeats}` at commit {commit} on "
-            f"{available_cores()} cores of {cpu}, torch {torch.__version__}. Seconds (medians of "
-            f"{args.repeats} steps for the step rows; one run for the demo), with the 1-minute load average "
-            "just before each measurement: the machine is shared, so 'as is' is not idle when the load is "
-            f"above 0 (load at start {load_start[0]:.1f}, at end {load_end[0]:.1f}). '+1 busy' runs beside "
-            'one `python -c "while True: pass"`.',
+            f"Measured with `python benchmarks/bench_threads.py` at commit(s) "
+            f"{', '.join(commits)} on {available_cores()} cores of {cpu}, torch {torch.__version__}. Seconds "
+            "(medians of the given number of steps for the step rows; one run for the demo), with the 1-minute load "
+            "average just before each measurement: the machine is shared, so 'as is' is not idle when the load "
+            f"is above 0 (here {min(loads):.1f} to {max(loads):.1f}). '+1 busy' runs beside one "
+            '`python -c "while True: pass"`.',
             "",
             *lines,
             "",

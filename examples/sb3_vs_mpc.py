@@ -2,7 +2,7 @@
 
 Both agents (and a random policy) run on the same test tasks: the evaluation env is reseeded before
 each agent, and nothing but ``reset`` draws from its random generator. The MPC policy calibrates
-online from its own transitions (``MPCPolicy.from_pretrained(env, calibrate=True)``); for the
+online from its own transitions (``MPCPolicy.from_pretrained(env)``); for the
 paper's per-episode calibration see ``tradyn baselines evaluate``.
 
     python examples/sb3_vs_mpc.py --timesteps 3000 --episodes 5
@@ -66,7 +66,7 @@ def main() -> None:
 
     agents = {
         "sac": lambda env: sac,
-        "mpc": lambda env: MPCPolicy.from_pretrained(env, calibrate=True, preset=args.preset),
+        "mpc": lambda env: MPCPolicy.from_pretrained(env, preset=args.preset),
         "random": lambda env: RandomPolicy(env.action_space, seed=args.seed),
     }
     print(f"{'agent':<8} {'return':>8} {'success@5cm':>12} {'energy':>8} {'distance':>9} {'ms/step':>8}")

@@ -56,6 +56,11 @@ def test_generate_and_train_and_resume(tmp_path, capsys):
     assert main(args) == 2
     assert "--resume" in capsys.readouterr().err
     assert main([*args[:-3], "--steps", "4", "--val-every", "2", "--quiet", "--resume"]) == 0
+    capsys.readouterr()
+    # a resume with nothing left says so (CLI advice names the flag)
+    assert main([*args[:-3], "--steps", "2", "--val-every", "2", "--quiet", "--resume"]) == 0
+    out = capsys.readouterr().out
+    assert "nothing left to do" in out and "at step 4" in out and "--steps" in out
     best, mixed = run / "best.safetensors", tmp_path / "mixed.safetensors"
     assert main(["interpolate", "--base", str(best), "--tuned", str(best), "--out", str(mixed)]) == 0
     assert mixed.exists()
@@ -81,6 +86,55 @@ def test_errors_are_one_line(tmp_path):
     assert res.returncode == 2
     lines = res.stderr.strip().splitlines()
     assert len(lines) == 1 and "generate-data" in lines[0]
+
+
+TORCH_COMMANDS = [
+    (["generate-data"], "all cores"),
+    (["train"], "all cores"),
+    (["evaluate", "prediction"], "all cores"),
+    (["evaluate", "planning"], "all cores"),
+    (["evaluate", "noise"], "all cores"),
+    (["interpolate"], "default: 1"),
+    (["demo"], "default: 1"),
+    (["benchmark"], "each benchmark"),
+    (["baselines", "train"], "all cores"),
+    (["baselines", "evaluate"], "default: 1"),
+]
+
+
+@pytest.mark.parametrize("cmd,default", TORCH_COMMANDS, ids=lambda c: " ".join(c) if isinstance(c, list) else "")
+def test_every_torch_command_takes_threads_with_its_default_shown(cmd, default, capsys):
+    with pytest.raises(SystemExit):
+        main([*cmd, "--help"])
+    text = " ".join(capsys.readouterr().out.split())
+    assert "--threads THREADS torch CPU threads (" in text and default in text
+
+
+def test_unavailable_device_is_one_line(tmp_path, capsys):
+    import torch
+
+    if torch.cuda.is_available():
+        pytest.skip("a CUDA device is available here")
+    assert main(["train", "--device", "cuda", "--out", str(tmp_path / "r")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "'cuda' is not available" in err[0]
+
+
+def test_demo_model_and_terrain_arguments(tmp_path):
+    from tradyn_env import builtin_terrain
+
+    png = tmp_path / "map.png"
+    builtin_terrain(3).to_png(png)
+    args = build_parser().parse_args(["demo", "--model", "tradyn, runs/a.safetensors", "--terrain", str(png)])
+    assert args.model == ["tradyn", "runs/a.safetensors"]
+    assert np.array_equal(args.terrain.rgb, builtin_terrain(3).rgb)
+    assert build_parser().parse_args(["demo", "--model", "tradyn-no-lookup", "--terrain", "7"]).model == "tradyn-no-lookup"
+
+
+def test_demo_refuses_an_unknown_model(capsys):
+    assert main(["demo", "--model", "tradyn-ensembel", "--out", "unused"]) == 2
+    err = capsys.readouterr().err
+    assert "neither a shipped model" in err and "tradyn, tradyn-no-lookup" in err
 
 
 def test_bad_arguments_are_rejected(capsys):

@@ -206,3 +206,18 @@ def test_bad_ensembles(env):
         MPCPolicy([model, "tradyn"], env.unwrapped.agent_terrain)
     with pytest.raises(ValueError, match="terrain lookup"):
         MPCPolicy([model, load_pretrained("tradyn-no-lookup")], env.unwrapped.agent_terrain)
+
+
+def test_record_episode_gif_takes_a_policy_with_predict(tmp_path):
+    from PIL import Image
+
+    from tradyn_env.render import record_episode_gif
+
+    env = gym.make("TerrainUnicycle-v0", terrain="test", render_mode="rgb_array", max_episode_steps=3)
+    policy = MPCPolicy.from_pretrained(env, preset=TINY_PLANNER)
+    info = record_episode_gif(env, policy, tmp_path / "mpc.gif", seed=0)
+    assert "distance" in info and policy._t[0] == 3
+    with Image.open(tmp_path / "mpc.gif") as gif:
+        assert gif.n_frames == 4
+    with pytest.raises(TypeError, match="predict"):
+        record_episode_gif(env, "policy", tmp_path / "bad.gif")

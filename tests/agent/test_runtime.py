@@ -1,0 +1,28 @@
+import pytest
+import torch
+
+from tradyn_agent.runtime import THREAD_KINDS, available_cores, default_threads, resolve_device, set_threads
+
+
+def test_default_threads_per_kind():
+    assert default_threads("single") == 1
+    assert default_threads("batched") == default_threads("training") == available_cores() >= 1
+    with pytest.raises(ValueError, match="kind must be one of"):
+        default_threads("planning")
+    assert set(THREAD_KINDS) == {"single", "batched", "training"}
+
+
+def test_set_threads_uses_the_default_unless_told():
+    assert set_threads(None, "single") == 1 and torch.get_num_threads() == 1
+    assert set_threads(2, "single") == 2 and torch.get_num_threads() == 2
+    with pytest.raises(ValueError, match="positive integer, got 0"):
+        set_threads(0, "training")
+
+
+def test_resolve_device():
+    assert resolve_device("cpu") == torch.device("cpu")
+    with pytest.raises(ValueError, match="torch device"):
+        resolve_device("gpu0")
+    if not torch.cuda.is_available():
+        with pytest.raises(ValueError, match="'cuda:1' is not available"):
+            resolve_device("cuda:1")
