@@ -128,7 +128,9 @@ def test_demo_model_and_terrain_arguments(tmp_path):
     args = build_parser().parse_args(["demo", "--model", "tradyn, runs/a.safetensors", "--terrain", str(png)])
     assert args.model == ["tradyn", "runs/a.safetensors"]
     assert np.array_equal(args.terrain.rgb, builtin_terrain(3).rgb)
-    assert build_parser().parse_args(["demo", "--model", "tradyn-no-lookup", "--terrain", "7"]).model == "tradyn-no-lookup"
+    assert (
+        build_parser().parse_args(["demo", "--model", "tradyn-no-lookup", "--terrain", "7"]).model == "tradyn-no-lookup"
+    )
 
 
 def test_demo_refuses_an_unknown_model(capsys):
