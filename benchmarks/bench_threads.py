@@ -34,7 +34,7 @@ from tradyn_agent import MPCPolicy, collect_calibration, load_pretrained
 from tradyn_agent.benchmarking import write_section
 from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
 from tradyn_agent.model import TradynModel
-from tradyn_agent.runtime import THREAD_KINDS, available_cores, default_threads
+from tradyn_agent.runtime import available_cores, default_threads
 from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
 
 BATCH_TASKS = 50
@@ -77,10 +77,13 @@ def _step_timer(n_envs: int, repeats: int) -> Callable[[], float]:
 
 
 def _train_timer(repeats: int) -> Callable[[], float]:
-    dataset = generate_dataset(DataConfig(n_train=200, n_val=20, n_steps=100, seed=0), progress=False)
     cfg = TrainConfig(data="", out="")
+    data: list = []  # generated on first use (not at all when every cell is cached)
 
     def run() -> float:
+        if not data:
+            data.append(generate_dataset(DataConfig(n_train=200, n_val=20, n_steps=100, seed=0), progress=False))
+        dataset = data[0]
         torch.manual_seed(0)
         model = TradynModel()
         opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
@@ -201,9 +204,9 @@ def main() -> None:
             "",
             *lines,
             "",
-            "Defaults (`tradyn_agent.runtime.default_threads`): "
-            + ", ".join(f"`{k}` {default_threads(k)}" for k in THREAD_KINDS)
-            + f" on this machine (`batched` and `training` take all {available_cores()} cores the process may use).",
+            "Defaults (`tradyn_agent.runtime.default_threads`): `single` 1; `batched` and `training` the cores "
+            "free when the command starts (available cores minus the rounded 1-minute load average, at least 1; "
+            f"{default_threads('batched')} of {available_cores()} when this table was written).",
         ]
     )
     print(body)

@@ -64,12 +64,15 @@ def terrain_or_png_arg(text: str):
 
 def add_threads_arg(parser: argparse.ArgumentParser, kind: str) -> None:
     """``--threads`` with the default of ``kind`` (see :func:`tradyn_agent.runtime.default_threads`) in its help."""
-    from tradyn_agent.runtime import default_threads
+    from tradyn_agent.runtime import available_cores, default_threads
 
-    what = {"single": "single-task planning", "batched": "batched work: all cores", "training": "training: all cores"}
+    if kind == "single":
+        default = "1, for single-task planning"
+    else:
+        default = f"the free cores, now {default_threads(kind)} of {available_cores()}, for {kind} work"
     parser.add_argument(
         "--threads",
         type=positive_int,
         default=None,
-        help=f"torch CPU threads (default: {default_threads(kind)}, for {what[kind]}; see docs/performance.md#threads)",
+        help=f"torch CPU threads (default: {default}; see docs/performance.md#threads)",
     )

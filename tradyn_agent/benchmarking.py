@@ -229,7 +229,7 @@ def register_cli(subparsers) -> None:
         "--threads",
         type=positive_int,
         default=None,
-        help="torch CPU threads (default: each benchmark's kind of work: 1 for planning, all cores for data and "
-        "training; see docs/performance.md#threads)",
+        help="torch CPU threads (default: each benchmark's kind of work: 1 for planning, the free cores for data "
+        "and training; see docs/performance.md#threads)",
     )
     p.set_defaults(func=cmd_benchmark)

@@ -8,8 +8,9 @@
   the env back into the same task (paper protocol).
 
 Both policies replan every step with a receding horizon shrunk to the steps left in the episode
-(50 by default), keep per-environment state for batched observations, and reset it where
-``episode_start`` is True.
+(the env's time limit, 50 by default), keep per-environment state for batched observations, and
+reset it where ``episode_start`` is True or the env's clock is back at 0. What they read from an
+env (single, Gymnasium or SB3 vector) is found by :func:`tradyn_agent.envaccess.env_views`.
 """
 
 from __future__ import annotations

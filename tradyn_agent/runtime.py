@@ -1,9 +1,11 @@
 """Where torch runs: CPU threads per kind of work, and devices checked before use.
 
 Thread defaults come from ``benchmarks/bench_threads.py`` (table in ``docs/performance.md``):
-a single task's planning is a chain of small matrix products that a second thread barely speeds
-up on an idle machine and slows down many times beside another busy process, so it gets one
-thread; batched planning and training have products large enough to share.
+torch's worker threads wait for each other at every operation, so a thread that shares its core
+with another busy process stalls all of them. On the shared 2-core machine of the table, two
+threads were 2-25x slower than one for every workload. Single-task planning (a chain of small
+matrix products) therefore gets one thread; batched planning and training get the cores that are
+free when the command starts (all of them on an idle machine, one on a busy one).
 """
 
 from __future__ import annotations
@@ -27,13 +29,22 @@ def available_cores() -> int:
         return os.cpu_count() or 1
 
 
+def free_cores() -> int:
+    """Available cores minus those busy now (the 1-minute load average, rounded), at least 1."""
+    cores = available_cores()
+    try:
+        busy = round(os.getloadavg()[0])
+    except (AttributeError, OSError):  # no load average (Windows)
+        busy = 0
+    return max(1, cores - busy)
+
+
 def default_threads(kind: str) -> int:
-    """The torch CPU threads a ``kind`` of work uses unless told otherwise (see :data:`THREAD_KINDS`)."""
+    """The torch CPU threads a ``kind`` of work uses unless told otherwise (see :data:`THREAD_KINDS`):
+    1 for ``single``, :func:`free_cores` for ``batched`` and ``training``."""
     if kind not in THREAD_KINDS:
         raise ValueError(f"kind must be one of {list(THREAD_KINDS)}, got {kind!r}")
-    if kind == "single":
-        return 1
-    return available_cores()
+    return 1 if kind == "single" else free_cores()
 
 
 def set_threads(threads: int | None, kind: str) -> int:

@@ -89,15 +89,15 @@ def test_errors_are_one_line(tmp_path):
 
 
 TORCH_COMMANDS = [
-    (["generate-data"], "all cores"),
-    (["train"], "all cores"),
-    (["evaluate", "prediction"], "all cores"),
-    (["evaluate", "planning"], "all cores"),
-    (["evaluate", "noise"], "all cores"),
+    (["generate-data"], "free cores"),
+    (["train"], "free cores"),
+    (["evaluate", "prediction"], "free cores"),
+    (["evaluate", "planning"], "free cores"),
+    (["evaluate", "noise"], "free cores"),
     (["interpolate"], "default: 1"),
     (["demo"], "default: 1"),
     (["benchmark"], "each benchmark"),
-    (["baselines", "train"], "all cores"),
+    (["baselines", "train"], "free cores"),
     (["baselines", "evaluate"], "default: 1"),
 ]
 
@@ -131,6 +131,13 @@ def test_demo_model_and_terrain_arguments(tmp_path):
     assert (
         build_parser().parse_args(["demo", "--model", "tradyn-no-lookup", "--terrain", "7"]).model == "tradyn-no-lookup"
     )
+
+
+def test_demo_refuses_a_removed_model_with_cli_advice(capsys):
+    with pytest.raises(SystemExit):
+        main(["demo", "--model", "tradyn-ensemble"])
+    err = capsys.readouterr().err
+    assert "no longer shipped" in err and "--model a.safetensors,b.safetensors" in err and "MPCPolicy(" not in err
 
 
 def test_demo_refuses_an_unknown_model(capsys):

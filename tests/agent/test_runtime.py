@@ -1,12 +1,20 @@
+import os
+
 import pytest
 import torch
 
 from tradyn_agent.runtime import THREAD_KINDS, available_cores, default_threads, resolve_device, set_threads
 
 
-def test_default_threads_per_kind():
+def test_default_threads_per_kind(monkeypatch):
+    cores = available_cores()
+    monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0))
     assert default_threads("single") == 1
-    assert default_threads("batched") == default_threads("training") == available_cores() >= 1
+    assert default_threads("batched") == default_threads("training") == cores  # idle: all cores
+    monkeypatch.setattr(os, "getloadavg", lambda: (cores + 3.0, 0.0, 0.0))
+    assert default_threads("batched") == default_threads("training") == 1  # busy: one
+    monkeypatch.setattr(os, "getloadavg", lambda: (1.2, 0.0, 0.0))
+    assert default_threads("training") == max(1, cores - 1)
     with pytest.raises(ValueError, match="kind must be one of"):
         default_threads("planning")
     assert set(THREAD_KINDS) == {"single", "batched", "training"}

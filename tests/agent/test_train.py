@@ -73,6 +73,15 @@ def test_existing_run_needs_resume(tiny_dataset, tmp_path):
         train(_cfg(tmp_path, steps=4, batch_size=4), resume=True, progress=False, dataset=tiny_dataset)
 
 
+def test_resume_with_nothing_left_says_so(tiny_dataset, tmp_path):
+    train(_cfg(tmp_path, steps=2), progress=False, dataset=tiny_dataset)
+    with pytest.raises(FileExistsError, match="resume=True") as exc:
+        train(_cfg(tmp_path, steps=2), progress=False, dataset=tiny_dataset)
+    assert "--resume" not in str(exc.value)  # Python advice in Python, CLI advice in the CLI
+    with pytest.warns(UserWarning, match="nothing left to do.*at step 2 and steps=1"):
+        train(_cfg(tmp_path, steps=1), resume=True, progress=False, dataset=tiny_dataset)
+
+
 def test_best_checkpoint_is_a_copy(tiny_dataset, tmp_path):
     out = train(_cfg(tmp_path, steps=9, val_every=3, lr=0.05), progress=False, dataset=tiny_dataset)
     rows = [r for r in csv.DictReader(open(out / "log.csv")) if r["val_loss"]]
