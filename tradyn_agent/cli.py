@@ -489,7 +489,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true")
     p.set_defaults(func=cmd_evaluate_noise)
 
-    p = sub.add_parser("demo", help="plan with the shipped model on a test terrain; write a GIF and a PNG")
+    p = sub.add_parser(
+        "demo", help="plan one episode with a model (shipped, a file or an ensemble); write a GIF and a PNG"
+    )
     p.add_argument("--out", default="demo", help="output folder (default: %(default)s)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
