@@ -212,10 +212,10 @@ class MPCPolicy(_RecedingHorizonPolicy):
             (empty context, :meth:`calibrate` has no effect).
         online_calibration: add the transitions observed during an episode to the context.
         episode_length: steps per episode (the horizon shrinks to the steps left).
-        clock: returns the env's steps since reset (an int or (n,) ints); with it the policy
-            knows the steps left and notices new episodes without ``episode_start``.
         bf16: bfloat16 for the GRU's matrix products (faster on CPUs with AMX; gates, hidden state
             and decoders stay float32).
+        clock: returns the env's steps since reset (an int or (n,) ints); with it the policy
+            knows the steps left and notices new episodes without ``episode_start``.
         calibrate: deprecated name of ``use_context``.
 
     Example:
@@ -239,8 +239,8 @@ class MPCPolicy(_RecedingHorizonPolicy):
         use_context: bool = True,
         online_calibration: bool = ONLINE_CALIBRATION,
         episode_length: int = MAX_EPISODE_STEPS,
-        clock: Clock | None = None,
         bf16: bool = False,
+        clock: Clock | None = None,
         *,
         calibrate: bool | None = None,
     ) -> None:
