@@ -150,3 +150,25 @@ def test_unavailable_device_is_one_line():
         pytest.skip("a CUDA device is available here")
     with pytest.raises(ValueError, match="'cuda' is not available"):
         MPCPolicy(load_pretrained("tradyn"), tradyn_env.builtin_terrain(0), device="cuda")
+
+
+def test_sb3_subproc_vec_env_reads_through_get_attr():
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    venv = make_vec_env(
+        "TerrainUnicycle-v0",
+        n_envs=2,
+        env_kwargs={"terrain": "test", "max_episode_steps": STEPS},
+        vec_env_cls=SubprocVecEnv,
+        vec_env_kwargs={"start_method": "fork"},
+    )
+    try:
+        policy = MPCPolicy.from_pretrained(venv, preset=TINY_PLANNER)
+        assert policy.episode_length == STEPS and policy._maps_at_starts_only
+        obs = venv.reset()
+        actions, _ = policy.predict(obs)
+        venv.step(actions)
+        assert list(policy.clock()) == [1, 1] and actions.shape == (2, 2)
+    finally:
+        venv.close()
