@@ -35,10 +35,11 @@ import numpy as np
 from gymnasium import spaces
 
 import tradyn_env  # registers TerrainUnicycle-v0
-from tradyn_agent.argtypes import positive_int
+from tradyn_agent.argtypes import add_threads_arg, positive_int
+from tradyn_agent.calibration import single_task_options
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.provenance import describe_file, run_metadata
-from tradyn_agent.tasksets import SPLITS, TaskSet, make_tasks, single_task_options
+from tradyn_agent.tasksets import SPLITS, TaskSet, make_tasks
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
@@ -498,7 +499,9 @@ def mpc_agent(calibrate: bool, preset: str | PlannerConfig = "fast", name: str =
     from tradyn_agent.policy import MPCPolicy
 
     def make(env: gym.Env) -> PolicyLike:
-        return MPCPolicy.from_pretrained(env, name=name, calibrate=calibrate, preset=preset, online_calibration=False)
+        return MPCPolicy.from_pretrained(
+            env, model=name, use_context=calibrate, preset=preset, online_calibration=False
+        )
 
     return Agent(make=make, on_reset=calibrate_on_reset if calibrate else None)
 
@@ -749,6 +752,9 @@ def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
+    from tradyn_agent.runtime import set_threads
+
+    set_threads(args.threads, "training")
     out, prefix = Path(args.out), f"{args.algo}_seed{args.seed}"
     latest = _latest_checkpoint(out, prefix) if out.is_dir() else None
     start = 0 if latest is None else latest[0]
@@ -769,10 +775,9 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
-    if args.threads:
-        import torch
+    from tradyn_agent.runtime import set_threads
 
-        torch.set_num_threads(args.threads)
+    set_threads(args.threads, "single")  # one episode at a time: single-task planning
     agents: dict[str, Agent | PolicyLike] = dict(load_sb3_agents(args.agents_dir))
     if not args.no_mpc:
         agents["mpc (calibrated)"] = mpc_agent(calibrate=True, preset=args.preset)
@@ -832,6 +837,7 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="runs/baselines", help="output folder (default: %(default)s)")
     t.add_argument("--checkpoint-every", type=positive_int, default=None, help="env steps between checkpoints")
+    add_threads_arg(t, "training")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_train)
 
@@ -854,5 +860,5 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     )
     e.add_argument("--no-mpc", action="store_true", help="skip the MPC agents (calibrated, uncalibrated, oracle)")
     e.add_argument("--preset", choices=("fast", "paper"), default="fast", help="planner preset for the MPC agents")
-    e.add_argument("--threads", type=positive_int, default=None, help="torch CPU threads")
+    add_threads_arg(e, "single")
     e.set_defaults(func=_cmd_evaluate)

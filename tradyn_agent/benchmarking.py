@@ -19,6 +19,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from tradyn_agent.argtypes import positive_int
 from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
 from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
 from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
@@ -149,7 +150,7 @@ def bench_planning(presets: tuple[str, ...] = ("fast", "paper"), steps: int = 3)
     out = {}
     for key, preset, bf16, name in runs:
         env = gym.make("TerrainUnicycle-v0", terrain="test")
-        policy = MPCPolicy.from_pretrained(env, name=name, preset=preset, bf16=bf16)
+        policy = MPCPolicy.from_pretrained(env, model=name, preset=preset, bf16=bf16)
         obs, _ = env.reset(seed=0)
         policy.predict(obs)  # warm-up (terrain table, kernels)
         times = []
@@ -212,12 +213,18 @@ def results_table(results: dict) -> str:
     return text_table(["benchmark", "measure", "value"], rows, left=2)
 
 
+BENCHMARK_THREADS = {"data": "batched", "training": "training", "training-memory": "training", "planning": "single"}
+"""The kind of work of each benchmark: its default threads (:func:`tradyn_agent.runtime.default_threads`)."""
+
+
 def cmd_benchmark(args: argparse.Namespace) -> None:
     from tradyn_agent.provenance import run_metadata
+    from tradyn_agent.runtime import set_threads
 
     names = list(BENCHMARKS) if args.which == "all" else [args.which]
     results = {}
     for name in names:
+        set_threads(args.threads, BENCHMARK_THREADS[name])
         t = time.time()
         results[name] = BENCHMARKS[name]()
         print(f"{name}: done in {time.time() - t:.0f} s")
@@ -248,4 +255,11 @@ def register_cli(subparsers) -> None:
     p.add_argument("--out", default="results/benchmark", help="folder for benchmark.json (default: %(default)s)")
     p.add_argument("--write", default=None, help="also update this markdown file's benchmark sections")
     p.add_argument("--write-docs", action="store_true", help="also update docs/performance.md (in a checkout)")
+    p.add_argument(
+        "--threads",
+        type=positive_int,
+        default=None,
+        help="torch CPU threads (default: each benchmark's kind of work: 1 for planning, the free cores for data "
+        "and training; see docs/performance.md#threads)",
+    )
     p.set_defaults(func=cmd_benchmark)

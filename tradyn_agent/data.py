@@ -26,8 +26,9 @@ import numpy as np
 from tqdm.auto import tqdm
 
 import tradyn_env
+from tradyn_agent.calibration import record_calibration
 from tradyn_agent.model import ACTION_DIM, OBS_DIM
-from tradyn_agent.tasksets import N_CALIBRATION, record_calibration
+from tradyn_agent.tasksets import N_CALIBRATION
 from tradyn_env.noise import COLORED_NOISE_SCALE, colored_noise_actions
 from tradyn_env.task import noisy_map
 from tradyn_env.terrain import N_BUILTIN, TRAIN_TERRAINS, TerrainStack, builtin_terrain
@@ -254,7 +255,14 @@ def _planned_trajectories(
         if model is None:
             policy = OraclePolicy.from_env(env, seed=plan_seed, episode_length=steps)
         else:
-            policy = MPCPolicy(model, lambda: env.agent_terrains, seed=plan_seed, episode_length=steps, bf16=True)
+            policy = MPCPolicy(
+                model,
+                lambda: env.agent_terrains,
+                seed=plan_seed,
+                online_calibration=False,
+                episode_length=steps,
+                bf16=True,
+            )
             cal_actions = colored_noise_actions(rng, N_CALIBRATION, (n,)).astype(np.float32)
             policy.calibrate(*record_calibration(env, obs, cal_actions))
         start = np.ones(n, dtype=bool)

@@ -20,6 +20,7 @@ import torch
 from scipy.stats import wilcoxon
 from tqdm.auto import tqdm
 
+from tradyn_agent.calibration import record_calibration, task_options
 from tradyn_agent.interrupts import JobInterrupted, raise_if_stopped, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset
@@ -31,8 +32,6 @@ from tradyn_agent.tasksets import (
     check_split,
     make_env,
     make_tasks,
-    record_calibration,
-    task_options,
     task_stream,
 )
 from tradyn_env import MAX_EPISODE_STEPS
@@ -180,7 +179,7 @@ def model_policy_factory(
             lambda: env.agent_terrains,
             preset=preset,
             seed=seed,
-            calibrate=calibrate,
+            use_context=calibrate,
             online_calibration=online_calibration,
             bf16=bf16,
         )

@@ -8,41 +8,43 @@
   the env back into the same task (paper protocol).
 
 Both policies replan every step with a receding horizon shrunk to the steps left in the episode
-(50 by default), keep per-environment state for batched observations, and reset it where
-``episode_start`` is True.
+(the env's time limit, 50 by default), keep per-environment state for batched observations, and
+reset it where ``episode_start`` is True or the env's clock is back at 0. What they read from an
+env (single, Gymnasium or SB3 vector) is found by :func:`tradyn_agent.envaccess.env_views`.
 """
 
 from __future__ import annotations
 
 import abc
+import warnings
 from collections.abc import Callable, Sequence
+from os import PathLike
 
 import gymnasium as gym
 import numpy as np
 import torch
 
+from tradyn_agent.calibration import collect_calibration  # noqa: F401 - importable from here, its former home
+from tradyn_agent.envaccess import env_views
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset, optimize, planning_cost, shift_warm_start
+from tradyn_agent.runtime import resolve_device
+from tradyn_env import MAX_EPISODE_STEPS
 from tradyn_env.dynamics import exact_step_arrays
 from tradyn_env.env import TerrainUnicycleEnv
-from tradyn_env.noise import colored_noise_actions
 from tradyn_env.terrain import Terrain, TerrainStack
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
 TerrainSource = Terrain | Sequence[Terrain] | Callable[[], Terrain | Sequence[Terrain]]
+ModelSource = str | PathLike | TradynModel | Sequence[str | PathLike | TradynModel]
+"""A shipped model's name, a model file, a loaded model, or a list of them (an ensemble)."""
+Clock = Callable[[], int | np.ndarray]
+ONLINE_CALIBRATION = True
+"""Default of ``online_calibration`` (constructor and :meth:`MPCPolicy.from_pretrained`): add the
+transitions seen in the episode to the context (pass False for the paper's protocol)."""
 MAX_ROWS = 1 << 16
 """Candidate rollouts evaluated at once; larger batches are chunked to bound memory (~0.5 GB)."""
-
-
-def _env_views(env: gym.Env) -> tuple[Callable[[], Terrain | list[Terrain]], Callable[[], int | np.ndarray]]:
-    """The agent's map(s) and the steps-since-reset clock of a single or vector TerrainUnicycle env."""
-    base = env.unwrapped
-    if isinstance(base, TerrainUnicycleVectorEnv):
-        return (lambda: base.agent_terrains), (lambda: base.steps)
-    if isinstance(base, TerrainUnicycleEnv):
-        return (lambda: base.agent_terrain), (lambda: base.elapsed_steps)
-    raise TypeError(f"env must be a TerrainUnicycle env, got {type(base).__name__}")
 
 
 def _split_observation(observation) -> tuple[np.ndarray, np.ndarray, bool]:
@@ -77,18 +79,28 @@ class _RecedingHorizonPolicy(abc.ABC):
     decides the steps left and detects new episodes, so plain loops need no ``episode_start``.
     """
 
-    clock: Callable[[], int | np.ndarray] | None = None
-
-    def __init__(self, preset: str | PlannerConfig, episode_length: int, seed: int, device: str | torch.device) -> None:
+    def __init__(
+        self,
+        preset: str | PlannerConfig,
+        episode_length: int,
+        seed: int,
+        device: str | torch.device,
+        clock: Clock | None = None,
+    ) -> None:
         self.planner = get_preset(preset)
-        if isinstance(episode_length, bool) or not isinstance(episode_length, int) or episode_length < 1:
+        if isinstance(episode_length, bool) or not isinstance(episode_length, (int, np.integer)) or episode_length < 1:
             raise ValueError(f"episode_length must be a positive integer, got {episode_length!r}")
-        self.episode_length = episode_length
-        self.device = torch.device(device)
+        if clock is not None and not callable(clock):
+            raise TypeError(f"clock must be a callable returning the steps since reset, got {type(clock).__name__}")
+        self.episode_length = int(episode_length)
+        self.clock = clock
+        """Returns the env's steps since reset (int or (n,)); None: count steps, trust ``episode_start``."""
+        self.device = resolve_device(device)
         self.rng = np.random.default_rng(seed)
         self.evaluations = 0
         """Candidate rollouts evaluated so far (summed over tasks)."""
         self._n = 0
+        self._unnormalise: Callable | None = None  # set from the env: undoes VecNormalize on observations
 
     # -- to implement -----------------------------------------------------------------------------
     @abc.abstractmethod
@@ -114,20 +126,29 @@ class _RecedingHorizonPolicy(abc.ABC):
         self._plans: list[torch.Tensor | None] = [None] * n
         self._start(np.arange(n))
 
-    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
-        """Plan and return ``(actions, state)`` (SB3's contract; ``state`` is returned unchanged).
+    def predict(
+        self,
+        observation: np.ndarray | dict[str, np.ndarray],
+        state: tuple[np.ndarray, ...] | None = None,
+        episode_start: np.ndarray | None = None,
+        deterministic: bool = True,
+    ) -> tuple[np.ndarray, tuple[np.ndarray, ...] | None]:
+        """Plan and return ``(actions, state)`` (SB3's ``PolicyPredictor``; ``state`` is returned unchanged).
 
         Args:
             observation: (10,) or (n, 10) env observations, or a goal-conditioned dict.
             state: ignored (kept for SB3 compatibility); ``state=None`` with ``episode_start``
                 None on a new batch size starts new episodes.
-            episode_start: (n,) bools; True clears that env's online transitions and warm start
-                (the calibration set by ``calibrate`` is kept).
+            episode_start: (n,) bools (as ``evaluate_policy`` passes them); True clears that env's
+                online transitions and warm start (the calibration set by ``calibrate`` is kept).
+                With a ``clock`` (``from_pretrained``), a clock at 0 also starts an episode.
             deterministic: accepted for compatibility; planning is seeded either way.
 
         Returns:
             actions (2,) or (n, 2) float32 in [-1, 1], and ``state``.
         """
+        if self._unnormalise is not None:
+            observation = self._unnormalise(observation)
         obs, goal, single = _split_observation(observation)
         n = obs.shape[0]
         if n != self._n:
@@ -175,6 +196,9 @@ class _RecedingHorizonPolicy(abc.ABC):
 class MPCPolicy(_RecedingHorizonPolicy):
     """MPC with a TRADYN model (``predict`` follows Stable-Baselines3).
 
+    Build it with :meth:`from_pretrained` from an env (it reads the agent's maps, the episode
+    clock and the time limit from the env), or with the constructor from explicit parts.
+
     Args:
         model: a trained :class:`TradynModel`, or a sequence of them (an ensemble: each member
             infers its own belief from the same context, and the planner minimises the members'
@@ -184,11 +208,15 @@ class MPCPolicy(_RecedingHorizonPolicy):
         preset: ``"fast"`` (iCEM, default), ``"paper"`` (the authors' CEM) or a ``PlannerConfig``.
         device: torch device for planning.
         seed: seeds the candidate noise.
-        calibrate: use context at all; False is the uncalibrated variant (empty context).
+        use_context: infer the robot from context at all; False is the uncalibrated variant
+            (empty context, :meth:`calibrate` has no effect).
         online_calibration: add the transitions observed during an episode to the context.
         episode_length: steps per episode (the horizon shrinks to the steps left).
         bf16: bfloat16 for the GRU's matrix products (faster on CPUs with AMX; gates, hidden state
             and decoders stay float32).
+        clock: returns the env's steps since reset (an int or (n,) ints); with it the policy
+            knows the steps left and notices new episodes without ``episode_start``.
+        calibrate: deprecated name of ``use_context``.
 
     Example:
         >>> import gymnasium as gym, tradyn_env
@@ -196,7 +224,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         >>> env = gym.make("TerrainUnicycle-v0", terrain="test")
         >>> policy = MPCPolicy.from_pretrained(env)
         >>> obs, info = env.reset(seed=0)
-        >>> action, _ = policy.predict(obs, episode_start=[True])
+        >>> action, _ = policy.predict(obs)
         >>> action.shape
         (2,)
     """
@@ -208,54 +236,97 @@ class MPCPolicy(_RecedingHorizonPolicy):
         preset: str | PlannerConfig = "fast",
         device: str | torch.device = "cpu",
         seed: int = 0,
-        calibrate: bool = True,
-        online_calibration: bool = False,
-        episode_length: int = 50,
+        use_context: bool = True,
+        online_calibration: bool = ONLINE_CALIBRATION,
+        episode_length: int = MAX_EPISODE_STEPS,
         bf16: bool = False,
+        clock: Clock | None = None,
+        *,
+        calibrate: bool | None = None,
     ) -> None:
+        if calibrate is not None:
+            warnings.warn(
+                "MPCPolicy(calibrate=...) is now use_context=...; the old name goes in the next version",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            use_context = calibrate
         members = list(model) if isinstance(model, (list, tuple)) else [model]
         bad = [type(m).__name__ for m in members if not isinstance(m, TradynModel)]
         if bad or not members:
             raise TypeError(
                 f"model must be a TradynModel or a non-empty sequence of them, got {bad or 'an empty sequence'}"
+                " (MPCPolicy.from_pretrained also takes names and files)"
             )
         if len({m.config.terrain_lookup for m in members}) > 1:
             raise ValueError("an ensemble must not mix models with and without terrain lookup")
-        super().__init__(preset, episode_length, seed, device)
+        super().__init__(preset, episode_length, seed, device, clock)
         self.models = [m.to(self.device).eval() for m in members]
         """The ensemble's members (one for a single model)."""
         self.model = self.models[0]
         self.terrain_source = terrain
-        self.use_context = bool(calibrate)
+        self.use_context = bool(use_context)
         self.online_calibration = bool(online_calibration) and self.use_context
         self.bf16 = bool(bf16)
         self._calibration: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._maps: list[Terrain] = []
         self._table: TerrainTable | None = None
         self._table_key: tuple[int, ...] = ()
+        self._maps_at_starts_only = False  # set for envs in other processes (each read copies the maps)
 
     @classmethod
     def from_pretrained(
         cls,
-        env: gym.Env,
-        name: str = "tradyn",
-        calibrate: bool = True,
+        env,
+        model: ModelSource = "tradyn",
+        use_context: bool = True,
         preset: str | PlannerConfig = "fast",
+        *,
+        name: str | None = None,
+        calibrate: bool | None = None,
         **kwargs,
     ) -> MPCPolicy:
-        """A policy with a shipped model (``"tradyn"`` or ``"tradyn-no-lookup"``) that reads the
-        agent's (possibly noisy) map from ``env``.
+        """A policy that reads the agent's (possibly noisy) maps, the episode clock and the time
+        limit from ``env``.
 
-        With ``calibrate=True`` the policy also calibrates online from its own transitions
-        (call :meth:`calibrate` with :func:`collect_calibration` for the paper's protocol).
+        Args:
+            env: a ``TerrainUnicycle-v0`` env (wrapped or not), a Gymnasium vector env (native,
+                ``SyncVectorEnv`` or ``AsyncVectorEnv``) or a Stable-Baselines3 ``VecEnv``
+                (``DummyVecEnv``, ``SubprocVecEnv``, also wrapped, e.g. by ``VecNormalize``,
+                whose observation normalisation the policy undoes).
+            model: a shipped name (``"tradyn"``, ``"tradyn-no-lookup"``), a model file written by
+                ``tradyn train`` / :meth:`TradynModel.save`, a loaded :class:`TradynModel`, or a
+                list of any of these (an ensemble).
+            use_context: as for the constructor.
+            preset: planner preset or ``PlannerConfig``.
+            name: deprecated name of ``model``.
+            calibrate: deprecated name of ``use_context``.
+            kwargs: other constructor arguments (``episode_length`` and ``clock`` default to the env's).
+
+        Online calibration is on by default (:data:`ONLINE_CALIBRATION`); for the paper's protocol
+        pass ``online_calibration=False`` and call :meth:`calibrate` with :func:`collect_calibration`.
         """
-        from tradyn_agent.pretrained import load_pretrained
-
-        source, clock = _env_views(env)
-        kwargs.setdefault("online_calibration", calibrate)
-        model = load_pretrained(name)
-        policy = cls(model, source, preset=preset, calibrate=calibrate, **kwargs)
-        policy.clock = clock
+        if name is not None:
+            warnings.warn(
+                "MPCPolicy.from_pretrained(name=...) is now model=...; the old name goes in the next version",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            model = name
+        if calibrate is not None:
+            warnings.warn(
+                "MPCPolicy.from_pretrained(calibrate=...) is now use_context=...; the old name goes in the next version",
+                DeprecationWarning,
+                stacklevel=2,
+            )
+            use_context = calibrate
+        views = env_views(env)
+        kwargs.setdefault("clock", views.clock)
+        if views.episode_length is not None:
+            kwargs.setdefault("episode_length", views.episode_length)
+        policy = cls(resolve_models(model), views.terrain, preset=preset, use_context=use_context, **kwargs)
+        policy._maps_at_starts_only = views.remote
+        policy._unnormalise = views.unnormalise
         return policy
 
     # -- calibration ------------------------------------------------------------------------------
@@ -312,7 +383,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
             self._table_key = key
 
     def _observe(self, obs: np.ndarray) -> None:
-        if callable(self.terrain_source):
+        if callable(self.terrain_source) and not self._maps_at_starts_only:
             self._refresh_maps()  # cheap unless the env switched maps without an episode_start
         if self.online_calibration and self._prev_obs is not None:
             for r in range(self._n):
@@ -389,7 +460,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
             raise ValueError(f"actions must be finite and in [-1, 1], got values in [{u.min()}, {u.max()}]")
         if n != self._n:
             self.reset(n)
-        elif callable(self.terrain_source):
+        elif callable(self.terrain_source) and not self._maps_at_starts_only:
             self._refresh_maps()
         x0 = torch.as_tensor(obs, device=self.device)
         u_t = torch.as_tensor(u, device=self.device)
@@ -397,7 +468,9 @@ class MPCPolicy(_RecedingHorizonPolicy):
         xy = 0.0
         for i, m in enumerate(self.models):
             with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
-                mean, _ = m.predict(x0, u_t, self.belief(np.arange(n), i), self._table, ids, return_var=False)
+                mean, _ = m.predict_normalised(
+                    x0, u_t, self.belief(np.arange(n), i), self._table, ids, return_var=False
+                )
             xy = xy + (mean[..., :2].float() * m.state_scale[:2] + m.state_offset[:2]).cpu().numpy()
         xy = xy / len(self.models)
         return xy[0] if single else xy
@@ -423,7 +496,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
                     sl = slice(s, s + MAX_ROWS)
                     first, last = int(rows_task[sl][0]), int(rows_task[sl][-1])  # the chunk's tasks
                     with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=self.bf16):
-                        mean, _ = m.predict(
+                        mean, _ = m.predict_normalised(
                             rows_x0[sl],
                             flat[sl],
                             beta[first : last + 1],
@@ -440,6 +513,24 @@ class MPCPolicy(_RecedingHorizonPolicy):
         return objective
 
 
+def resolve_models(model: ModelSource, device: torch.device | str = "cpu") -> TradynModel | list[TradynModel]:
+    """A loaded model (or a list of them) from names, files or models; see :data:`ModelSource`."""
+    from tradyn_agent.pretrained import load_model
+
+    def one(m) -> TradynModel:
+        if isinstance(m, TradynModel):
+            return m
+        if isinstance(m, (str, PathLike)):
+            return load_model(m, device)
+        raise TypeError(f"model must be a shipped name, a model file or a TradynModel, got {type(m).__name__}")
+
+    if isinstance(model, (list, tuple)):
+        if not model:
+            raise ValueError("model is an empty list; give at least one name, file or TradynModel")
+        return [one(m) for m in model]
+    return one(model)
+
+
 class OraclePolicy(_RecedingHorizonPolicy):
     """The same planner on the true simulator with the true robot parameters and friction.
 
@@ -453,28 +544,34 @@ class OraclePolicy(_RecedingHorizonPolicy):
         tasks: Callable[[], list[tuple[np.ndarray, np.ndarray, Terrain]]],
         preset: str | PlannerConfig = "fast",
         seed: int = 0,
-        episode_length: int = 50,
+        episode_length: int = MAX_EPISODE_STEPS,
+        clock: Clock | None = None,
     ) -> None:
-        super().__init__(preset, episode_length, seed, "cpu")
+        super().__init__(preset, episode_length, seed, "cpu", clock)
         self.tasks = tasks
 
     @classmethod
     def from_env(
-        cls, env: gym.Env, preset: str | PlannerConfig = "fast", seed: int = 0, episode_length: int = 50
+        cls, env: gym.Env, preset: str | PlannerConfig = "fast", seed: int = 0, episode_length: int | None = None
     ) -> OraclePolicy:
-        """An oracle reading the true state, robot and terrain of ``env`` (single or vector env)."""
+        """An oracle reading the true state, robot and terrain of ``env`` (single or native vector
+        env, wrapped or not); ``episode_length`` defaults to the env's time limit."""
         base = env.unwrapped
         if not isinstance(base, (TerrainUnicycleEnv, TerrainUnicycleVectorEnv)):
-            raise TypeError(f"env must be a TerrainUnicycle env, got {type(base).__name__}")
+            raise TypeError(
+                f"env must be a TerrainUnicycle env or TerrainUnicycleVectorEnv (the oracle reads their true state), "
+                f"got {type(base).__name__}"
+            )
 
         def source() -> list[tuple[np.ndarray, np.ndarray, Terrain]]:
             if isinstance(base, TerrainUnicycleVectorEnv):
                 return [(base.states[i].copy(), t.robot.as_array(), t.terrain) for i, t in enumerate(base.tasks)]
             return [(base.state, base.robot.as_array(), base.terrain)]
 
-        policy = cls(source, preset=preset, seed=seed, episode_length=episode_length)
-        policy.clock = _env_views(env)[1]
-        return policy
+        views = env_views(env)
+        if episode_length is None:
+            episode_length = views.episode_length or MAX_EPISODE_STEPS
+        return cls(source, preset=preset, seed=seed, episode_length=episode_length, clock=views.clock)
 
     def _start(self, rows: np.ndarray) -> None:
         return None  # the oracle keeps nothing per episode besides the warm starts
@@ -504,44 +601,3 @@ class OraclePolicy(_RecedingHorizonPolicy):
             return planning_cost(cand, final, g)
 
         return objective
-
-
-def collect_calibration(
-    env: gym.Env, n: int = 10, seed: int | None = None
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Record ``n`` colored-noise transitions from the current task's start state, then put the env
-    back into the same task (same start, goal, robot and terrain).
-
-    Call it right after ``env.reset``. Returns ``(obs (n, 10), actions (n, 2), next_obs (n, 10))``,
-    which :meth:`MPCPolicy.calibrate` accepts. ``env`` must be a single ``TerrainUnicycle-v0``.
-    """
-    base = env.unwrapped
-    if not isinstance(base, TerrainUnicycleEnv):
-        raise TypeError(f"collect_calibration needs a single TerrainUnicycle env, got {type(base).__name__}")
-    if isinstance(n, bool) or not isinstance(n, int) or n < 1:
-        raise ValueError(f"n must be a positive integer, got {n!r}")
-    task = {
-        "state": base.start,
-        "goal": base.goal,
-        "robot": base.robot,
-        "terrain": base.terrain_index if base.terrain_index is not None else base.terrain,
-    }
-    if base.elapsed_steps != 0:
-        raise ValueError("collect_calibration must be called right after reset (the robot has moved)")
-    actions = colored_noise_actions(np.random.default_rng(seed), n).astype(np.float32)
-    obs_list, next_list = [], []
-    obs = _flat(base.last_obs)
-    for k in range(n):
-        next_obs = _flat(base.step(actions[k])[0])
-        obs_list.append(obs)
-        next_list.append(next_obs)
-        obs = next_obs
-    env.reset(options=task)
-    return np.stack(obs_list), actions, np.stack(next_list)
-
-
-def _flat(obs) -> np.ndarray:
-    """A (10,) float32 observation from a flat or goal-conditioned one."""
-    if isinstance(obs, dict):
-        return np.concatenate([obs["observation"], obs["desired_goal"]]).astype(np.float32)
-    return np.asarray(obs, dtype=np.float32)

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tradyn_agent.calibration import record_calibration, task_options
 from tradyn_env.dynamics import RobotParams
 from tradyn_env.noise import colored_noise_actions
 from tradyn_env.task import N_TASK_UNIFORMS, EnvConfig, Task, resolve_terrain, tasks_from_uniforms
@@ -105,26 +106,6 @@ class TaskSet:
         return {"split": self.split, "seed": self.seed, "n_tasks": len(self.tasks)}
 
 
-def task_options(tasks: Sequence[Task]) -> dict:
-    """Vector-env reset options that reproduce ``tasks`` (one per sub-env)."""
-    return {
-        "state": np.stack([t.state for t in tasks]),
-        "goal": np.stack([t.goal for t in tasks]),
-        "robot": [t.robot for t in tasks],
-        "terrain": [t.terrain if t.terrain_index is None else t.terrain_index for t in tasks],
-    }
-
-
-def single_task_options(task: Task) -> dict:
-    """Single-env reset options that reproduce ``task``."""
-    return {
-        "state": task.state,
-        "goal": task.goal,
-        "robot": task.robot,
-        "terrain": task.terrain if task.terrain_index is None else task.terrain_index,
-    }
-
-
 def make_env(n: int, **env_kwargs) -> TerrainUnicycleVectorEnv:
     """A vector env of ``n`` test-terrain tasks (extra kwargs: noise levels, ``max_episode_steps``)."""
     return TerrainUnicycleVectorEnv(num_envs=n, terrain="test", **env_kwargs)
@@ -168,25 +149,3 @@ def make_tasks(
     calibration = record_calibration(env, obs, actions)
     env.close()
     return TaskSet(tasks=tasks, calibration=calibration, split=split, seed=int(seed), env_seed=env_seed)
-
-
-def record_calibration(
-    env: TerrainUnicycleVectorEnv, obs: np.ndarray, actions: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Apply ``actions`` (n, K, 2) from the env's current tasks, then reset it into the same tasks.
-
-    Call it right after a reset, with the observations (n, 10) that reset returned. Returns
-    ``(obs (n, K, 10), actions (n, K, 2), next_obs (n, K, 10))`` for :meth:`MPCPolicy.calibrate`
-    (the paper's protocol: calibration from the task's start).
-    """
-    if env.steps.any():
-        raise ValueError("record_calibration must be called right after reset (some robots have moved)")
-    tasks = env.tasks
-    o_list, n_list = [], []
-    for k in range(actions.shape[1]):
-        nxt, *_ = env.step(actions[:, k])
-        o_list.append(obs)
-        n_list.append(nxt)
-        obs = nxt
-    env.reset(options=task_options(tasks))
-    return np.stack(o_list, 1), actions, np.stack(n_list, 1)

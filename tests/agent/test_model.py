@@ -71,7 +71,7 @@ def test_prediction_loop_matches_fused_gru(rng):
     beta = torch.randn(3, 16)
     table = TerrainTable([tradyn_env.builtin_terrain(0)])
     with torch.no_grad():
-        mean, var = m.predict(x0, u, beta, table, torch.zeros(3, dtype=torch.int64))
+        mean, var = m.predict_normalised(x0, u, beta, table, torch.zeros(3, dtype=torch.int64))
         gin = torch.cat([m.e_u(u), m.e_beta(beta)[:, None].expand(-1, 6, -1)], -1)
         out, _ = m.gru(gin, m.encode_state(x0)[None])
         ref_mean, ref_var = m.decode(out)
@@ -153,6 +153,36 @@ def test_load_model_takes_names_and_files(tmp_path):
         load_model("nope")
 
 
+def test_a_mistyped_name_lists_the_shipped_names_only():
+    with pytest.raises(ValueError) as exc:
+        load_pretrained("tradyn-no-lookpu")
+    msg = str(exc.value)
+    assert "did you mean 'tradyn-no-lookup'" in msg and "tradyn, tradyn-no-lookup" in msg
+    assert "ensemble" not in msg and "onpolicy" not in msg  # removed names are not loadable
+    with pytest.raises(FileNotFoundError, match="did you mean 'tradyn'"):
+        load_model("tradyn.")
+
+
+def test_a_folder_is_not_a_model_file(tmp_path):
+    load_pretrained("tradyn").save(tmp_path / "best.safetensors")
+    with pytest.raises(IsADirectoryError, match="is a folder; expected a .safetensors model file.*best.safetensors"):
+        TradynModel.load(tmp_path)
+    with pytest.raises(IsADirectoryError, match="is a folder"):
+        load_model(tmp_path)
+
+
+def test_predict_is_a_deprecated_name_of_predict_normalised():
+    model = load_pretrained("tradyn")
+    table = TerrainTable([tradyn_env.builtin_terrain(0)], "cpu")
+    x0, u = torch.full((2, 8), 0.5), torch.zeros(2, 4, 2)
+    beta, ids = torch.zeros(2, model.config.beta_dim), torch.zeros(2, dtype=torch.int64)
+    with torch.no_grad():
+        new, _ = model.predict_normalised(x0, u, beta, table, ids)
+        with pytest.warns(DeprecationWarning, match="predict_normalised"):
+            old, _ = model.predict(x0, u, beta, table, ids)
+    assert torch.equal(new, old)
+
+
 def test_kl_is_zero_for_equal_gaussians():
     m, v = torch.randn(4, 3), torch.rand(4, 3) + 0.1
     assert torch.allclose(kl_diag(m, v, m, v), torch.zeros(4, 3), atol=1e-6)
@@ -166,12 +196,12 @@ def test_final_only_matches_full_rollout(model, rng):
     ids = torch.zeros(3, dtype=torch.int64)
     beta = torch.randn(3, 16)
     with torch.no_grad():
-        full, _ = model.predict(x0, u, beta, table, ids, return_var=False)
-        last, var = model.predict(x0, u, beta, table, ids, return_var=False, final_only=True)
+        full, _ = model.predict_normalised(x0, u, beta, table, ids, return_var=False)
+        last, var = model.predict_normalised(x0, u, beta, table, ids, return_var=False, final_only=True)
     assert var is None and last.shape == (3, 1, 5)
     torch.testing.assert_close(last[:, 0], full[:, -1])
     with pytest.raises(ValueError, match="final_only"):
-        model.predict(x0, u, beta, table, ids, final_only=True)
+        model.predict_normalised(x0, u, beta, table, ids, final_only=True)
 
 
 def test_float_map_rollout_matches_embedded_palette(model, rng, monkeypatch):
@@ -187,9 +217,9 @@ def test_float_map_rollout_matches_embedded_palette(model, rng, monkeypatch):
     beta = torch.zeros(6, model.config.beta_dim)
     ids = torch.zeros(6, dtype=torch.int64)
     with torch.no_grad():
-        per_step, _ = model.predict(x0, u, beta, table, ids, return_var=False)
+        per_step, _ = model.predict_normalised(x0, u, beta, table, ids, return_var=False)
         monkeypatch.setattr(model_module, "PALETTE_EMBED_MAX", 10**7)
-        embedded, _ = model.predict(x0, u, beta, table, ids, return_var=False)
+        embedded, _ = model.predict_normalised(x0, u, beta, table, ids, return_var=False)
     torch.testing.assert_close(per_step, embedded, rtol=1e-5, atol=1e-6)
 
 
@@ -206,9 +236,9 @@ def test_bf16_rollout_stays_close_to_float32(rng):
     u = torch.as_tensor(rng.uniform(-1, 1, (64, 30, 2)), dtype=torch.float32)
     beta = torch.as_tensor(rng.normal(0, 0.5, (64, model.config.beta_dim)), dtype=torch.float32)
     with torch.inference_mode():
-        exact, _ = model.predict(x0, u, beta, table, ids, return_var=False)
+        exact, _ = model.predict_normalised(x0, u, beta, table, ids, return_var=False)
         with torch.autocast("cpu", dtype=torch.bfloat16):
-            low, _ = model.predict(x0, u, beta, table, ids, return_var=False)
+            low, _ = model.predict_normalised(x0, u, beta, table, ids, return_var=False)
     assert low.dtype == torch.float32
     err_m = ((low - exact)[..., :2] * model.state_scale[:2]).norm(dim=-1)[:, -1]
     assert err_m.mean() < 0.005 and err_m.max() < 0.03
@@ -225,13 +255,13 @@ def test_grouped_beta_matches_per_row_beta(model, rng):
     beta = torch.as_tensor(rng.normal(0, 1, (3, model.config.beta_dim)), dtype=torch.float32)
     index = torch.arange(3).repeat_interleave(4)
     with torch.no_grad():
-        grouped, _ = model.predict(x0, u, beta, table, ids, return_var=False, beta_index=index)
-        per_row, _ = model.predict(x0, u, beta[index], table, ids, return_var=False)
+        grouped, _ = model.predict_normalised(x0, u, beta, table, ids, return_var=False, beta_index=index)
+        per_row, _ = model.predict_normalised(x0, u, beta[index], table, ids, return_var=False)
     torch.testing.assert_close(grouped, per_row, rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match="beta_index"):
-        model.predict(x0, u, beta, table, ids, beta_index=index[:5])
+        model.predict_normalised(x0, u, beta, table, ids, beta_index=index[:5])
     with pytest.raises(ValueError, match="beta_index must lie"):
-        model.predict(x0, u, beta, table, ids, beta_index=index + 1)
+        model.predict_normalised(x0, u, beta, table, ids, beta_index=index + 1)
 
 
 def test_interpolate_weights():

@@ -80,7 +80,7 @@ def test_online_calibration_collects_transitions(env):
 
 
 def test_uncalibrated_ignores_context(env):
-    policy = MPCPolicy.from_pretrained(env, calibrate=False, preset=TINY_PLANNER)
+    policy = MPCPolicy.from_pretrained(env, use_context=False, preset=TINY_PLANNER)
     env.reset(seed=0)
     policy.calibrate(*collect_calibration(env, 5))
     policy.predict(env.unwrapped.last_obs)
@@ -194,7 +194,7 @@ def test_ensemble_prediction_is_the_members_mean(env):
 def test_removed_shipped_names_say_why(env):
     for name in ("tradyn-ensemble", "tradyn-onpolicy"):
         with pytest.raises(ValueError, match="removed in tradyn 0.2.0.*own model files"):
-            MPCPolicy.from_pretrained(env, name=name)
+            MPCPolicy.from_pretrained(env, model=name)
 
 
 def test_bad_ensembles(env):
@@ -206,3 +206,18 @@ def test_bad_ensembles(env):
         MPCPolicy([model, "tradyn"], env.unwrapped.agent_terrain)
     with pytest.raises(ValueError, match="terrain lookup"):
         MPCPolicy([model, load_pretrained("tradyn-no-lookup")], env.unwrapped.agent_terrain)
+
+
+def test_record_episode_gif_takes_a_policy_with_predict(tmp_path):
+    from PIL import Image
+
+    from tradyn_env.render import record_episode_gif
+
+    env = gym.make("TerrainUnicycle-v0", terrain="test", render_mode="rgb_array", max_episode_steps=3)
+    policy = MPCPolicy.from_pretrained(env, preset=TINY_PLANNER)
+    info = record_episode_gif(env, policy, tmp_path / "mpc.gif", seed=0, fps=20)  # 20 fps keeps every frame
+    assert "distance" in info and policy._t[0] == 3
+    with Image.open(tmp_path / "mpc.gif") as gif:
+        assert gif.n_frames == 4
+    with pytest.raises(TypeError, match="predict"):
+        record_episode_gif(env, "policy", tmp_path / "bad.gif")
