@@ -455,9 +455,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     from tradyn_agent.baselines import register_cli as register_baselines
     from tradyn_agent.benchmarking import register_cli as register_benchmark
+    from tradyn_agent.sweeps.cli import register_cli as register_sweep
 
     register_benchmark(sub)
     register_baselines(sub)
+    register_sweep(sub)
     return parser
 
 

@@ -1,0 +1,240 @@
+"""Sweeps: the smoke sweep under both executors, resume, refusal of another sweep file, failing
+jobs, bad sweep files and the CLI's exit codes."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+pytest.importorskip("stable_baselines3")
+
+from tradyn_agent.cli import main  # noqa: E402
+from tradyn_agent.sweeps import load_sweep, run_sweep, strip_timings, sweep_status  # noqa: E402
+from tradyn_agent.sweeps.jobs import checkpoint_budgets  # noqa: E402
+
+SMOKE = Path(__file__).resolve().parents[2] / "benchmarks" / "sweeps" / "smoke.toml"
+TINY_PLANNER = "planner = { horizon = 4, population = 8, elites = 2, iterations = 1 }"
+
+
+def _results(out: Path) -> dict[str, dict]:
+    return {p.parent.name: json.loads(p.read_text()) for p in sorted((out / "jobs").glob("*/result.json"))}
+
+
+def _write(tmp_path: Path, text: str, name: str = "sweep.toml") -> Path:
+    path = tmp_path / name
+    path.write_text(text)
+    return path
+
+
+@pytest.fixture(scope="module")
+def smoke_local(tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("smoke") / "local"
+    statuses = run_sweep(SMOKE, out, "local", workers=2, threads=1, progress=False)
+    assert [s.status for s in statuses] == ["done"] * len(statuses), [s.error for s in statuses]
+    return out
+
+
+def test_smoke_results(smoke_local):
+    results = _results(smoke_local)
+    assert set(results) == {"ppo-tiny", "sac-tiny", "plan-shard", "plan-oracle", "plan-+T+C"}
+    ppo = results["ppo-tiny"]["result"]
+    assert [c["budget"] for c in ppo["checkpoints"]] == [128, 256]
+    assert [c["env_steps"] for c in ppo["checkpoints"]] == [128, 256]  # 2 envs x 32 steps per rollout
+    for point in ppo["checkpoints"]:
+        assert len(point["per_task"]["success"]) == point["n_tasks"] == 3
+        assert point["success_rate"] == sum(point["per_task"]["success"]) / 3
+    assert ppo["final"]["n_tasks"] == 4 and len(ppo["final"]["per_task"]["energy"]) == 4
+    # The final model's first 3 tasks are the curve's tasks: the last checkpoint scores the same there.
+    assert ppo["final"]["per_task"]["final_distance"][:3] == ppo["checkpoints"][-1]["per_task"]["final_distance"]
+    assert [c["env_steps"] for c in results["sac-tiny"]["result"]["checkpoints"]] == [100, 150]
+    shard = results["plan-shard"]["result"]
+    assert shard["task_indices"] == [1, 2] and len(shard["final_distance"]) == len(shard["energy"]) == 2
+    assert results["plan-shard"]["config"]["model"] == "tradyn-no-lookup"  # default of a -T variant
+    assert results["plan-oracle"]["result"]["task_indices"] == [0, 1, 2]
+    assert results["plan-+T+C"]["result"]["planner"]["population"] == 16
+
+
+def test_smoke_ray_matches_local(smoke_local, tmp_path):
+    ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'tradyn[ray]')")
+    ray.init(num_cpus=2, include_dashboard=False)
+    try:
+        statuses = run_sweep(SMOKE, tmp_path / "ray", "ray", workers=2, threads=1, progress=False)
+    finally:
+        ray.shutdown()
+    assert [s.status for s in statuses] == ["done"] * len(statuses), [s.error for s in statuses]
+    local, remote = _results(smoke_local), _results(tmp_path / "ray")
+    assert set(local) == set(remote)
+    for name in local:
+        assert strip_timings(remote[name]) == strip_timings(local[name]), name
+
+
+def test_rerun_skips_done_jobs_and_refuses_another_sweep(smoke_local, tmp_path):
+    before = {p: p.stat().st_mtime_ns for p in (smoke_local / "jobs").glob("*/result.json")}
+    statuses = run_sweep(SMOKE, smoke_local, progress=False)
+    assert all(s.status == "done" for s in statuses)
+    assert {p: p.stat().st_mtime_ns for p in before} == before  # nothing ran again
+    other = _write(tmp_path, SMOKE.read_text() + "\n# another file\n")
+    with pytest.raises(ValueError, match="another sweep file"):
+        run_sweep(other, smoke_local, progress=False)
+    with pytest.raises(ValueError, match="not empty"):
+        run_sweep(SMOKE, tmp_path, progress=False)  # a folder that is not a sweep's
+
+
+def test_failing_job_is_recorded_and_the_others_run(tmp_path, capsys):
+    sweep = _write(
+        tmp_path,
+        f"""
+[[job]]
+kind = "baseline"
+name = "broken"
+algo = "sac"
+total_timesteps = 10
+checkpoints = 1
+eval_tasks = 1
+hyperparams = {{ not_an_sb3_argument = 1 }}
+
+[[job]]
+kind = "planning"
+name = "fine"
+variant = "oracle"
+n_tasks = 1
+{TINY_PLANNER}
+""",
+    )
+    out = tmp_path / "out"
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sweep", "run", str(sweep), "--out", str(out), "--quiet"])
+    assert exit_info.value.code == 1
+    statuses = {s.name: s for s in sweep_status(out)}
+    assert statuses["fine"].status == "done"
+    assert statuses["broken"].status == "failed"
+    error = json.loads((out / "jobs" / "broken" / "error.json").read_text())
+    assert error["type"] == "TypeError" and "not_an_sb3_argument" in error["message"]
+    assert "Traceback" in error["traceback"]
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sweep", "status", str(out)])
+    assert exit_info.value.code == 1
+    printed = capsys.readouterr().out
+    assert "1 done, 1 failed, 0 pending of 2 jobs" in printed
+    assert "broken failed: TypeError" in printed and "not_an_sb3_argument" in printed
+
+
+def test_status_lists_pending_jobs(tmp_path, capsys):
+    from tradyn_agent.sweeps.runner import _claim
+
+    sweep = load_sweep(
+        _write(tmp_path, f'[[job]]\nkind = "planning"\nvariant = "oracle"\nn_tasks = 1\n{TINY_PLANNER}\n')
+    )
+    _claim(tmp_path / "out", sweep.path, sweep.sha256, sweep.jobs)
+    assert [(s.name, s.status) for s in sweep_status(tmp_path / "out")] == [("planning-0", "pending")]
+    with pytest.raises(SystemExit):
+        main(["sweep", "status", str(tmp_path / "out")])
+    assert "0 done, 0 failed, 1 pending of 1 jobs" in capsys.readouterr().out
+
+
+_PLAN = 'kind = "planning"\nname = "p"\n'
+_BASE = 'kind = "baseline"\nname = "b"\nalgo = "sac"\n'
+BAD = [  # (sweep file, parts of the error message)
+    ('[[job]]\nkind = "recipes"\n', ["job 0", "unknown job kind 'recipes'"]),
+    ('[[job]]\nname = "x"\n', ["job 0: missing field 'kind'"]),
+    (f"[[job]]\n{_PLAN}n_tasks = 3\n", ["job 'p' (kind 'planning'): missing field 'variant'"]),
+    (f'[[job]]\n{_PLAN}variant = "oracle"\nn_tasks = "3"\n', ["job 'p'", "field 'n_tasks' must be int, got str"]),
+    (f'[[job]]\n{_PLAN}variant = "oracle"\nn_tasks = true\n', ["job 'p'", "field 'n_tasks' must be int, got bool"]),
+    (f'[[job]]\n{_PLAN}variant = "oracle"\nn_task = 3\n', ["job 'p'", "unknown field(s) ['n_task']"]),
+    (f'[[job]]\n{_PLAN}variant = "+T"\n', ["job 'p'", "field 'variant' must be one of"]),
+    (f'[[job]]\n{_PLAN}variant = "oracle"\nn_tasks = 3\ntasks = [2, 5]\n', ["job 'p'", "field 'tasks'", "[2, 5]"]),
+    (
+        f'[[job]]\n{_PLAN}variant = "oracle"\nplanner = {{ populaton = 3 }}\n',
+        ["job 'p'", "field 'planner'", "populaton"],
+    ),
+    (f'[[job]]\n{_PLAN}variant = "+T+C"\nmodel = "nowhere.safetensors"\n', ["job 'p'", "field 'model'", "nowhere"]),
+    (f'[[job]]\n{_PLAN}variant = "oracle"\nsplit = "train"\n', ["job 'p'", "split must be one of", "'train'"]),
+    (f'[[job]]\n{_PLAN}variant = "oracle"\n[[job]]\n{_PLAN}variant = "oracle"\n', ["job name 'p' of job 1"]),
+    ('[[job]]\nkind = "baseline"\nname = "b"\nalgo = "a2c"\ntotal_timesteps = 5\n', ["job 'b'", "'algo'", "'a2c'"]),
+    (f"[[job]]\n{_BASE}", ["job 'b' (kind 'baseline'): missing field 'total_timesteps'"]),
+    (f"[[job]]\n{_BASE}total_timesteps = 100\ncheckpoints = [50, 80]\n", ["job 'b'", "end at total_timesteps"]),
+    (f"[[job]]\n{_BASE}total_timesteps = 100\nhyperparams = 3\n", ["job 'b'", "'hyperparams' must be table"]),
+    ('[[grid]]\nkind = "planning"\nvariant = "oracle"\n', ["grid 0: needs a non-empty 'vary' table"]),
+    ('[[grid]]\nkind = "planning"\nname = "p{sed}"\nvary = { seed = [0, 1] }\n', ["name template 'p{sed}'"]),
+    (
+        '[[grid]]\nkind = "planning"\nname = "p{seed}"\nvariant = "oracle"\nvary = { seed = [0, "1"] }\n',
+        ["job 'p1'", "'seed' must be int"],
+    ),
+    ("[job]\n", ["'job' must be an array of tables"]),
+    ("[sweeps]\n", ["unknown top-level key(s) ['sweeps']"]),
+    ("", ["the sweep has no jobs"]),
+    ("[[job]\n", ["is not valid TOML"]),
+]
+
+
+@pytest.mark.parametrize(("text", "parts"), BAD)
+def test_bad_sweep_files_are_refused_before_anything_runs(tmp_path, capsys, text, parts):
+    sweep = _write(tmp_path, text)
+    with pytest.raises((ValueError, TypeError)) as info:
+        load_sweep(sweep)
+    for part in parts:
+        assert part in str(info.value)
+    out = tmp_path / "out"
+    assert main(["sweep", "run", str(sweep), "--out", str(out), "--quiet"]) == 2
+    assert parts[-1] in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_grid_expands_in_order_with_templated_names(tmp_path):
+    sweep = load_sweep(
+        _write(
+            tmp_path,
+            '[[grid]]\nkind = "planning"\nname = "plan{variant}-s{seed}"\nn_tasks = 2\n'
+            'vary = { variant = ["oracle", "+T+C"], seed = [0, 1] }\n',
+        )
+    )
+    assert [j.name for j in sweep.jobs] == ["planoracle-s0", "planoracle-s1", "plan+T+C-s0", "plan+T+C-s1"]
+    assert [j.config["seed"] for j in sweep.jobs] == [0, 1, 0, 1]
+    assert sweep.jobs[2].config["model"] == "tradyn" and sweep.jobs[0].config["model"] is None
+    assert sweep.jobs[1].config["planner_seed"] == 1  # default: the task-set seed
+
+
+def test_model_file_resolves_against_the_sweep_folder(tmp_path):
+    (tmp_path / "models").mkdir()
+    (tmp_path / "models" / "m.safetensors").write_bytes(b"")
+    sweep = load_sweep(_write(tmp_path, f'[[job]]\n{_PLAN}variant = "+T-C"\nmodel = "models/m.safetensors"\n'))
+    assert sweep.jobs[0].config["model"] == str((tmp_path / "models" / "m.safetensors").resolve())
+
+
+def test_checkpoint_budgets():
+    assert checkpoint_budgets(3_000_000, 8) == [23438, 46875, 93750, 187500, 375000, 750000, 1_500_000, 3_000_000]
+    assert checkpoint_budgets(100, [10, 100]) == [10, 100]
+    with pytest.raises(ValueError, match="strictly increasing"):
+        checkpoint_budgets(4, 4)  # 0.5, 1, 2, 4 rounds to 0, 1, 2, 4
+    with pytest.raises(ValueError, match="strictly increasing"):
+        checkpoint_budgets(100, [60, 50, 100])
+
+
+def test_ray_executor_without_ray_names_the_extra(tmp_path, monkeypatch, capsys):
+    monkeypatch.setitem(sys.modules, "ray", None)  # import ray raises ImportError
+    out = tmp_path / "out"
+    with pytest.raises(ImportError, match=r'pip install "tradyn\[ray\]"'):
+        run_sweep(SMOKE, out, "ray", progress=False)
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sweep", "run", str(SMOKE), "--out", str(out), "--executor", "ray"])
+    assert exit_info.value.code == 2
+    assert 'pip install "tradyn[ray]"' in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_bad_arguments(tmp_path):
+    with pytest.raises(ValueError, match="executor must be one of"):
+        run_sweep(SMOKE, tmp_path / "o", "dask")
+    with pytest.raises(ValueError, match="workers must be a positive integer, got 0"):
+        run_sweep(SMOKE, tmp_path / "o", workers=0)
+    with pytest.raises(ValueError, match="address is for the ray executor only"):
+        run_sweep(SMOKE, tmp_path / "o", address="10.0.0.1:6379")
+    with pytest.raises(FileNotFoundError, match="does not exist"):
+        run_sweep(tmp_path / "missing.toml", tmp_path / "o")
+    with pytest.raises(FileNotFoundError, match="not a sweep output folder"):
+        sweep_status(tmp_path)
+    assert not (tmp_path / "o").exists()

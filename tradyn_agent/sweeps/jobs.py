@@ -1,0 +1,382 @@
+"""Job kinds of a sweep and the function every worker runs.
+
+A job kind is a :class:`JobKind`: the fields its config takes (:class:`Field`), an optional
+``prepare`` hook that checks the config further and resolves paths before anything runs, and
+``run(config, folder) -> result``, a pure function of the JSON-serialisable config that writes
+only into its job folder. :func:`run_job` wraps it: it sets the thread count, times it, and ends
+by writing ``result.json`` (or ``error.json`` with the error's type, message and traceback).
+Kinds register in :data:`KINDS` through :func:`register_kind`; this module registers
+``baseline`` and ``planning``.
+
+Workers import this module (the local executor's spawned processes and Ray's workers alike), so
+a kind must be registered at import time of this module for workers to know it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import os
+import time
+import traceback
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0 in every worker that runs a job
+
+RESULT_FILE = "result.json"
+ERROR_FILE = "error.json"
+TIMING_KEYS = frozenset({"wall_time_s", "decision_time_s", "seconds", "train_wall_time_s"})
+"""Keys of ``result.json`` that hold measured times (they differ between runs of the same job)."""
+
+_REQUIRED = object()
+
+
+@dataclass(frozen=True)
+class Field:
+    """One config field of a job kind: its accepted types and its default (absent: required).
+
+    ``bool`` is never accepted where ``int`` or ``float`` is asked for, and ``int`` is accepted
+    where ``float`` is (TOML writes ``1`` for ``1.0``).
+    """
+
+    types: type | tuple[type, ...]
+    default: Any = _REQUIRED
+    help: str = ""
+
+    @property
+    def required(self) -> bool:
+        return self.default is _REQUIRED
+
+
+@dataclass(frozen=True)
+class JobKind:
+    """A job kind: config fields, an optional check/resolve hook and the function that runs a job.
+
+    Attributes:
+        name: the ``kind`` value in sweep files.
+        fields: field name -> :class:`Field` (names other than these are refused).
+        run: ``run(config, folder) -> result`` (JSON-serialisable dict); writes only under
+            ``folder``; ``config`` holds every field, defaults filled in.
+        prepare: ``prepare(config, base_dir) -> config`` run when the sweep file is read, before
+            anything runs: further checks (raise ValueError/TypeError naming the field) and
+            resolution of relative paths against ``base_dir`` (the sweep file's folder).
+    """
+
+    name: str
+    fields: Mapping[str, Field]
+    run: Callable[[dict[str, Any], Path], dict[str, Any]]
+    prepare: Callable[[dict[str, Any], Path], dict[str, Any]] | None = None
+
+
+KINDS: dict[str, JobKind] = {}
+"""Registered job kinds by name."""
+
+
+def register_kind(kind: JobKind) -> JobKind:
+    """Add ``kind`` to :data:`KINDS` (a name can be registered once)."""
+    if kind.name in KINDS:
+        raise ValueError(f"job kind {kind.name!r} is already registered")
+    KINDS[kind.name] = kind
+    return kind
+
+
+def _type_name(types: type | tuple[type, ...]) -> str:
+    types = types if isinstance(types, tuple) else (types,)
+    return " or ".join({dict: "table", list: "array", type(None): "none"}.get(t, t.__name__) for t in types)
+
+
+def _type_ok(value: Any, types: type | tuple[type, ...]) -> bool:
+    types = types if isinstance(types, tuple) else (types,)
+    if isinstance(value, bool):
+        return bool in types
+    if isinstance(value, int) and float in types:
+        return True
+    return isinstance(value, types)
+
+
+def check_config(kind: JobKind, config: Mapping[str, Any], job: str) -> dict[str, Any]:
+    """``config`` with defaults filled in; unknown, missing or mistyped fields raise, naming ``job``."""
+    unknown = sorted(set(config) - set(kind.fields))
+    if unknown:
+        raise ValueError(
+            f"job {job!r} (kind {kind.name!r}): unknown field(s) {unknown}; fields are {sorted(kind.fields)}"
+        )
+    out = {}
+    for name, spec in kind.fields.items():
+        if name not in config:
+            if spec.required:
+                raise ValueError(f"job {job!r} (kind {kind.name!r}): missing field {name!r} ({_type_name(spec.types)})")
+            out[name] = spec.default
+            continue
+        value = config[name]
+        if not _type_ok(value, spec.types):
+            raise TypeError(
+                f"job {job!r} (kind {kind.name!r}): field {name!r} must be {_type_name(spec.types)}, "
+                f"got {type(value).__name__} {value!r}"
+            )
+        out[name] = float(value) if spec.types is float else value
+    return out
+
+
+def write_json(path: Path, data: Any) -> None:
+    """Write ``data`` to ``path`` atomically (a killed job leaves no half-written result)."""
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    os.replace(tmp, path)
+
+
+def run_job(kind: str, name: str, config: dict[str, Any], folder: str, threads: int) -> dict[str, Any]:
+    """Run one job in ``folder`` (absolute) with ``threads`` torch threads; never raises.
+
+    Writes ``result.json`` (``job``, ``kind``, ``config``, ``result``, ``wall_time_s``) on success,
+    else ``error.json`` (``type``, ``message``, ``traceback``). Returns ``{"job", "status",
+    "error"}`` with status ``"done"`` or ``"failed"``.
+    """
+    import torch
+
+    path = Path(folder)
+    path.mkdir(parents=True, exist_ok=True)
+    (path / ERROR_FILE).unlink(missing_ok=True)
+    torch.set_num_threads(threads)
+    t0 = time.perf_counter()
+    try:
+        result = KINDS[kind].run(config, path)
+        record = {"job": name, "kind": kind, "config": config, "result": result}
+        write_json(path / RESULT_FILE, record | {"wall_time_s": time.perf_counter() - t0})
+    except Exception as exc:  # noqa: BLE001 - a failing job is recorded and must not stop the sweep
+        error = {"type": type(exc).__name__, "message": str(exc), "traceback": traceback.format_exc()}
+        write_json(path / ERROR_FILE, error | {"job": name, "wall_time_s": time.perf_counter() - t0})
+        return {"job": name, "status": "failed", "error": error}
+    return {"job": name, "status": "done", "error": None}
+
+
+def strip_timings(data: Any) -> Any:
+    """``data`` (a loaded ``result.json``) without the :data:`TIMING_KEYS` entries, at any depth."""
+    if isinstance(data, dict):
+        return {k: strip_timings(v) for k, v in data.items() if k not in TIMING_KEYS}
+    if isinstance(data, list):
+        return [strip_timings(v) for v in data]
+    return data
+
+
+# ---------------------------------------------------------------------------------------------
+# baseline: train an SB3 agent, stopping at each budget to evaluate the checkpoint
+# ---------------------------------------------------------------------------------------------
+
+
+def checkpoint_budgets(total_timesteps: int, checkpoints: int | list[int]) -> list[int]:
+    """Env-step budgets at which a baseline is evaluated, ending at ``total_timesteps``.
+
+    An int ``n`` gives ``n`` budgets halving from the total (even on a log axis): ``total / 2**k``
+    for ``k = n-1 .. 0``, rounded; a list is taken as given (increasing, ending at the total).
+    """
+    if isinstance(checkpoints, list):
+        budgets = checkpoints
+        if not all(isinstance(b, int) and not isinstance(b, bool) and b >= 1 for b in budgets):
+            raise ValueError(f"checkpoints must be positive integers, got {budgets!r}")
+        if not budgets or budgets[-1] != total_timesteps:
+            raise ValueError(f"checkpoints must end at total_timesteps ({total_timesteps}), got {budgets!r}")
+    else:
+        if checkpoints < 1:
+            raise ValueError(f"checkpoints must be >= 1, got {checkpoints!r}")
+        budgets = [round(total_timesteps / 2**k) for k in range(checkpoints - 1, -1, -1)]
+    if any(b >= c for b, c in zip(budgets, budgets[1:], strict=False)) or budgets[0] < 1:
+        raise ValueError(
+            f"checkpoints must give strictly increasing budgets >= 1 env step, got {budgets} "
+            f"for total_timesteps {total_timesteps}"
+        )
+    return budgets
+
+
+def _prepare_baseline(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
+    from tradyn_agent.baselines import ALGOS
+    from tradyn_agent.tasksets import check_split
+
+    if config["algo"] not in ALGOS:
+        raise ValueError(f"field 'algo' must be one of {list(ALGOS)}, got {config['algo']!r}")
+    for name in ("total_timesteps", "eval_tasks"):
+        if config[name] < 1:
+            raise ValueError(f"field {name!r} must be >= 1, got {config[name]!r}")
+    if config["final_tasks"] is not None and config["final_tasks"] < 1:
+        raise ValueError(f"field 'final_tasks' must be >= 1, got {config['final_tasks']!r}")
+    if config["seed"] < 0 or config["eval_seed"] < 0:
+        raise ValueError(f"fields 'seed' and 'eval_seed' must be >= 0, got {config['seed']}, {config['eval_seed']}")
+    check_split(config["eval_split"])
+    config["checkpoints"] = checkpoint_budgets(config["total_timesteps"], config["checkpoints"])
+    try:
+        json.dumps(config["hyperparams"])
+    except TypeError as exc:
+        raise TypeError(f"field 'hyperparams' must be JSON-serialisable: {exc}") from None
+    return config
+
+
+def _evaluate_checkpoint(algo: str, seed: int, train_dir: Path, n_tasks: int, split: str, eval_seed: int) -> dict:
+    from tradyn_agent.baselines import evaluate_agents, load_sb3_agents
+
+    agent = load_sb3_agents(train_dir)[f"{algo}_seed{seed}"]
+    metrics = evaluate_agents({"agent": agent}, n_tasks, seed=eval_seed, split=split)["agent"]
+    return {
+        "env_steps": agent.train_env_steps,
+        "wall_time_s": agent.train_wall_time_s,
+        "n_tasks": n_tasks,
+        "success_rate": metrics["success_rate"],
+        "energy": metrics["energy"],
+        "final_distance": metrics["final_distance"],
+        "decision_time_s": metrics["decision_time_s"],
+        "per_task": metrics["per_episode"],
+    }
+
+
+def _run_baseline(config: dict[str, Any], folder: Path) -> dict[str, Any]:
+    """Train to each budget in turn (``train_baseline`` resumes from the previous one), evaluating
+    every checkpoint; evaluations are kept in ``curve.json`` so a killed job resumes too."""
+    from tradyn_agent.baselines import train_baseline
+
+    algo, seed = config["algo"], config["seed"]
+    train_dir = folder / "train"
+    curve_path = folder / "curve.json"
+    curve: list[dict] = json.loads(curve_path.read_text()) if curve_path.is_file() else []
+    evaluation = (config["eval_tasks"], config["eval_split"], config["eval_seed"])
+    for budget in config["checkpoints"]:
+        if any(point["budget"] == budget for point in curve):
+            continue
+        train_baseline(algo, budget, seed, train_dir, progress=False, hyperparams=config["hyperparams"])
+        curve.append({"budget": budget, **_evaluate_checkpoint(algo, seed, train_dir, *evaluation)})
+        write_json(curve_path, curve)
+    final = None
+    if config["final_tasks"] is not None:
+        final = _evaluate_checkpoint(algo, seed, train_dir, config["final_tasks"], *evaluation[1:])
+    return {
+        "algo": algo,
+        "seed": seed,
+        "eval": {"split": config["eval_split"], "seed": config["eval_seed"]},
+        "checkpoints": curve,
+        "final": final,
+    }
+
+
+register_kind(
+    JobKind(
+        "baseline",
+        {
+            "algo": Field(str, help="sac, ppo, td3 or sac-her"),
+            "total_timesteps": Field(int, help="env steps in all"),
+            "seed": Field(int, 0, help="training seed"),
+            "checkpoints": Field((int, list), 8, help="number of budgets (halving from the total) or a list"),
+            "eval_tasks": Field(int, 50, help="tasks each checkpoint is evaluated on"),
+            "eval_split": Field(str, "test"),
+            "eval_seed": Field(int, 0, help="task-set seed"),
+            "final_tasks": Field((int, type(None)), None, help="also evaluate the final model on this many tasks"),
+            "hyperparams": Field(dict, {}, help="entries replacing tradyn_agent.baselines.HYPERPARAMS[algo]"),
+        },
+        _run_baseline,
+        _prepare_baseline,
+    )
+)
+
+
+# ---------------------------------------------------------------------------------------------
+# planning: one shard of a planning evaluation
+# ---------------------------------------------------------------------------------------------
+
+_DEFAULT_MODELS = {"+T": "tradyn", "-T": "tradyn-no-lookup"}
+
+
+def _planner(config: dict[str, Any]):
+    from tradyn_agent.planning import get_preset
+
+    cfg = get_preset(config["preset"])
+    try:
+        return dataclasses.replace(cfg, **config["planner"])
+    except TypeError as exc:  # unknown PlannerConfig field
+        raise ValueError(f"field 'planner': {exc}") from None
+
+
+def _prepare_planning(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
+    from tradyn_agent.evaluation import PLANNING_VARIANTS
+    from tradyn_agent.pretrained import PRETRAINED
+    from tradyn_agent.tasksets import check_split
+
+    variant = config["variant"]
+    if variant not in PLANNING_VARIANTS:
+        raise ValueError(f"field 'variant' must be one of {list(PLANNING_VARIANTS)}, got {variant!r}")
+    model = config["model"]
+    if variant == "oracle":
+        if model is not None:
+            raise ValueError("field 'model' must be absent for variant 'oracle' (it plans on the true simulator)")
+    elif model is None:
+        config["model"] = _DEFAULT_MODELS[variant[:2]]
+    elif model not in PRETRAINED:
+        path = Path(model) if Path(model).is_absolute() else base_dir / model
+        if not path.is_file():
+            raise ValueError(
+                f"field 'model' must be a shipped model {sorted(PRETRAINED)} or a model file, got {model!r}"
+            )
+        config["model"] = str(path.resolve())
+    check_split(config["split"])
+    if config["seed"] < 0 or config["n_tasks"] < 1:
+        raise ValueError(f"fields 'seed' >= 0 and 'n_tasks' >= 1 expected, got {config['seed']}, {config['n_tasks']}")
+    if config["planner_seed"] is None:
+        config["planner_seed"] = config["seed"]
+    tasks = config["tasks"]
+    if tasks is None:
+        config["tasks"] = [0, config["n_tasks"]]
+    elif not (
+        len(tasks) == 2
+        and all(isinstance(t, int) and not isinstance(t, bool) for t in tasks)
+        and 0 <= tasks[0] < tasks[1] <= config["n_tasks"]
+    ):
+        raise ValueError(f"field 'tasks' must be [start, stop] with 0 <= start < stop <= n_tasks, got {tasks!r}")
+    _planner(config)  # refuses bad presets and overrides now
+    return config
+
+
+def _run_planning(config: dict[str, Any], folder: Path) -> dict[str, Any]:
+    from tradyn_agent.evaluation import make_tasks, model_policy_factory, oracle_factory, run_planning
+    from tradyn_agent.pretrained import load_model
+
+    start, stop = config["tasks"]
+    taskset = make_tasks(config["n_tasks"], config["seed"], config["split"]).subset(slice(start, stop))
+    planner = _planner(config)
+    variant = config["variant"]
+    calibrate = variant.endswith("+C")
+    if variant == "oracle":
+        factory = oracle_factory(planner, config["planner_seed"])
+    else:
+        factory = model_policy_factory(load_model(config["model"]), calibrate, planner, config["planner_seed"])
+    res = run_planning(factory, taskset, calibrate, progress=False)
+    return {
+        "variant": variant,
+        "model": config["model"],
+        "planner": dataclasses.asdict(planner),
+        "split": config["split"],
+        "seed": config["seed"],
+        "task_indices": list(range(start, stop)),
+        "final_distance": res["final_distance"].tolist(),
+        "energy": res["energy"].tolist(),
+        "evaluations_per_step": float(res["evaluations_per_step"]),
+        "seconds": float(res["seconds"]),
+    }
+
+
+register_kind(
+    JobKind(
+        "planning",
+        {
+            "variant": Field(str, help="-T-C, -T+C, +T-C, +T+C or oracle"),
+            "model": Field((str, type(None)), None, help="shipped model name or model file (default by variant)"),
+            "preset": Field(str, "fast", help="planner preset"),
+            "planner": Field(dict, {}, help="PlannerConfig fields replacing the preset's"),
+            "split": Field(str, "test"),
+            "seed": Field(int, 0, help="task-set seed"),
+            "n_tasks": Field(int, 150, help="size of the task set the shard is taken from"),
+            "tasks": Field((list, type(None)), None, help="[start, stop) task indices of this shard (default all)"),
+            "planner_seed": Field((int, type(None)), None, help="planner seed (default: seed)"),
+        },
+        _run_planning,
+        _prepare_planning,
+    )
+)

@@ -1,0 +1,127 @@
+"""Running a sweep into an output folder, resuming it, and reading its status.
+
+The output folder holds ``sweep.toml`` (a copy of the sweep file), ``sweep.json`` (its SHA-256,
+source path and the expanded jobs) and ``jobs/<name>/`` per job. A job whose ``result.json``
+exists is done and skipped on rerun; failed (``error.json``) and pending jobs run again.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Iterator
+from dataclasses import asdict, dataclass
+from pathlib import Path
+from typing import Any
+
+from tqdm.auto import tqdm
+
+from tradyn_agent.sweeps.executors import EXECUTORS, import_ray, run_local, run_ray
+from tradyn_agent.sweeps.jobs import ERROR_FILE, RESULT_FILE, write_json
+from tradyn_agent.sweeps.spec import JobSpec, load_sweep
+
+SWEEP_RECORD = "sweep.json"
+
+
+@dataclass(frozen=True)
+class JobStatus:
+    """A job's state in an output folder: ``"done"``, ``"failed"`` (with ``error``) or ``"pending"``."""
+
+    name: str
+    kind: str
+    status: str
+    folder: Path
+    error: dict[str, Any] | None = None
+
+
+def job_folder(out: Path, name: str) -> Path:
+    """The folder of job ``name`` in the output folder ``out``."""
+    return out / "jobs" / name
+
+
+def _claim(out: Path, sweep_path: Path, sha256: str, jobs: list[JobSpec]) -> None:
+    """Record the sweep in ``out``, or check that ``out`` was made from the same sweep file."""
+    record = out / SWEEP_RECORD
+    if record.is_file():
+        previous = json.loads(record.read_text())
+        if previous.get("sha256") != sha256:
+            raise ValueError(
+                f"{out} holds a sweep made from another sweep file ({previous.get('source')}, sha256 "
+                f"{str(previous.get('sha256'))[:12]}...), not {sweep_path} (sha256 {sha256[:12]}...); "
+                "use a new --out folder rather than mix results"
+            )
+        return
+    if out.exists() and any(out.iterdir()):
+        raise ValueError(f"{out} is not empty and holds no {SWEEP_RECORD}: use a new or empty --out folder")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "sweep.toml").write_bytes(sweep_path.read_bytes())
+    write_json(
+        record,
+        {"sha256": sha256, "source": str(sweep_path), "jobs": [asdict(job) for job in jobs]},
+    )
+
+
+def run_sweep(
+    sweep: str | Path,
+    out: str | Path,
+    executor: str = "local",
+    workers: int = 1,
+    threads: int = 1,
+    address: str | None = None,
+    progress: bool = True,
+) -> list[JobStatus]:
+    """Run the jobs of the sweep file ``sweep`` that are not done in ``out``; returns every job's status.
+
+    Args:
+        sweep: the sweep file (TOML, see :mod:`tradyn_agent.sweeps.spec`); checked before anything runs.
+        out: output folder (made absolute; on a cluster, storage every node sees at the same path).
+        executor: ``"local"`` (worker processes) or ``"ray"`` (Ray tasks; extra ``tradyn[ray]``).
+        workers: jobs at once (local: processes; ray: a local Ray gets ``workers * threads`` CPUs).
+        threads: torch threads per job (ray: CPUs each task requests).
+        address: Ray cluster address (ray only; default ``RAY_ADDRESS``, else Ray starts here).
+        progress: show a progress bar over jobs.
+    """
+    if executor not in EXECUTORS:
+        raise ValueError(f"executor must be one of {list(EXECUTORS)}, got {executor!r}")
+    for name, value in (("workers", workers), ("threads", threads)):
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    if address is not None and executor != "ray":
+        raise ValueError(f"address is for the ray executor only, got address={address!r} with executor={executor!r}")
+    if executor == "ray":
+        import_ray()  # refuse before anything is written
+    spec = load_sweep(sweep)
+    out = Path(out).resolve()
+    _claim(out, spec.path, spec.sha256, spec.jobs)
+    todo = [(job, job_folder(out, job.name)) for job in spec.jobs]
+    todo = [(job, folder) for job, folder in todo if not (folder / RESULT_FILE).is_file()]
+    if todo:
+        outcomes: Iterator[dict[str, Any]] = (
+            run_local(todo, workers, threads) if executor == "local" else run_ray(todo, workers, threads, address)
+        )
+        bar = tqdm(total=len(todo), desc="sweep", unit="job", disable=not progress)
+        with bar:
+            for outcome in outcomes:
+                bar.update(1)
+                if outcome["status"] == "failed":
+                    error = outcome["error"]
+                    bar.write(f"job {outcome['job']} failed: {error['type']}: {error['message']}")
+    return sweep_status(out)
+
+
+def sweep_status(out: str | Path) -> list[JobStatus]:
+    """The status of every job of the sweep in the output folder ``out``, in the sweep's order."""
+    out = Path(out).resolve()
+    record = out / SWEEP_RECORD
+    if not record.is_file():
+        raise FileNotFoundError(f"{out} is not a sweep output folder (no {SWEEP_RECORD})")
+    statuses = []
+    for job in json.loads(record.read_text())["jobs"]:
+        folder = job_folder(out, job["name"])
+        if (folder / RESULT_FILE).is_file():
+            statuses.append(JobStatus(job["name"], job["kind"], "done", folder))
+        elif (folder / ERROR_FILE).is_file():
+            error = json.loads((folder / ERROR_FILE).read_text())
+            statuses.append(JobStatus(job["name"], job["kind"], "failed", folder, error))
+        else:
+            statuses.append(JobStatus(job["name"], job["kind"], "pending", folder))
+    return statuses
