@@ -17,6 +17,7 @@ nav:
   - Results: results.md
   - Performance: performance.md
   - Benchmarks: benchmarks.md
+  - Sweeps: sweeps.md
 hooks:
   - docs/hooks.py
 # The hook and the figure script live next to the pages; they are not part of the site.

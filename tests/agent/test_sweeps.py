@@ -205,6 +205,29 @@ def test_model_file_resolves_against_the_sweep_folder(tmp_path):
     assert sweep.jobs[0].config["model"] == str((tmp_path / "models" / "m.safetensors").resolve())
 
 
+@pytest.mark.parametrize("cmd", [["sweep"], ["sweep", "run"], ["sweep", "status"]])
+def test_help(cmd, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main([*cmd, "--help"])
+    assert exit_info.value.code == 0
+    assert "usage: tradyn sweep" in capsys.readouterr().out
+
+
+def test_baselines_sweep_file_is_valid():
+    jobs = load_sweep(SMOKE.with_name("baselines.toml")).jobs
+    ppo = [j for j in jobs if j.config.get("algo") == "ppo"]
+    assert len(ppo) == 5 and all(j.config["total_timesteps"] == 3_000_000 for j in ppo)
+    for algo in ("sac", "td3", "sac-her"):
+        runs = [j for j in jobs if j.config.get("algo") == algo]
+        assert len(runs) == 3 and all(j.config["total_timesteps"] == 100_000 for j in runs)
+    for job in jobs:
+        if job.kind == "baseline":
+            assert len(job.config["checkpoints"]) >= 8
+            assert (job.config["eval_tasks"], job.config["final_tasks"]) == (50, 150)
+    shards = sorted((j.config["variant"], j.config["tasks"][0]) for j in jobs if j.kind == "planning")
+    assert shards == sorted((v, start) for v in ("+T+C", "-T-C", "oracle") for start in (0, 50, 100))
+
+
 def test_checkpoint_budgets():
     assert checkpoint_budgets(3_000_000, 8) == [23438, 46875, 93750, 187500, 375000, 750000, 1_500_000, 3_000_000]
     assert checkpoint_budgets(100, [10, 100]) == [10, 100]

@@ -1,7 +1,8 @@
 """Sweep files (TOML): parsing, checking and grid expansion into jobs.
 
-A sweep file holds ``[[job]]`` tables (one job each) and ``[[grid]]`` tables (the cartesian
-product of the arrays in their ``vary`` table, in file order). Every job has a ``kind`` (a
+A sweep file holds ``[[job]]`` tables (one job each) and ``[[grid]]`` tables (one job per
+combination of the arrays in their ``vary`` table, the last array varying fastest). The jobs are
+the ``[[job]]`` tables in file order, then each grid's jobs. Every job has a ``kind`` (a
 registered :class:`~tradyn_agent.sweeps.jobs.JobKind`), an optional ``name`` (a template filled
 in with the job's config, e.g. ``"ppo-seed{seed}"``; default ``<kind>-<index>``) and the kind's
 fields::
