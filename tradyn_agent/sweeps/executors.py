@@ -24,11 +24,6 @@ EXECUTORS = ("local", "ray")
 RAY_HINT = 'the ray executor needs Ray: pip install "tradyn[ray]"'
 
 
-def _init_worker(threads: int) -> None:
-    # Before torch is imported: its OpenMP pool reads OMP_NUM_THREADS once.
-    os.environ["OMP_NUM_THREADS"] = str(threads)
-
-
 def _crashed(job: JobSpec, folder: Path, exc: BaseException) -> dict[str, Any]:
     """Outcome of a job whose worker died (run_job itself never raises)."""
     error = {
@@ -41,11 +36,10 @@ def _crashed(job: JobSpec, folder: Path, exc: BaseException) -> dict[str, Any]:
 
 
 def run_local(jobs: Sequence[tuple[JobSpec, Path]], workers: int, threads: int) -> Iterator[dict[str, Any]]:
-    """Run ``(job, folder)`` pairs on ``workers`` spawned processes, ``threads`` torch threads each."""
+    """Run ``(job, folder)`` pairs on ``workers`` spawned processes, ``threads`` torch threads each
+    (``run_job`` calls ``torch.set_num_threads``)."""
     ctx = multiprocessing.get_context("spawn")  # no fork of a driver that holds torch threads
-    with ProcessPoolExecutor(
-        max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(threads,)
-    ) as pool:
+    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
         futures: dict[Future, tuple[JobSpec, Path]] = {
             pool.submit(run_job, job.kind, job.name, job.config, str(folder), threads): (job, folder)
             for job, folder in jobs

@@ -14,6 +14,7 @@ a kind must be registered at import time of this module for workers to know it.
 
 from __future__ import annotations
 
+import copy
 import dataclasses
 import json
 import os
@@ -36,10 +37,11 @@ _REQUIRED = object()
 
 @dataclass(frozen=True)
 class Field:
-    """One config field of a job kind: its accepted types and its default (absent: required).
+    """One config field of a job kind: its accepted types, its default (absent: required) and a
+    short ``help`` (shown when the field is missing).
 
     ``bool`` is never accepted where ``int`` or ``float`` is asked for, and ``int`` is accepted
-    where ``float`` is (TOML writes ``1`` for ``1.0``).
+    where ``float`` is (and converted: ``lr = 1`` in a sweep file means 1.0).
     """
 
     types: type | tuple[type, ...]
@@ -108,8 +110,9 @@ def check_config(kind: JobKind, config: Mapping[str, Any], job: str) -> dict[str
     for name, spec in kind.fields.items():
         if name not in config:
             if spec.required:
-                raise ValueError(f"job {job!r} (kind {kind.name!r}): missing field {name!r} ({_type_name(spec.types)})")
-            out[name] = spec.default
+                what = _type_name(spec.types) + (f": {spec.help}" if spec.help else "")
+                raise ValueError(f"job {job!r} (kind {kind.name!r}): missing field {name!r} ({what})")
+            out[name] = copy.deepcopy(spec.default)  # a job may not change the default of the next
             continue
         value = config[name]
         if not _type_ok(value, spec.types):
