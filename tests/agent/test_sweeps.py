@@ -158,6 +158,10 @@ BAD = [  # (sweep file, parts of the error message)
     (f"[[job]]\n{_BASE}", ["job 'b' (kind 'baseline'): missing field 'total_timesteps'"]),
     (f"[[job]]\n{_BASE}total_timesteps = 100\ncheckpoints = [50, 80]\n", ["job 'b'", "end at total_timesteps"]),
     (f"[[job]]\n{_BASE}total_timesteps = 100\nhyperparams = 3\n", ["job 'b'", "'hyperparams' must be table"]),
+    (
+        '[[job]]\nkind = "baseline"\nname = "b"\nalgo = "ppo"\ntotal_timesteps = 4096\ncheckpoints = [1000, 2000, 4096]\n',
+        ["job 'b'", "whole rollouts of 2048 env steps", "[2048, 2048, 4096]"],
+    ),
     ('[[grid]]\nkind = "planning"\nvariant = "oracle"\n', ["grid 0: needs a non-empty 'vary' table"]),
     ('[[grid]]\nkind = "planning"\nname = "p{sed}"\nvary = { seed = [0, 1] }\n', ["name template 'p{sed}'"]),
     (

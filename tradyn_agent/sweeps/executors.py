@@ -31,6 +31,7 @@ def _crashed(job: JobSpec, folder: Path, exc: BaseException) -> dict[str, Any]:
         "message": f"the worker process running the job died: {exc}",
         "traceback": "".join(traceback.format_exception(exc)),
     }
+    folder.mkdir(parents=True, exist_ok=True)  # the worker may have died before it made the folder
     write_json(folder / ERROR_FILE, error | {"job": job.name})
     return {"job": job.name, "status": "failed", "error": error}
 

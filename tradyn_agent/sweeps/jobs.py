@@ -195,7 +195,7 @@ def checkpoint_budgets(total_timesteps: int, checkpoints: int | list[int]) -> li
 
 
 def _prepare_baseline(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
-    from tradyn_agent.baselines import ALGOS
+    from tradyn_agent.baselines import ALGOS, HYPERPARAMS
     from tradyn_agent.tasksets import check_split
 
     if config["algo"] not in ALGOS:
@@ -209,6 +209,15 @@ def _prepare_baseline(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
         raise ValueError(f"fields 'seed' and 'eval_seed' must be >= 0, got {config['seed']}, {config['eval_seed']}")
     check_split(config["eval_split"])
     config["checkpoints"] = checkpoint_budgets(config["total_timesteps"], config["checkpoints"])
+    if config["algo"] == "ppo":  # PPO trains whole rollouts: two budgets in one rollout are one checkpoint
+        params = {**HYPERPARAMS["ppo"], **config["hyperparams"]}
+        rollout = int(params["n_steps"]) * int(params.get("n_envs", 1))
+        reached = [-(-b // rollout) * rollout for b in config["checkpoints"]]
+        if len(set(reached)) < len(reached):
+            raise ValueError(
+                f"field 'checkpoints': PPO trains whole rollouts of {rollout} env steps, so budgets "
+                f"{config['checkpoints']} reach {reached}; space them at least a rollout apart"
+            )
     try:
         json.dumps(config["hyperparams"])
     except TypeError as exc:
