@@ -29,7 +29,7 @@ import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0 in every worker t
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
-TIMING_KEYS = frozenset({"wall_time_s", "decision_time_s", "seconds", "train_wall_time_s"})
+TIMING_KEYS = frozenset({"wall_time_s", "decision_time_s", "seconds"})
 """Keys of ``result.json`` that hold measured times (they differ between runs of the same job)."""
 
 _REQUIRED = object()
