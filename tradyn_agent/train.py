@@ -6,9 +6,10 @@ multi-step open-loop prediction over the 50-step window, summed over steps and s
 plus ``kl_weight * sum_d max(KL_d(q(beta|C u D) || q(beta|C)), free_bits)`` and
 ``prior_weight * sum_d max(KL_d(q(beta|{}) || N(0, I)), prior_free_bits)``; mean over the batch.
 
-During training the terrain features come from the true states, so the whole window goes
-through one fused ``nn.GRU`` call, and the single-step and reconstruction terms batch over all
-time steps.
+During training the terrain features come from the true states, so the GRU's input gates are
+known for the whole window before the recurrence runs, and the single-step and reconstruction
+terms batch over all time steps (:mod:`tradyn_agent.fused`; ``TrainConfig.fused_step=False`` runs
+the reference computation through ``nn.GRU`` instead).
 """
 
 from __future__ import annotations
@@ -26,6 +27,7 @@ import torch
 from tqdm.auto import tqdm
 
 from tradyn_agent.data import Batch, Dataset, load_dataset, sample_batch
+from tradyn_agent.fused import at_least_float32, decode_hidden, window_hidden_states
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
 from tradyn_env.dynamics import PAPER_PARAM_RANGES
@@ -78,6 +80,12 @@ class TrainConfig:
     meant for fine-tuning (``init_from``) with ``param_weight`` > 0. 0 = off."""
     bf16: bool = False
     """Autocast matrix products to bfloat16 (CPU AMX / CUDA)."""
+    fused_step: bool = True
+    """Compute the loss with :func:`tradyn_agent.fused.window_hidden_states` (input gates shared by
+    the multi- and single-step predictions, a GRU recurrence with a hand-written backward, one
+    product for the decoders' hidden layers). False = the reference path: ``nn.GRU`` called for
+    the multi-step and for the single-step predictions and each decoder on its own (same loss,
+    float32 to rounding; about 2-3x slower)."""
     val_every: int = 250
     val_size: int = 512
     checkpoint_every: int = 100
@@ -219,6 +227,31 @@ def pretrain_context(
     return history
 
 
+def _reference_nll(
+    model: TradynModel, obs: torch.Tensor, u: torch.Tensor, e_beta: torch.Tensor, target: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Multi-step, single-step and reconstruction NLL (each a mean over the batch) through ``nn.GRU``
+    (``TrainConfig.fused_step=False``)."""
+    n_batch, n_steps = u.shape[0], u.shape[1]
+    inputs = [model.e_u(u), e_beta.unsqueeze(1).expand(-1, n_steps, -1)]
+    if model.config.terrain_lookup:
+        inputs.insert(0, model.e_tau(obs[:, :-1, STATE_DIM:]))
+    gin = torch.cat(inputs, dim=-1)  # (B, N, 3E)
+    h_all = model.encode_state(obs)  # (B, N+1, H)
+    multi, _ = model.gru(gin, h_all[:, 0].unsqueeze(0).contiguous())
+    single, _ = model.gru(
+        gin.reshape(n_batch * n_steps, 1, -1), h_all[:, :-1].reshape(1, n_batch * n_steps, -1).contiguous()
+    )
+    single = single.reshape(n_batch, n_steps, -1)
+
+    # Decoders run in float32 even under bf16 autocast: bf16 outputs would quantise positions.
+    with torch.autocast(device_type=obs.device.type, enabled=False):
+        nll_multi = gaussian_nll(*model.decode(at_least_float32(multi)), target[:, 1:]).sum(1).mean()
+        nll_single = gaussian_nll(*model.decode(at_least_float32(single)), target[:, 1:]).sum(1).mean()
+        nll_recon = gaussian_nll(*model.decode(at_least_float32(h_all)), target).sum(1).mean()
+    return nll_multi, nll_single, nll_recon
+
+
 def elbo_loss(
     model: TradynModel,
     b: dict[str, torch.Tensor],
@@ -229,7 +262,7 @@ def elbo_loss(
     """Negative ELBO of a batch (mean over items) and its terms; ``step`` sets the KL warm-up."""
     kl_weight = kl_weight_at(cfg, step)
     obs, u = b["target_obs"], b["target_actions"]
-    n_batch, n_steps = u.shape[0], u.shape[1]
+    n_steps = u.shape[1]
     s = model.normalise(obs[..., :STATE_DIM])
     # The context path runs in float32 even under bf16 autocast: bf16 rounding of the belief means
     # (resolution ~0.4 %) would hide the small differences between robots the encoder must learn.
@@ -246,23 +279,15 @@ def elbo_loss(
         beta = mean_p + noise_scale * var_p.sqrt() * eps
         e_beta = model.e_beta(beta)
 
-    inputs = [model.e_u(u), e_beta.unsqueeze(1).expand(-1, n_steps, -1)]
-    if model.config.terrain_lookup:
-        inputs.insert(0, model.e_tau(obs[:, :-1, STATE_DIM:]))
-    gin = torch.cat(inputs, dim=-1)  # (B, N, 3E)
-    h_all = model.encode_state(obs)  # (B, N+1, H)
-    multi, _ = model.gru(gin, h_all[:, 0].unsqueeze(0).contiguous())
-    single, _ = model.gru(
-        gin.reshape(n_batch * n_steps, 1, -1), h_all[:, :-1].reshape(1, n_batch * n_steps, -1).contiguous()
-    )
-    single = single.reshape(n_batch, n_steps, -1)
-
     target = s.float()
-    # Decoders run in float32 even under bf16 autocast: bf16 outputs would quantise positions.
-    with torch.autocast(device_type=obs.device.type, enabled=False):
-        nll_multi = gaussian_nll(*model.decode(multi.float()), target[:, 1:]).sum(1).mean()
-        nll_single = gaussian_nll(*model.decode(single.float()), target[:, 1:]).sum(1).mean()
-        nll_recon = gaussian_nll(*model.decode(h_all.float()), target).sum(1).mean()
+    if cfg.fused_step:
+        pred, recon = window_hidden_states(model, obs, u, e_beta)
+        with torch.autocast(device_type=obs.device.type, enabled=False):
+            nll = gaussian_nll(*decode_hidden(model, pred), target[:, 1:].repeat(1, 2, 1))
+            nll_multi, nll_single = (part.sum(1).mean() for part in nll.split(n_steps, 1))
+            nll_recon = gaussian_nll(*decode_hidden(model, recon), target).sum(1).mean()
+    else:
+        nll_multi, nll_single, nll_recon = _reference_nll(model, obs, u, e_beta, target)
     kl_ctx = kl_diag(mean_p.float(), var_p.float(), mean_c.float(), var_c.float())
     kl_prior = kl_diag(mean_0.float(), var_0.float(), torch.zeros_like(mean_0).float(), torch.ones_like(var_0).float())
     kl_ctx_term = torch.clamp(kl_ctx, min=cfg.free_bits).sum(-1).mean()
