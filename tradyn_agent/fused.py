@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import torch
 import torch.nn.functional as F
+from torch.profiler import record_function
 
 from tradyn_agent.model import STATE_DIM, TradynModel
 
@@ -133,24 +134,32 @@ def window_hidden_states(
         # Input gates of every step, shared by both predictions: the beta block once per sequence,
         # the r and z parts of the recurrent bias joined (its n part is scaled by r).
         b_rz = torch.cat([b_hh[: 2 * hdim], torch.zeros_like(b_hh[2 * hdim :])])
-        gi = _mm(torch.cat(steps_in, -1), w_ih[:, :k], low) + (_mm(e_beta, w_ih[:, k:], low) + b_ih + b_rz).unsqueeze(1)
+        with record_function("tradyn::gru_input_gates"):
+            gi = _mm(torch.cat(steps_in, -1), w_ih[:, :k], low) + (
+                _mm(e_beta, w_ih[:, k:], low) + b_ih + b_rz
+            ).unsqueeze(1)
         # One product of the true hidden states: single-step recurrent gates | decoder hidden layers.
         # Split (not sliced) so that the backward joins the gradients in one copy.
         w_true = torch.cat([w_hh, dec_w])
         b_true = torch.cat([b_hh - b_rz, dec_b])
         if low is not None:
             w_true, b_true, dec_w, dec_b = w_true.to(low), b_true.to(low), dec_w.to(low), dec_b.to(low)
-        gh, recon = F.linear(h_true if low is None else h_true.to(low), w_true, b_true).split([3 * hdim, 2 * e_dim], -1)
-        gh = gh[:, :-1]
-        h0 = at_least_float32(h_true)
-        gi_rz, gi_n = gi.split([2 * hdim, hdim], -1)
-        gh_rz, gh_n = gh.split([2 * hdim, hdim], -1)
-        r, z = torch.sigmoid(gi_rz + gh_rz).split([hdim, hdim], -1)
-        n = torch.tanh(torch.addcmul(gi_n, r, at_least_float32(gh_n)))
-        single_h = torch.lerp(n, h0[:, :-1], z)
-        multi_h = GRUSequence.apply(gi, h0[:, 0], w_hh, b_hh[2 * hdim :], low)
-        both = torch.cat([multi_h, single_h], 1)
-        dec = F.linear(both if low is None else both.to(low), dec_w, dec_b)
+        with record_function("tradyn::gru_single_step"):
+            gh, recon = F.linear(h_true if low is None else h_true.to(low), w_true, b_true).split(
+                [3 * hdim, 2 * e_dim], -1
+            )
+            gh = gh[:, :-1]
+            h0 = at_least_float32(h_true)
+            gi_rz, gi_n = gi.split([2 * hdim, hdim], -1)
+            gh_rz, gh_n = gh.split([2 * hdim, hdim], -1)
+            r, z = torch.sigmoid(gi_rz + gh_rz).split([hdim, hdim], -1)
+            n = torch.tanh(torch.addcmul(gi_n, r, at_least_float32(gh_n)))
+            single_h = torch.lerp(n, h0[:, :-1], z)
+        with record_function("tradyn::gru_recurrence"):
+            multi_h = GRUSequence.apply(gi, h0[:, 0], w_hh, b_hh[2 * hdim :], low)
+        with record_function("tradyn::decoders"):
+            both = torch.cat([multi_h, single_h], 1)
+            dec = F.linear(both if low is None else both.to(low), dec_w, dec_b)
     return dec, recon
 
 
@@ -161,7 +170,7 @@ def decode_hidden(model: TradynModel, hidden: torch.Tensor) -> tuple[torch.Tenso
     layers are one product with a block-diagonal weight, so the (..., 2E) input is read once.
     """
     d_m2, d_v2 = model.d_mean[2], model.d_var[2]
-    with torch.autocast(device_type=hidden.device.type, enabled=False):
+    with torch.autocast(device_type=hidden.device.type, enabled=False), record_function("tradyn::decoders"):
         out = F.linear(
             at_least_float32(torch.relu(hidden)),
             torch.block_diag(d_m2.weight, d_v2.weight),

@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+from torch.profiler import record_function
 from tqdm.auto import tqdm
 
 from tradyn_agent.data import Batch, Dataset, load_dataset, sample_batch
@@ -238,14 +239,16 @@ def _reference_nll(
         inputs.insert(0, model.e_tau(obs[:, :-1, STATE_DIM:]))
     gin = torch.cat(inputs, dim=-1)  # (B, N, 3E)
     h_all = model.encode_state(obs)  # (B, N+1, H)
-    multi, _ = model.gru(gin, h_all[:, 0].unsqueeze(0).contiguous())
-    single, _ = model.gru(
-        gin.reshape(n_batch * n_steps, 1, -1), h_all[:, :-1].reshape(1, n_batch * n_steps, -1).contiguous()
-    )
+    with record_function("tradyn::gru_recurrence"):
+        multi, _ = model.gru(gin, h_all[:, 0].unsqueeze(0).contiguous())
+    with record_function("tradyn::gru_single_step"):
+        single, _ = model.gru(
+            gin.reshape(n_batch * n_steps, 1, -1), h_all[:, :-1].reshape(1, n_batch * n_steps, -1).contiguous()
+        )
     single = single.reshape(n_batch, n_steps, -1)
 
     # Decoders run in float32 even under bf16 autocast: bf16 outputs would quantise positions.
-    with torch.autocast(device_type=obs.device.type, enabled=False):
+    with torch.autocast(device_type=obs.device.type, enabled=False), record_function("tradyn::decoders"):
         nll_multi = gaussian_nll(*model.decode(at_least_float32(multi)), target[:, 1:]).sum(1).mean()
         nll_single = gaussian_nll(*model.decode(at_least_float32(single)), target[:, 1:]).sum(1).mean()
         nll_recon = gaussian_nll(*model.decode(at_least_float32(h_all)), target).sum(1).mean()
@@ -363,7 +366,8 @@ class Trainer:
                     f"--init-from {cfg.init_from} has config {init.config}, the run needs {self.model.config}"
                 )
             self.model.load_state_dict(init.state_dict())
-        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, eps=cfg.adam_eps)
+        # fused=True: one kernel updates all parameters (the default updates them one by one).
+        self.opt = torch.optim.Adam(self.model.parameters(), lr=cfg.lr, eps=cfg.adam_eps, fused=True)
         self.rng = np.random.default_rng([cfg.seed, 11])
         self.gen = torch.Generator(device=self.device).manual_seed(cfg.seed)
         self.step = 0

@@ -1,0 +1,296 @@
+"""One training step (loss, backward, gradient clipping, Adam) profiled and timed, reference against fast path.
+
+    python benchmarks/bench_train_step.py --batch 128 512 --threads 2 --repeats 8
+
+The step is the one ``tradyn train --bf16`` runs (lookup model, paper architecture, 50-step
+windows). Variants, timed interleaved in one process (each step of each variant in turn, median
+over ``--repeats``), so that load from other jobs hits all of them alike:
+
+- ``reference``: ``TrainConfig(fused_step=False)``, ``torch.optim.Adam`` with its default (for-loop) update;
+- ``fused_step``: the fused training step alone (:mod:`tradyn_agent.fused`);
+- ``fused_adam``: the reference step with ``Adam(fused=True)`` alone;
+- ``fast``: both (what ``Trainer`` runs).
+
+The profile (``torch.profiler``, two steps per variant) attributes each operator's own time to the
+model part whose forward created it (backward operators through their autograd sequence number)
+and to a kind of work: matrix products, elementwise math (gates, activations, their gradients and
+reductions), precision conversions (``aten::_to_copy``), other copies and allocation. During
+training the terrain features come from the true states: the "terrain lookup" is the embedding
+``e_tau`` of those features. Writes the section ``bench-train-step`` of docs/performance.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+from torch.profiler import ProfilerActivity, profile, record_function
+
+from tradyn_agent.benchmarking import write_section
+from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
+from tradyn_agent.model import TradynModel
+from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
+
+VARIANTS = {
+    "reference": {"fused_step": False, "adam_fused": False},
+    "fused_step": {"fused_step": True, "adam_fused": False},
+    "fused_adam": {"fused_step": False, "adam_fused": True},
+    "fast": {"fused_step": True, "adam_fused": True},
+}
+MODULE_PART = {
+    "e_trans": "context encoder",
+    "d_beta_mean": "context encoder",
+    "d_beta_var": "context encoder",
+    "e_tau": "terrain embedding (e_tau)",
+    "e_u": "action / beta embeddings",
+    "e_beta": "action / beta embeddings",
+    "e_x": "state encoder (e_x)",
+}
+SCOPE_PART = {
+    "tradyn::gru_input_gates": "GRU input gates",
+    "tradyn::gru_recurrence": "GRU multi-step recurrence",
+    "tradyn::gru_single_step": "GRU single step (+ recon. product)",
+    "tradyn::decoders": "decoders",
+    "bench::data": "batch sampling",
+    "bench::optimiser": "optimiser (zero_grad, clip, Adam)",
+}
+MATMUL = {"aten::mm", "aten::addmm", "aten::bmm", "aten::baddbmm", "aten::addmv", "aten::mv", "aten::dot"}
+MEMORY = {
+    "aten::copy_",
+    "aten::cat",
+    "aten::fill_",
+    "aten::zero_",
+    "aten::empty",
+    "aten::empty_strided",
+    "aten::clone",
+    "aten::stack",
+    "aten::index_select",
+    "aten::index",
+    "aten::repeat",
+    "aten::contiguous",
+    "aten::new_empty",
+    "aten::new_zeros",
+    "aten::zeros",
+    "aten::zeros_like",
+    "aten::resize_",
+}
+KINDS = ("matmul", "elementwise", "conversion", "copy/alloc", "other")
+
+
+def _scope_hooks(model: TradynModel) -> list:
+    """Forward hooks that put each module's forward into a named profiler range."""
+    handles = []
+    for name, part in MODULE_PART.items():
+        module = getattr(model, name)
+        ranges = []
+
+        def pre(_m, _i, part=part, ranges=ranges):
+            r = record_function(f"part::{part}")
+            r.__enter__()
+            ranges.append(r)
+
+        def post(_m, _i, _o, ranges=ranges):
+            ranges.pop().__exit__(None, None, None)
+
+        handles += [module.register_forward_pre_hook(pre), module.register_forward_hook(post)]
+    return handles
+
+
+def _part_of(name: str) -> str | None:
+    if name.startswith("part::"):
+        return name[len("part::") :]
+    return SCOPE_PART.get(name)
+
+
+def _kind(event, conversion: bool) -> str:
+    name = event.name
+    if name in MATMUL:
+        return "matmul"
+    if conversion or name == "aten::_to_copy":
+        return "conversion"
+    if name in MEMORY:
+        return "copy/alloc"
+    if name.startswith("aten::"):
+        return "elementwise"
+    return "other"
+
+
+def attribute(events, n_steps: int) -> dict[str, dict[str, float]]:
+    """Own CPU time per (model part, kind of work) in ms per step.
+
+    A forward operator belongs to the innermost named range around it; a backward operator to the
+    part of the forward operator with the same autograd sequence number.
+    """
+    seq_part: dict[int, str] = {}
+
+    def ancestors(e):
+        p = e.cpu_parent
+        while p is not None:
+            yield p
+            p = p.cpu_parent
+
+    # Forward ops first: their sequence numbers name the part of their backward.
+    for e in events:
+        if e.sequence_nr is not None and e.sequence_nr >= 0 and not e.name.startswith("autograd::"):
+            part = next((pt for a in ancestors(e) if (pt := _part_of(a.name))), None)
+            if part is not None and e.sequence_nr not in seq_part:
+                seq_part[e.sequence_nr] = part
+    table: dict[str, dict[str, float]] = collections.defaultdict(lambda: dict.fromkeys(KINDS, 0.0))
+    for e in events:
+        if e.name == "bench::data":  # numpy indexing: no torch operators inside
+            table[SCOPE_PART[e.name]]["other"] += e.cpu_time_total / 1000.0 / n_steps
+            continue
+        if e.self_cpu_time_total <= 0:
+            continue
+        part = None
+        chain = list(ancestors(e))
+        if any(a.name == "bench::data" for a in chain):
+            continue
+        conversion = any(a.name in ("aten::_to_copy", "aten::to") for a in chain)
+        for a in chain:
+            if (pt := _part_of(a.name)) is not None:
+                part = pt
+                break
+            if a.name.startswith("autograd::engine::evaluate_function") and a.sequence_nr in seq_part:
+                part = seq_part[a.sequence_nr]
+                break
+        if part is None:
+            part = (
+                "loss, KL terms, other" if not any("evaluate_function" in a.name for a in chain) else "backward, other"
+            )
+        table[part][_kind(e, conversion)] += e.self_cpu_time_total / 1000.0 / n_steps
+    return table
+
+
+def make_step(model, opt, cfg, ds, rng, gen, batch_size):
+    def step() -> None:
+        with record_function("bench::data"):
+            b = batch_to_torch(sample_batch(ds.train, rng, batch_size), torch.device("cpu"))
+        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+            loss = elbo_loss(model, b, cfg, gen, step=0)[0]
+        with record_function("bench::optimiser"):
+            opt.zero_grad(set_to_none=True)
+        loss.backward()
+        with record_function("bench::optimiser"):
+            torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
+            opt.step()
+
+    return step
+
+
+def matmul_gflop(events, n_steps: int) -> float:
+    return sum(e.flops for e in events if e.name in MATMUL and e.flops) / 1e9 / n_steps
+
+
+def run(batch_size: int, repeats: int, ds, variants: list[str]) -> dict:
+    torch.manual_seed(0)
+    base = TradynModel(terrain_lookup=True)
+    steps = {}
+    for name in variants:
+        v = VARIANTS[name]
+        model = TradynModel(terrain_lookup=True)
+        model.load_state_dict(base.state_dict())
+        opt = torch.optim.Adam(model.parameters(), lr=1e-3, eps=1e-4, fused=v["adam_fused"] or None)
+        cfg = TrainConfig(batch_size=batch_size, bf16=True, fused_step=v["fused_step"])
+        steps[name] = (
+            model,
+            make_step(model, opt, cfg, ds, np.random.default_rng(0), torch.Generator().manual_seed(0), batch_size),
+        )
+    for _, step in steps.values():
+        step()
+        step()
+    times = {name: [] for name in variants}
+    for _ in range(repeats):
+        for name, (_, step) in steps.items():
+            t = time.perf_counter()
+            step()
+            times[name].append(time.perf_counter() - t)
+    out = {"batch": batch_size, "seconds": {k: float(np.median(v)) for k, v in times.items()}}
+    out["profiles"] = {}
+    for name in ("reference", "fast"):
+        if name not in steps:
+            continue
+        model, step = steps[name]
+        handles = _scope_hooks(model)
+        with profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof:
+            step()
+            step()
+        for h in handles:
+            h.remove()
+        events = prof.events()
+        out["profiles"][name] = {"table": attribute(events, 2), "gflop": matmul_gflop(events, 2)}
+    return out
+
+
+def _profile_table(tables: dict[str, dict], name: str) -> list[str]:
+    table = tables[name]["table"]
+    total = sum(sum(r.values()) for r in table.values())
+    lines = [
+        f"Profile of `{name}` (ms per step of own operator time, under the profiler; share of the step):",
+        "",
+        "| part | " + " | ".join(KINDS) + " | total | share |",
+        "|---|" + "---:|" * (len(KINDS) + 2),
+    ]
+    for part, row in sorted(table.items(), key=lambda kv: -sum(kv[1].values())):
+        s = sum(row.values())
+        lines.append(
+            f"| {part} | " + " | ".join(f"{row[k]:.1f}" for k in KINDS) + f" | {s:.1f} | {100 * s / total:.0f} % |"
+        )
+    col = {k: sum(r[k] for r in table.values()) for k in KINDS}
+    lines.append("| **all** | " + " | ".join(f"**{col[k]:.1f}**" for k in KINDS) + f" | **{total:.1f}** | 100 % |")
+    return lines
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--batch", type=int, nargs="+", default=[128, 512])
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=8)
+    parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--no-write", action="store_true")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    load_before = Path("/proc/loadavg").read_text().split()[:3]
+    ds = generate_dataset(DataConfig(n_train=1000, n_val=10), progress=False)
+    results = [run(b, args.repeats, ds, args.variants) for b in args.batch]
+    load_after = Path("/proc/loadavg").read_text().split()[:3]
+    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    lines = [
+        f"`python benchmarks/bench_train_step.py --batch {' '.join(map(str, args.batch))} --threads {args.threads} "
+        f"--repeats {args.repeats}` at commit {commit}; 2-core CPU (Intel Xeon with AMX-BF16), torch "
+        f"{torch.__version__}, {args.threads} threads, load average (1/5/15 min) {' / '.join(load_before)} "
+        f"before and {' / '.join(load_after)} after. One step = bf16-autocast loss, backward, gradient "
+        "clipping and Adam; median of the interleaved repeats.",
+        "",
+        "| batch | variant | s / step | sequences / s | speed-up vs reference (same run) |",
+        "|---|---|---:|---:|---:|",
+    ]
+    for r in results:
+        ref = r["seconds"].get("reference")
+        for name, sec in r["seconds"].items():
+            ratio = f"{ref / sec:.2f}x" if ref else "-"
+            lines.append(f"| {r['batch']} | {name} | {sec:.3f} | {r['batch'] / sec:.0f} | {ratio} |")
+    lines.append("")
+    for r in results:
+        for name, prof in r["profiles"].items():
+            sec = r["seconds"][name]
+            lines.append(
+                f"Batch {r['batch']}, `{name}`: {prof['gflop']:.1f} GFLOP of matrix products per step, "
+                f"{prof['gflop'] / sec:.0f} GFLOP/s over the whole step."
+            )
+            lines.append("")
+            lines += _profile_table(r["profiles"], name)
+            lines.append("")
+    body = "\n".join(lines)
+    print(body)
+    if not args.no_write:
+        write_section(Path(__file__).resolve().parents[1] / "docs" / "performance.md", "bench-train-step", body)
+
+
+if __name__ == "__main__":
+    main()
