@@ -187,7 +187,7 @@ def matmul_gflop(events, n_steps: int) -> float:
     return sum(e.flops for e in events if e.name in MATMUL and e.flops) / 1e9 / n_steps
 
 
-def run(batch_size: int, repeats: int, ds, variants: list[str]) -> dict:
+def run(batch_size: int, repeats: int, ds, variants: list[str], profiled: tuple[str, ...]) -> dict:
     torch.manual_seed(0)
     base = TradynModel(terrain_lookup=True)
     steps = {}
@@ -212,7 +212,7 @@ def run(batch_size: int, repeats: int, ds, variants: list[str]) -> dict:
             times[name].append(time.perf_counter() - t)
     out = {"batch": batch_size, "seconds": {k: float(np.median(v)) for k, v in times.items()}}
     out["profiles"] = {}
-    for name in ("reference", "fast"):
+    for name in profiled:
         if name not in steps:
             continue
         model, step = steps[name]
@@ -252,17 +252,19 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=2)
     parser.add_argument("--repeats", type=int, default=8)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
+    parser.add_argument("--no-profile", action="store_true", help="timing only")
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     load_before = Path("/proc/loadavg").read_text().split()[:3]
     ds = generate_dataset(DataConfig(n_train=1000, n_val=10), progress=False)
-    results = [run(b, args.repeats, ds, args.variants) for b in args.batch]
+    profiled = () if args.no_profile else ("reference", "fast")
+    results = [run(b, args.repeats, ds, args.variants, profiled) for b in args.batch]
     load_after = Path("/proc/loadavg").read_text().split()[:3]
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     lines = [
         f"`python benchmarks/bench_train_step.py --batch {' '.join(map(str, args.batch))} --threads {args.threads} "
-        f"--repeats {args.repeats}` at commit {commit}; 2-core CPU (Intel Xeon with AMX-BF16), torch "
+        f"--repeats {args.repeats} --variants {' '.join(args.variants)}{' --no-profile' if args.no_profile else ''}` at commit {commit}; 2-core CPU (Intel Xeon with AMX-BF16), torch "
         f"{torch.__version__}, {args.threads} threads, load average (1/5/15 min) {' / '.join(load_before)} "
         f"before and {' / '.join(load_after)} after. One step = bf16-autocast loss, backward, gradient "
         "clipping and Adam; median of the interleaved repeats.",
