@@ -13,8 +13,10 @@ from tradyn_agent.argtypes import nonneg_float as _nonneg_float
 from tradyn_agent.argtypes import nonneg_int as _nonneg_int
 from tradyn_agent.argtypes import positive_int as _positive_int
 from tradyn_agent.argtypes import terrain_or_png_arg as _terrain_or_png_arg
+from tradyn_agent.data import DataConfig
 from tradyn_agent.planning import PRESETS
 from tradyn_agent.runtime import set_threads as _set_threads
+from tradyn_agent.train import TrainConfig
 
 
 def cmd_generate_data(args: argparse.Namespace) -> None:
@@ -73,7 +75,6 @@ def cmd_train(args: argparse.Namespace) -> None:
         batch_size=args.batch_size,
         lr=args.lr,
         lr_final=args.lr_final,
-        lr_decay_begin=args.lr_decay_begin,
         bf16=args.bf16,
         val_every=args.val_every,
         checkpoint_every=args.checkpoint_every,
@@ -84,7 +85,6 @@ def cmd_train(args: argparse.Namespace) -> None:
         pretrain_context_steps=args.pretrain_context_steps,
         kl_warmup_steps=args.kl_warmup_steps,
         kl_warmup_start=args.kl_warmup_start,
-        kl_warmup_begin=args.kl_warmup_begin,
         time_budget_s=args.time_budget_min * 60.0,
         init_from=args.init_from or "",
         seed=0 if args.seed is None else args.seed,
@@ -432,41 +432,67 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("generate-data", help="generate a training/validation dataset through the vector env")
     p.add_argument("--out", default="data/tradyn-data.npz", help="output .npz file (default: %(default)s)")
-    p.add_argument("--n-train", type=_positive_int, default=10_000, help="training settings (default: %(default)s)")
-    p.add_argument("--n-val", type=_positive_int, default=5_000, help="validation settings (default: %(default)s)")
-    p.add_argument("--n-steps", type=_positive_int, default=100, help="actions per trajectory (default: %(default)s)")
-    p.add_argument("--seed", type=int, default=0)
-    p.add_argument("--action-noise", type=_nonneg_float, default=0.0, help="std of action noise in the dynamics")
-    p.add_argument("--observation-noise", type=_nonneg_float, default=0.0, help="physical observation noise level")
-    p.add_argument("--map-noise", type=_nonneg_float, default=0.0, help="terrain-map noise level")
+    p.add_argument(
+        "--n-train", type=_positive_int, default=DataConfig.n_train, help="training settings (default: %(default)s)"
+    )
+    p.add_argument(
+        "--n-val", type=_positive_int, default=DataConfig.n_val, help="validation settings (default: %(default)s)"
+    )
+    p.add_argument(
+        "--n-steps",
+        type=_positive_int,
+        default=DataConfig.n_steps,
+        help="actions per trajectory (default: %(default)s)",
+    )
+    p.add_argument(
+        "--seed", type=int, default=DataConfig.seed, help="seeds the env and the action noise (default: %(default)s)"
+    )
+    p.add_argument(
+        "--action-noise",
+        type=_nonneg_float,
+        default=DataConfig.action_noise,
+        help="std of action noise in the dynamics (default: %(default)s)",
+    )
+    p.add_argument(
+        "--observation-noise",
+        type=_nonneg_float,
+        default=DataConfig.observation_noise,
+        help="physical observation noise level (default: %(default)s)",
+    )
+    p.add_argument(
+        "--map-noise",
+        type=_nonneg_float,
+        default=DataConfig.map_noise,
+        help="terrain-map noise level (default: %(default)s)",
+    )
     p.add_argument(
         "--rest-fraction",
         type=_nonneg_float,
-        default=0.0,
-        help="fraction of trajectories starting at rest (default: 0)",
+        default=DataConfig.rest_fraction,
+        help="fraction of trajectories starting at rest (default: %(default)s)",
     )
     p.add_argument(
         "--action-scale-min",
         type=_nonneg_float,
-        default=1.0,
-        help="per-trajectory action noise scale drawn from [this, 1] (default: 1, the paper's data)",
+        default=DataConfig.action_scale_min,
+        help="per-trajectory action noise scale drawn from [this, 1] (default: %(default)s)",
     )
     p.add_argument(
         "--planned-fraction",
         type=_nonneg_float,
-        default=0.0,
-        help="fraction of settings driven by a planner to random goals (default: 0)",
+        default=DataConfig.planned_fraction,
+        help="fraction of settings driven by a planner to random goals (default: %(default)s)",
     )
     p.add_argument(
         "--planned-perturbation",
         type=_nonneg_float,
-        default=0.2,
+        default=DataConfig.planned_perturbation,
         help="max std of the colored noise added to planned actions (default: %(default)s)",
     )
     p.add_argument(
         "--planned-model",
-        default="",
-        help="plan the planned settings with this model (shipped name or .safetensors) instead of the oracle",
+        default=DataConfig.planned_model,
+        help="plan the planned settings with this model (shipped name or .safetensors) instead of the oracle (default: %(default)s)",
     )
     _add_threads_arg(p, "batched")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -492,47 +518,74 @@ def build_parser() -> argparse.ArgumentParser:
         "(default folder runs/recipe-<name>); rerunning into the same folder resumes; only --seed, --out, --threads, "
         "--device and --quiet apply",
     )
-    p.add_argument("--data", default="data/tradyn-data.npz", help="dataset from generate-data (default: %(default)s)")
+    p.add_argument("--data", default=TrainConfig.data, help="dataset from generate-data (default: %(default)s)")
     p.add_argument("--out", default=None, help="run folder (default: runs/tradyn, or runs/recipe-<name> with --recipe)")
     p.add_argument("--no-lookup", action="store_true", help="train the ablation without terrain lookup")
-    p.add_argument("--steps", type=_positive_int, default=5000)
-    p.add_argument("--batch-size", type=_positive_int, default=128)
-    p.add_argument("--lr", type=_nonneg_float, default=1e-3)
+    p.add_argument(
+        "--steps", type=_positive_int, default=TrainConfig.steps, help="optimiser steps (default: %(default)s)"
+    )
+    p.add_argument(
+        "--batch-size",
+        type=_positive_int,
+        default=TrainConfig.batch_size,
+        help="sequences per step (default: %(default)s)",
+    )
+    p.add_argument("--lr", type=_nonneg_float, default=TrainConfig.lr, help="Adam learning rate (default: %(default)s)")
     p.add_argument(
         "--lr-final",
         type=_nonneg_float,
-        default=None,
-        help="cosine-decay the learning rate to this value at --steps (default: constant --lr)",
-    )
-    p.add_argument(
-        "--lr-decay-begin", type=int, default=0, help="step at which the decay starts (e.g. where a resumed run is)"
+        default=TrainConfig.lr_final,
+        help="cosine-decay the learning rate to this value at --steps (default: %(default)s: constant --lr)",
     )
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast for matrix products")
-    p.add_argument("--val-every", type=_positive_int, default=250)
-    p.add_argument("--checkpoint-every", type=_positive_int, default=100)
-    p.add_argument("--free-bits", type=_nonneg_float, default=0.1, help="per-dimension floor of KL(q(b|C+D)||q(b|C))")
     p.add_argument(
-        "--prior-free-bits", type=_nonneg_float, default=0.1, help="per-dimension floor of KL(q(b|{})||N(0,I))"
+        "--val-every",
+        type=_positive_int,
+        default=TrainConfig.val_every,
+        help="validate every N steps (default: %(default)s)",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=_positive_int,
+        default=TrainConfig.checkpoint_every,
+        help="checkpoint every N steps (default: %(default)s)",
+    )
+    p.add_argument(
+        "--free-bits",
+        type=_nonneg_float,
+        default=TrainConfig.free_bits,
+        help="per-dimension floor of KL(q(b|C+D)||q(b|C)) (default: %(default)s)",
+    )
+    p.add_argument(
+        "--prior-free-bits",
+        type=_nonneg_float,
+        default=TrainConfig.prior_free_bits,
+        help="per-dimension floor of KL(q(b|{})||N(0,I)) (default: %(default)s)",
     )
     p.add_argument(
         "--param-weight",
         type=_nonneg_float,
-        default=0.0,
-        help="weight of the auxiliary robot-parameter loss on beta (not in the paper; 0 = off)",
+        default=TrainConfig.param_weight,
+        help="weight of the auxiliary robot-parameter loss on beta, not in the paper; 0 = off (default: %(default)s)",
     )
     p.add_argument(
         "--pretrain-context-steps",
         type=int,
-        default=0,
-        help="first train only the context path to give the robot parameters for this many steps (0 = off)",
+        default=TrainConfig.pretrain_context_steps,
+        help="first train only the context path to give the robot parameters for this many steps (default: %(default)s)",
     )
     p.add_argument(
-        "--kl-warmup-steps", type=int, default=1500, help="linear KL-weight warm-up steps (0: off; default %(default)s)"
+        "--kl-warmup-steps",
+        type=int,
+        default=TrainConfig.kl_warmup_steps,
+        help="linear KL-weight warm-up steps (0: off; default %(default)s)",
     )
     p.add_argument(
-        "--kl-warmup-start", type=_nonneg_float, default=0.1, help="warm-up starts at this fraction of the KL weight"
+        "--kl-warmup-start",
+        type=_nonneg_float,
+        default=TrainConfig.kl_warmup_start,
+        help="warm-up starts at this fraction of the KL weight (default: %(default)s)",
     )
-    p.add_argument("--kl-warmup-begin", type=int, default=0, help="step at which the warm-up starts (for resumed runs)")
     p.add_argument(
         "--time-budget-min", type=_nonneg_float, default=0.0, help="stop after this many minutes (0: no limit)"
     )

@@ -50,11 +50,8 @@ class TrainConfig:
     batch_size: int = 128
     lr: float = 1e-3
     lr_final: float | None = None
-    """Learning rate reached at ``steps`` by a cosine decay that starts at ``lr_decay_begin``
-    (None = constant ``lr``)."""
-    lr_decay_begin: int = 0
-    """Step at which the cosine decay from ``lr`` to ``lr_final`` starts (e.g. the step a resumed run
-    continues from)."""
+    """Learning rate reached at ``steps`` by a cosine decay from ``lr`` over the whole run (None =
+    constant ``lr``)."""
     adam_eps: float = 1e-4
     grad_clip: float = 1000.0
     window: int = 50
@@ -67,8 +64,6 @@ class TrainConfig:
     kl_warmup_start: float = 0.1
     beta_noise_warmup: bool = True
     """Ramp the reparameterisation noise of beta from 0 to 1 over the warm-up as well."""
-    kl_warmup_begin: int = 0
-    """Step at which the ramp starts (lets a resumed run warm up again)."""
     prior_weight: float = 1.0
     prior_free_bits: float = 0.1
     param_weight: float = 0.0
@@ -100,7 +95,7 @@ class TrainConfig:
     """Stop (with a checkpoint) once this much wall time has passed in this invocation; 0 = no limit."""
 
     def __post_init__(self) -> None:
-        for name in ("kl_warmup_steps", "kl_warmup_begin", "pretrain_context_steps", "lr_decay_begin"):
+        for name in ("kl_warmup_steps", "pretrain_context_steps"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 0:
                 raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
@@ -129,8 +124,6 @@ class TrainConfig:
                 raise TypeError(f"lr_final must be a number or None, got {self.lr_final!r}")
             if not math.isfinite(self.lr_final) or not 0 <= self.lr_final <= self.lr:
                 raise ValueError(f"lr_final must be finite and in [0, lr={self.lr}], got {self.lr_final!r}")
-            if self.lr_decay_begin >= self.steps:
-                raise ValueError(f"lr_decay_begin ({self.lr_decay_begin}) must be below steps ({self.steps})")
 
 
 def batch_to_torch(batch: Batch, device: torch.device) -> dict[str, torch.Tensor]:
@@ -144,7 +137,7 @@ def warmup_fraction(cfg: TrainConfig, step: int | None) -> float:
     """Progress of the warm-up in [0, 1] at a training step (None or no warm-up: 1)."""
     if step is None or cfg.kl_warmup_steps == 0:
         return 1.0
-    return min(max((step - cfg.kl_warmup_begin) / cfg.kl_warmup_steps, 0.0), 1.0)
+    return min(max(step / cfg.kl_warmup_steps, 0.0), 1.0)
 
 
 def kl_weight_at(cfg: TrainConfig, step: int | None) -> float:
@@ -154,11 +147,11 @@ def kl_weight_at(cfg: TrainConfig, step: int | None) -> float:
 
 
 def lr_at(cfg: TrainConfig, step: int) -> float:
-    """Learning rate for the update after ``step`` updates: ``lr`` until ``lr_decay_begin``, then a
-    cosine to ``lr_final`` at ``steps`` (constant ``lr`` when ``lr_final`` is None)."""
-    if cfg.lr_final is None or step <= cfg.lr_decay_begin:
+    """Learning rate for the update after ``step`` updates: a cosine from ``lr`` at step 0 to
+    ``lr_final`` at ``steps`` (constant ``lr`` when ``lr_final`` is None)."""
+    if cfg.lr_final is None:
         return cfg.lr
-    frac = min((step - cfg.lr_decay_begin) / (cfg.steps - cfg.lr_decay_begin), 1.0)
+    frac = min(step / cfg.steps, 1.0)
     return cfg.lr_final + 0.5 * (cfg.lr - cfg.lr_final) * (1.0 + math.cos(math.pi * frac))
 
 

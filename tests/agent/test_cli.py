@@ -233,3 +233,19 @@ def test_prediction_prints_a_table_with_units(tmp_path, capsys):
     header = out.splitlines()[1]
     assert "position [cm] at 50 steps" in header and "velocity [m/s]" in header and "heading [deg]" in header
     assert "+T+C" in out and "{" not in out
+
+
+def test_train_and_data_defaults_come_from_the_configs():
+    from dataclasses import fields
+
+    from tradyn_agent.data import DataConfig
+    from tradyn_agent.train import TrainConfig
+
+    train = vars(build_parser().parse_args(["train"]))
+    for f in fields(TrainConfig):
+        if f.name in train and f.name not in ("out", "seed", "init_from"):  # filled in by the command
+            assert train[f.name] == getattr(TrainConfig(), f.name), f.name
+    data = vars(build_parser().parse_args(["generate-data"]))
+    for f in fields(DataConfig):
+        if f.name in data:
+            assert data[f.name] == getattr(DataConfig(), f.name), f.name

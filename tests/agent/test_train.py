@@ -141,16 +141,14 @@ def test_bad_config():
         TrainConfig(lr=float("nan"))
 
 
-def test_lr_schedule_is_a_cosine_from_the_decay_begin():
-    cfg = TrainConfig(steps=100, lr=1e-3, lr_final=1e-4, lr_decay_begin=20)
-    assert lr_at(cfg, 0) == lr_at(cfg, 20) == 1e-3
-    assert lr_at(cfg, 60) == pytest.approx(5.5e-4)
+def test_lr_schedule_is_a_cosine_over_the_run():
+    cfg = TrainConfig(steps=100, lr=1e-3, lr_final=1e-4)
+    assert lr_at(cfg, 0) == 1e-3
+    assert lr_at(cfg, 50) == pytest.approx(5.5e-4)
     assert lr_at(cfg, 100) == pytest.approx(1e-4)
     assert lr_at(TrainConfig(lr=1e-3), 4000) == 1e-3
     with pytest.raises(ValueError, match="lr_final"):
         TrainConfig(lr=1e-3, lr_final=2e-3)
-    with pytest.raises(ValueError, match="lr_decay_begin"):
-        TrainConfig(steps=10, lr_final=1e-4, lr_decay_begin=10)
     with pytest.raises(TypeError, match="lr_final"):
         TrainConfig(lr_final="1e-4")
 
@@ -158,7 +156,7 @@ def test_lr_schedule_is_a_cosine_from_the_decay_begin():
 def test_resumed_run_follows_the_new_schedule(tiny_dataset, tmp_path):
     cfg = _cfg(tmp_path, steps=4)
     Trainer(cfg, tiny_dataset).run(progress=False)
-    cfg2 = replace(cfg, steps=8, lr_final=0.0, lr_decay_begin=4)
+    cfg2 = replace(cfg, steps=8, lr_final=0.0)
     trainer = Trainer(cfg2, tiny_dataset)
     trainer.run(resume=True, progress=False)
     assert trainer.step == 8
