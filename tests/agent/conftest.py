@@ -1,3 +1,5 @@
+import functools
+
 import numpy as np
 import pytest
 import torch
@@ -5,6 +7,7 @@ import torch
 from tradyn_agent.data import DataConfig, generate_dataset
 from tradyn_agent.model import TradynModel
 from tradyn_agent.planning import PlannerConfig
+from tradyn_agent.pretrained import load_pretrained
 
 TINY_PLANNER = PlannerConfig(
     method="icem", horizon=8, population=16, elites=4, iterations=2, warm_start=True, add_mean=True
@@ -39,3 +42,9 @@ def perturbed(model: TradynModel, scale: float = 0.02, seed: int = 0) -> TradynM
         for p in other.parameters():
             p.add_(scale * torch.randn(p.shape, generator=gen))
     return other.eval()
+
+
+@functools.cache
+def shipped(name: str = "tradyn") -> TradynModel:
+    """A shipped model, loaded once per test run and shared (tests must not change its weights)."""
+    return load_pretrained(name)

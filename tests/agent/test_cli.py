@@ -3,6 +3,7 @@ import sys
 
 import numpy as np
 import pytest
+from conftest import shipped
 
 from tradyn_agent.cli import build_parser, main
 
@@ -157,10 +158,8 @@ def test_bad_arguments_are_rejected(capsys):
 def test_planning_with_an_ensemble_of_files(tmp_path, capsys):
     from conftest import perturbed
 
-    from tradyn_agent import load_pretrained
-
-    files = [str(load_pretrained("tradyn").save(tmp_path / "a.safetensors"))]
-    files.append(str(perturbed(load_pretrained("tradyn")).save(tmp_path / "b.safetensors")))
+    files = [str(shipped("tradyn").save(tmp_path / "a.safetensors"))]
+    files.append(str(perturbed(shipped("tradyn")).save(tmp_path / "b.safetensors")))
     out = tmp_path / "p"
     args = ["evaluate", "planning", "--ensemble", "--tasks", "1", "--variants=+T+C", "--out", str(out), "--quiet"]
     assert main([*args, "--lookup-models", *files]) == 0

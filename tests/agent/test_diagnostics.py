@@ -1,9 +1,8 @@
 import json
 
 import pytest
-from conftest import TINY_PLANNER
+from conftest import TINY_PLANNER, shipped
 
-from tradyn_agent import load_pretrained
 from tradyn_agent.cli import main
 from tradyn_agent.data import DataConfig, generate_dataset, save_dataset
 from tradyn_agent.diagnostics import context_probe, score_planner, throttle_test
@@ -15,21 +14,21 @@ def probe_data():
 
 
 def test_context_probe_finds_the_steer_gain(probe_data):
-    scores = context_probe(load_pretrained("tradyn"), probe_data.val, n=300)
+    scores = context_probe(shipped("tradyn"), probe_data.val, n=300)
     assert set(scores) == {"belief mean", "code"}
     # the shipped model's belief encodes the steer gain (it is trained to, with the auxiliary loss)
     assert scores["belief mean"]["k_steer"] > 0.9
     with pytest.raises(ValueError, match="at least 6"):
-        context_probe(load_pretrained("tradyn"), probe_data.val, n=3)
+        context_probe(shipped("tradyn"), probe_data.val, n=3)
 
 
 def test_throttle_test_orders_the_robots():
-    result = throttle_test(load_pretrained("tradyn"), n_tasks=4)
+    result = throttle_test(shipped("tradyn"), n_tasks=4)
     assert list(result) == [125, 333, 1000]
     true = [result[r]["true"] for r in result]
     assert true[0] < true[1] < true[2]  # more throttle per kg, more travel
     with pytest.raises(ValueError, match="terrain lookup"):
-        throttle_test(load_pretrained("tradyn-no-lookup"))
+        throttle_test(shipped("tradyn-no-lookup"))
 
 
 def test_score_planner_uses_the_tuning_split_only():

@@ -5,10 +5,10 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import TINY_PLANNER, perturbed
+from conftest import TINY_PLANNER, perturbed, shipped
 
 import tradyn_env  # noqa: F401 - registers the env
-from tradyn_agent import MPCPolicy, TradynModel, collect_calibration, load_pretrained
+from tradyn_agent import MPCPolicy, TradynModel, collect_calibration
 from tradyn_agent.envaccess import env_views
 
 STEPS = 6  # a short time limit keeps whole episodes fast
@@ -104,7 +104,7 @@ def test_unsupported_envs_say_what_is_needed():
 
 def test_a_model_file_and_a_list_of_files(tmp_path):
     env = gym.make("TerrainUnicycle-v0", terrain="test")
-    base = load_pretrained("tradyn")
+    base = shipped("tradyn")
     a = base.save(tmp_path / "a.safetensors")
     b = perturbed(base, seed=1).save(tmp_path / "b.safetensors")
     single = MPCPolicy.from_pretrained(env, model=str(a), preset=TINY_PLANNER)
@@ -130,7 +130,7 @@ def test_old_argument_names_warn_and_still_work():
         policy = MPCPolicy.from_pretrained(env, calibrate=False, preset=TINY_PLANNER)
     assert not policy.use_context and not policy.online_calibration
     with pytest.warns(DeprecationWarning, match="use_context="):
-        policy = MPCPolicy(load_pretrained("tradyn"), tradyn_env.builtin_terrain(0), calibrate=False)
+        policy = MPCPolicy(shipped("tradyn"), tradyn_env.builtin_terrain(0), calibrate=False)
     assert not policy.use_context
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # the new names warn about nothing
@@ -139,7 +139,7 @@ def test_old_argument_names_warn_and_still_work():
 
 def test_one_online_calibration_default():
     env = gym.make("TerrainUnicycle-v0", terrain="test")
-    built = MPCPolicy(load_pretrained("tradyn"), tradyn_env.builtin_terrain(0))
+    built = MPCPolicy(shipped("tradyn"), tradyn_env.builtin_terrain(0))
     assert MPCPolicy.from_pretrained(env).online_calibration == built.online_calibration
 
 
@@ -149,7 +149,7 @@ def test_unavailable_device_is_one_line():
     if torch.cuda.is_available():
         pytest.skip("a CUDA device is available here")
     with pytest.raises(ValueError, match="'cuda' is not available"):
-        MPCPolicy(load_pretrained("tradyn"), tradyn_env.builtin_terrain(0), device="cuda")
+        MPCPolicy(shipped("tradyn"), tradyn_env.builtin_terrain(0), device="cuda")
 
 
 def test_sb3_subproc_vec_env_reads_through_get_attr():

@@ -5,9 +5,8 @@ import signal
 
 import numpy as np
 import pytest
-from conftest import TINY_PLANNER, perturbed
+from conftest import TINY_PLANNER, perturbed, shipped
 
-from tradyn_agent import load_pretrained
 from tradyn_agent.evaluation import (
     compare_energies,
     evaluate_planning,
@@ -71,7 +70,7 @@ def test_failure_counts_and_comparison():
 
 
 def test_planning_protocol_is_resumable(tmp_path):
-    models = {"lookup": [load_pretrained("tradyn")], "no-lookup": [load_pretrained("tradyn-no-lookup")]}
+    models = {"lookup": [shipped("tradyn")], "no-lookup": [shipped("tradyn-no-lookup")]}
     s = evaluate_planning(models, tmp_path, n_tasks=2, preset=TINY_PLANNER, progress=False)
     assert set(s["variants"]) == {"-T-C", "-T+C", "+T-C", "+T+C", "oracle"}
     assert (tmp_path / "planning.csv").exists() and (tmp_path / "planning_trajectories.png").exists()
@@ -86,7 +85,7 @@ def test_planning_protocol_is_resumable(tmp_path):
 
 
 def test_planning_variants_subset_shares_a_folder(tmp_path):
-    models = {"lookup": [load_pretrained("tradyn")], "no-lookup": [load_pretrained("tradyn-no-lookup")]}
+    models = {"lookup": [shipped("tradyn")], "no-lookup": [shipped("tradyn-no-lookup")]}
     kw = dict(n_tasks=2, preset=TINY_PLANNER, progress=False)
     s = evaluate_planning(models, tmp_path, variants=["+T+C"], **kw)
     assert set(s["variants"]) == {"+T+C"}
@@ -97,7 +96,7 @@ def test_planning_variants_subset_shares_a_folder(tmp_path):
 
 
 def test_planning_with_an_ensemble(tmp_path):
-    base = load_pretrained("tradyn")
+    base = shipped("tradyn")
     ensemble = [base, perturbed(base, seed=1), perturbed(base, seed=2)]
     kw = dict(n_tasks=2, preset=TINY_PLANNER, progress=False, variants=["+T+C"])
     s = evaluate_planning({"lookup": [ensemble]}, tmp_path, **kw)
@@ -109,7 +108,7 @@ def test_planning_with_an_ensemble(tmp_path):
 
 
 def test_prediction_protocol(tmp_path):
-    models = {"lookup": [load_pretrained("tradyn")], "no-lookup": [load_pretrained("tradyn-no-lookup")]}
+    models = {"lookup": [shipped("tradyn")], "no-lookup": [shipped("tradyn-no-lookup")]}
     s = evaluate_prediction(models, tmp_path, n_tasks=4, horizon=12)
     assert set(s) == {"-T-C", "-T+C", "+T-C", "+T+C"}
     assert (tmp_path / "prediction.png").exists() and (tmp_path / "prediction.csv").exists()
@@ -119,7 +118,7 @@ def test_interrupted_planning_keeps_the_finished_runs(tmp_path, monkeypatch):
     from tradyn_agent.interrupts import JobInterrupted
     from tradyn_agent.policy import OraclePolicy
 
-    models = {"lookup": [load_pretrained("tradyn")]}
+    models = {"lookup": [shipped("tradyn")]}
     kw = dict(n_tasks=2, preset=TINY_PLANNER, progress=False, variants=["+T+C", "oracle"])
     calls = []
     predict = OraclePolicy.predict

@@ -1,10 +1,10 @@
 import gymnasium as gym
 import numpy as np
 import pytest
-from conftest import TINY_PLANNER, perturbed
+from conftest import TINY_PLANNER, perturbed, shipped
 
 import tradyn_env
-from tradyn_agent import MPCPolicy, OraclePolicy, collect_calibration, load_pretrained
+from tradyn_agent import MPCPolicy, OraclePolicy, collect_calibration
 
 
 @pytest.fixture
@@ -18,7 +18,7 @@ def test_predict_single_and_batched(env):
     action, state = policy.predict(obs)
     assert action.shape == (2,) and action.dtype == np.float32 and state is None
     assert env.action_space.contains(action)
-    model = load_pretrained("tradyn")
+    model = shipped("tradyn")
     batched = MPCPolicy(model, tradyn_env.builtin_terrain(50), preset=TINY_PLANNER)
     acts, _ = batched.predict(np.stack([obs, obs, obs]), episode_start=np.ones(3, bool))
     assert acts.shape == (3, 2)
@@ -123,7 +123,7 @@ def test_sb3_evaluate_policy(env):
 def test_plans_on_the_noisy_map_of_a_vector_env():
     venv = gym.make_vec("TerrainUnicycle-v0", num_envs=3, terrain="test", map_noise=0.1)
     obs, _ = venv.reset(seed=0)
-    policy = MPCPolicy(load_pretrained("tradyn"), lambda: venv.unwrapped.agent_terrains, preset=TINY_PLANNER)
+    policy = MPCPolicy(shipped("tradyn"), lambda: venv.unwrapped.agent_terrains, preset=TINY_PLANNER)
     acts, _ = policy.predict(obs)
     assert acts.shape == (3, 2) and np.all(np.abs(acts) <= 1)
     # Every sub-env's own noisy map is in the model's lookup table (float maps: a row per pixel).
@@ -164,7 +164,7 @@ def test_predicted_positions_reject_bad_actions(env):
 
 
 def test_ensemble_of_equal_members_plans_like_the_single_model(env):
-    model = load_pretrained("tradyn")
+    model = shipped("tradyn")
     obs, _ = env.reset(seed=4)
     calibration = collect_calibration(env, n=10, seed=4)
     actions, predictions = [], []
@@ -178,7 +178,7 @@ def test_ensemble_of_equal_members_plans_like_the_single_model(env):
 
 
 def test_ensemble_prediction_is_the_members_mean(env):
-    base = load_pretrained("tradyn")
+    base = shipped("tradyn")
     members = [base, perturbed(base, seed=1), perturbed(base, seed=2)]
     obs, _ = env.reset(seed=0)
     policy = MPCPolicy(members, env.unwrapped.agent_terrain, preset=TINY_PLANNER)
@@ -198,14 +198,14 @@ def test_removed_shipped_names_say_why(env):
 
 
 def test_bad_ensembles(env):
-    model = load_pretrained("tradyn")
+    model = shipped("tradyn")
     env.reset(seed=0)
     with pytest.raises(TypeError, match="empty"):
         MPCPolicy([], env.unwrapped.agent_terrain)
     with pytest.raises(TypeError, match="str"):
         MPCPolicy([model, "tradyn"], env.unwrapped.agent_terrain)
     with pytest.raises(ValueError, match="terrain lookup"):
-        MPCPolicy([model, load_pretrained("tradyn-no-lookup")], env.unwrapped.agent_terrain)
+        MPCPolicy([model, shipped("tradyn-no-lookup")], env.unwrapped.agent_terrain)
 
 
 def test_record_episode_gif_takes_a_policy_with_predict(tmp_path):

@@ -2,6 +2,7 @@ import hashlib
 import json
 import os
 
+from conftest import shipped
 from safetensors import safe_open
 from safetensors.torch import save_file
 
@@ -60,7 +61,7 @@ def test_model_files_follow_the_umask(tmp_path):
 
 
 def test_prediction_json_records_its_provenance(tmp_path):
-    models = {"lookup": [load_pretrained("tradyn")], "no-lookup": [load_pretrained("tradyn-no-lookup")]}
+    models = {"lookup": [shipped("tradyn")], "no-lookup": [shipped("tradyn-no-lookup")]}
     evaluate_prediction(models, tmp_path, n_tasks=2, horizon=5, seed=3)
     prov = json.loads((tmp_path / "prediction.json").read_text())["provenance"]
     assert prov["tasks"] == {"split": "test", "seed": 3, "n_tasks": 2}
