@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import resource
 import subprocess
 import sys
 import time
@@ -23,10 +22,6 @@ from tradyn_agent.argtypes import positive_int
 from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
 from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
 from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
-
-
-def _peak_rss_mb() -> float:
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def bench_data(n_train: int = 10_000, n_val: int = 5_000) -> dict:
