@@ -188,6 +188,9 @@ def assert_same_values(a, b, where=""):
         for k, (x, y) in enumerate(zip(a, b, strict=True)):
             assert_same_values(x, y, f"{where}[{k}] ")
     elif isinstance(a, dict):
+        # rl_zoo3 (imported by other tests in the same process) patches Gymnasium's TimeLimit to add
+        # these keys to the single envs' infos; they are not part of either env's own output.
+        b = {k: v for k, v in b.items() if k not in ("TimeLimit.truncated", "_TimeLimit.truncated")}
         assert sorted(a) == sorted(b), where
         for key in a:
             if key.startswith("_"):
