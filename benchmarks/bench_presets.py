@@ -9,6 +9,8 @@ Writes the section `bench-presets` (model) or `bench-presets-oracle` of docs/per
 
 import argparse
 import json
+import os
+import platform
 import time
 from pathlib import Path
 
@@ -25,6 +27,7 @@ from tradyn_agent.evaluation import (
     oracle_factory,
     run_planning,
 )
+from tradyn_agent.provenance import git_commit
 
 
 def main() -> None:
@@ -61,14 +64,16 @@ def main() -> None:
     body = [
         f"Measured {time.strftime('%Y-%m-%d')} with `python benchmarks/bench_presets.py --tasks {args.tasks}"
         f"{' --bf16' if args.bf16 else ''}{' --dynamics oracle' if oracle else ''}` ({torch.get_num_threads()} threads), "
-        f"{'the oracle (exact dynamics)' if oracle else 'lookup + calibration'}, the same {args.tasks} tasks of task set {args.split}/{args.seed}.",
+        f"{'the oracle (exact dynamics)' if oracle else 'lookup + calibration, shipped `tradyn`'}, the same {args.tasks} "
+        f"tasks of task set {args.split}/{args.seed}, commit {git_commit() or 'unknown'}, "
+        f"{os.cpu_count()}-core CPU ({platform.processor() or 'unknown'}).",
         "",
-        "| preset | model evaluations / control step | failures at 5 cm | failures at 1 cm | mean energy | wall time (s) |",
-        "|---|---|---|---|---|---|",
+        "| preset | model evaluations / control step | failures at 5 cm | failures at 1 cm | mean energy (sum u_throttle^2) | wall time (s) |",
+        "|---|---:|---:|---:|---:|---:|",
     ]
     for name, r in rows.items():
         body.append(
-            f"| {name} | {r['evaluations_per_control_step']:.0f} | {r['failures_5cm']} | {r['failures_1cm']} | {r['mean_energy']:.3f} | {r['seconds']:.0f} |"
+            f"| {name} | {r['evaluations_per_control_step']:,.0f} | {r['failures_5cm']} | {r['failures_1cm']} | {r['mean_energy']:.3f} | {r['seconds']:,.0f} |"
         )
     body += [
         "",

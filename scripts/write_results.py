@@ -51,7 +51,7 @@ def record(results: Path, lookup: list[str], no_lookup: list[str]) -> Path:
     models and of the model files evaluated instead of them (``lookup``, ``no_lookup``)."""
     from tradyn_agent.evaluation import model_fingerprint
     from tradyn_agent.pretrained import load_model
-    from tradyn_agent.recipes.runner import git_commit
+    from tradyn_agent.provenance import git_commit
 
     models = {}
     for name in (*SHIPPED, *lookup, *no_lookup):

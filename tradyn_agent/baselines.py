@@ -22,6 +22,7 @@ import copy
 import json
 import math
 import os
+import platform
 import re
 import time
 import warnings
@@ -38,7 +39,7 @@ import tradyn_env  # registers TerrainUnicycle-v0
 from tradyn_agent.argtypes import add_threads_arg, positive_int
 from tradyn_agent.calibration import single_task_options
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
-from tradyn_agent.provenance import describe_file, run_metadata
+from tradyn_agent.provenance import describe_file, git_commit, package_version, run_metadata
 from tradyn_agent.tasksets import SPLITS, TaskSet, make_tasks
 
 if TYPE_CHECKING:
@@ -711,7 +712,9 @@ def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
         MARKER_START,
         f"Task set {first.get('split', '?')}/{first.get('seed', '?')} (test terrains), {first.get('episodes', '?')} "
         f"tasks per agent (the same for every agent), {EPISODE_STEPS} steps, no early termination. "
-        "Energy: sum of squared throttle per episode.",
+        "Energy: sum of squared throttle per episode. MPC agents plan with the shipped `tradyn` model; "
+        f"commit {git_commit() or 'unknown'}, tradyn {package_version()}, {time.strftime('%Y-%m-%d')}, "
+        f"{os.cpu_count()}-core CPU ({platform.processor() or 'unknown'}).",
         "",
         "| agent | success@5cm | energy | final distance | training env steps | training wall time | decision time/step |",
         "|---|---:|---:|---:|---:|---:|---:|",

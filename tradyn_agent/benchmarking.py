@@ -10,6 +10,8 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
+import platform
 import subprocess
 import sys
 import time
@@ -162,10 +164,26 @@ def bench_planning(presets: tuple[str, ...] = ("fast", "paper"), steps: int = 3)
     return out
 
 
+def _unit(measure: str) -> str:
+    """The unit a measure's name ends in (``ms_per_step`` -> ms, ``seconds`` -> s, ...)."""
+    name = measure.rsplit(".", 1)[-1]
+    if name.startswith("ms_") or name.endswith("_ms"):
+        return "ms"
+    if name.endswith("_mb"):
+        return "MB"
+    if name.endswith("_per_s"):
+        return "1/s"
+    if name.endswith("_s") or name == "seconds":
+        return "s"
+    return ""
+
+
 def _markdown(results: dict) -> str:
-    lines = ["| benchmark | result |", "|---|---|"]
-    for key, value in results.items():
-        lines.append(f"| {key} | `{json.dumps(value, default=float)}` |")
+    """A benchmark's results as a markdown table: case, measure, value (4 significant digits), unit."""
+    lines = ["| case | measure | value | unit |", "|---|---|---:|---|"]
+    for measure, value in _flatten(results):
+        case, _, name = measure.rpartition(".")
+        lines.append(f"| {case or '-'} | {name} | {float(value):,.4g} | {_unit(name)} |")
     return "\n".join(lines)
 
 
@@ -236,7 +254,9 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
             write_section(
                 page,
                 f"bench-{name}",
-                f"Measured {stamp}, `tradyn benchmark {name}`, {torch.get_num_threads()} threads.\n\n" + _markdown(res),
+                f"Measured {stamp}, `tradyn benchmark {name}`, {torch.get_num_threads()} threads, commit "
+                f"{provenance['commit'] or 'unknown'}, {os.cpu_count()}-core CPU ({platform.processor() or 'unknown'}).\n\n"
+                + _markdown(res),
             )
         print(f"updated {page}")
 

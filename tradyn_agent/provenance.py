@@ -98,21 +98,22 @@ def package_version() -> str:
         return "unknown"
 
 
-def _git_commit() -> str | None:
-    """The commit of the checkout this package runs from, if it is one (None otherwise)."""
+def git_commit() -> str | None:
+    """The commit of the checkout the package runs from (with ``-dirty`` if it has changes), or None."""
+    root = Path(__file__).resolve().parents[1]
+    if not (root / ".git").exists():
+        return None
     try:
-        res = subprocess.run(
-            ["git", "rev-parse", "HEAD"],
-            cwd=Path(__file__).resolve().parent,
+        sha = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
+        dirty = subprocess.run(
+            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
             capture_output=True,
             text=True,
-            timeout=5,
+            check=True,
         )
-    except (OSError, subprocess.TimeoutExpired):
+    except (OSError, subprocess.CalledProcessError):
         return None
-    if res.returncode != 0:
-        return None
-    return res.stdout.strip() or None
+    return sha.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
 
 
 def _preset_record(preset: Any) -> dict[str, Any]:
@@ -140,7 +141,7 @@ def run_metadata(
         ``{"tradyn_version", "commit", "models", "tasks", "preset", **extra}`` (absent inputs
         are left out).
     """
-    out: dict[str, Any] = {"tradyn_version": package_version(), "commit": _git_commit()}
+    out: dict[str, Any] = {"tradyn_version": package_version(), "commit": git_commit()}
     if models is not None:
         if isinstance(models, Mapping):
             out["models"] = {k: [_describe_any(m) for m in group] for k, group in models.items()}

@@ -5,7 +5,7 @@
   ``model.safetensors`` with its provenance (:func:`provenance`) in the file's header.
 """
 
-from tradyn_agent.recipes.runner import data_fingerprint, git_commit, provenance, run_recipe
+from tradyn_agent.recipes.runner import data_fingerprint, provenance, run_recipe
 from tradyn_agent.recipes.spec import SHIPPED_RECIPES, InterpolateStage, Recipe, TrainStage, load_recipe, recipe_path
 
 __all__ = [
@@ -14,7 +14,6 @@ __all__ = [
     "Recipe",
     "TrainStage",
     "data_fingerprint",
-    "git_commit",
     "load_recipe",
     "provenance",
     "recipe_path",

@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import subprocess
 from pathlib import Path
 
 import numpy as np
@@ -27,6 +26,7 @@ import torch
 import tradyn_env
 from tradyn_agent.data import Dataset, generate_dataset, load_dataset, save_dataset
 from tradyn_agent.model import TradynModel, interpolate_weights
+from tradyn_agent.provenance import git_commit
 from tradyn_agent.recipes.spec import InterpolateStage, Recipe, TrainStage, load_recipe
 from tradyn_agent.train import Trainer, validation_errors
 
@@ -103,24 +103,6 @@ def data_fingerprint(datasets: list[Dataset]) -> str:
                 digest.update(str(arr.dtype).encode() + str(arr.shape).encode())
                 digest.update(np.ascontiguousarray(arr).tobytes())
     return digest.hexdigest()
-
-
-def git_commit() -> str | None:
-    """The commit of the checkout the package runs from (with ``-dirty`` if it has changes), or None."""
-    root = Path(__file__).resolve().parents[2]
-    if not (root / ".git").exists():
-        return None
-    try:
-        sha = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"], capture_output=True, text=True, check=True)
-        dirty = subprocess.run(
-            ["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
-            capture_output=True,
-            text=True,
-            check=True,
-        )
-    except (OSError, subprocess.CalledProcessError):
-        return None
-    return sha.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
 
 
 def _open_run(rec: Recipe, out: Path, seed: int) -> dict:
