@@ -13,7 +13,6 @@ machine and the models' identities from ``results/provenance.json`` (``--record`
 from __future__ import annotations
 
 import argparse
-import csv
 import dataclasses
 import datetime
 import json
@@ -28,7 +27,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER_FAILURES = {"-T-C": (5, 7, 112), "-T+C": (0, 0, 30), "+T-C": (5, 12, 72), "+T+C": (0, 0, 2)}
 SHIPPED = ("tradyn", "tradyn-no-lookup")
 METRICS = {"position_m": "position (m)", "velocity_mps": "velocity (m/s)", "angle_deg": "angle (deg)"}
-BOOTSTRAP_RESAMPLES = 10_000
 
 
 def machine() -> str:
@@ -130,34 +128,6 @@ def planning_setup(folder: Path, prov: dict) -> tuple[str, str]:
     return "; ".join(models) or "oracle only", planner
 
 
-def energy_ratio_ci(csv_path: Path, seed: int = 0) -> tuple[float, float, float, int] | None:
-    """+T+C / oracle mean energy on the tasks both end within 5 cm, with a bootstrap 95 % interval
-    over those tasks: (ratio, low, high, tasks), or None without both variants."""
-    rows: dict[str, dict[tuple[int, int], tuple[float, float]]] = {}
-    with open(csv_path, newline="") as f:
-        for r in csv.DictReader(f):
-            rows.setdefault(r["variant"], {})[(int(r["model_seed"]), int(r["task"]))] = (
-                float(r["final_distance_m"]),
-                float(r["throttle_energy"]),
-            )
-    if "+T+C" not in rows or "oracle" not in rows:
-        return None
-    oracle = {task: v for (_, task), v in rows["oracle"].items()}
-    pairs = [
-        (e, oracle[task][1])
-        for (_, task), (d, e) in sorted(rows["+T+C"].items())
-        if task in oracle and d <= 0.05 and oracle[task][0] <= 0.05
-    ]
-    if not pairs:
-        return None
-    model, orc = np.array(pairs).T
-    rng = np.random.default_rng(seed)
-    idx = rng.integers(0, len(pairs), (BOOTSTRAP_RESAMPLES, len(pairs)))
-    boot = model[idx].mean(axis=1) / orc[idx].mean(axis=1)
-    low, high = np.quantile(boot, [0.025, 0.975])
-    return float(model.mean() / orc.mean()), float(low), float(high), len(pairs)
-
-
 def planning_section(folder: Path, prov: dict) -> str:
     p = json.loads((folder / "planning.json").read_text())
     models, planner = planning_setup(folder, prov)
@@ -196,9 +166,9 @@ def planning_section(folder: Path, prov: dict) -> str:
                 text = f"{c['q20']:.2f} / {c['median']:.2f} / {c['q80']:.2f} (p = {c['p_less']:.2g})"
                 cells.append(f"**{text}**" if c["p_less"] < 0.05 else text)
             out.append(f"| {a} | " + " | ".join(cells) + " |")
-    ratio = energy_ratio_ci(folder / "planning.csv") if (folder / "planning.csv").exists() else None
+    ratio = p.get("energy_vs_oracle_+T+C")
     if ratio:
-        r, lo, hi, n = ratio
+        r, (lo, hi), n = ratio["ratio"], ratio["ci95"], ratio["n_tasks"]
         out += [
             "",
             f"Mean energy of +T+C / oracle on the {n} tasks both ended within 5 cm: **{r:.2f}** "
@@ -212,7 +182,7 @@ def planning_section(folder: Path, prov: dict) -> str:
 def prediction_section(folder: Path, prov: dict) -> str:
     p = json.loads((folder / "prediction.json").read_text())
     variants = {v: r for v, r in p.items() if isinstance(r, dict) and v != "provenance"}
-    tasks = task_set(p, folder / "prediction.json") if "split" in p else "task set not recorded in prediction.json"
+    tasks = task_set(p["provenance"]["tasks"], folder / "prediction.json")
     columns = []  # (metric, horizon, key), metrics in METRICS order, horizons numerically
     for metric in METRICS:
         horizons = sorted(

@@ -162,6 +162,17 @@ def compare_energies(energies: dict[str, np.ndarray], solved: np.ndarray) -> dic
     return out
 
 
+def ratio_of_means_ci(a: np.ndarray, b: np.ndarray, reps: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
+    """``mean(a) / mean(b)`` over paired tasks (n,), with a 95 % bootstrap interval from resampling
+    the tasks (pairs kept together): ``(ratio, low, high)``."""
+    a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
+    if a.shape != b.shape or a.ndim != 1 or a.size == 0:
+        raise ValueError(f"a and b must be equal non-empty 1-d arrays, got shapes {a.shape} and {b.shape}")
+    idx = np.random.default_rng(seed).integers(0, a.size, (reps, a.size))
+    low, high = np.quantile(a[idx].mean(axis=1) / b[idx].mean(axis=1), [0.025, 0.975])
+    return float(a.mean() / b.mean()), float(low), float(high)
+
+
 def model_policy_factory(
     model: TradynModel,
     calibrate: bool,
@@ -316,12 +327,11 @@ def summarize_planning(
         solved = np.all([distances[v] <= 0.05 for v in model_variants], axis=0)
         summary["solved_by_all"] = int(solved.sum())
         summary["comparison"] = compare_energies({v: energies[v] for v in model_variants}, solved)
-        if "oracle" in energies and len(energies["oracle"]) == len(solved) and "+T+C" in energies:
-            both = solved & (distances["oracle"] <= 0.05)
-            if both.any():
-                summary["energy_vs_oracle_+T+C"] = float(
-                    energies["+T+C"][both].mean() / energies["oracle"][both].mean()
-                )
+    if "oracle" in energies and "+T+C" in energies and len(energies["oracle"]) == len(energies["+T+C"]):
+        both = (distances["+T+C"] <= 0.05) & (distances["oracle"] <= 0.05)
+        if both.any():
+            ratio, low, high = ratio_of_means_ci(energies["+T+C"][both], energies["oracle"][both])
+            summary["energy_vs_oracle_+T+C"] = {"ratio": ratio, "ci95": [low, high], "n_tasks": int(both.sum())}
     summary["provenance"] = provenance if provenance is not None else run_metadata(taskset=taskset)
     (out / "planning.json").write_text(json.dumps(summary, indent=2))
     _plot("plot_trajectories", results, taskset, out / "planning_trajectories.png")

@@ -141,3 +141,17 @@ def test_interrupted_planning_keeps_the_finished_runs(tmp_path, monkeypatch):
     assert set(s["variants"]) == {"+T+C", "oracle"}
     assert s["provenance"]["tasks"]["n_tasks"] == 2 and s["provenance"]["models"]["lookup"][0]["name"] == "tradyn"
     assert (tmp_path / "runs" / "+T+C_seed0.npz").stat().st_mtime == kept
+
+
+def test_ratio_of_means_ci_by_hand():
+    from tradyn_agent.evaluation import ratio_of_means_ci
+
+    ratio, low, high = ratio_of_means_ci(np.array([2.0, 4.0]), np.array([1.0, 1.0]))
+    assert ratio == 3.0
+    # resampling 2 tasks gives the ratios 2 (both task 0), 3 (one each) and 4 (both task 1), with
+    # probabilities 1/4, 1/2, 1/4: the 2.5 % and 97.5 % quantiles are the extremes
+    assert (low, high) == (2.0, 4.0)
+    ratio, low, high = ratio_of_means_ci(np.full(5, 1.5), np.full(5, 1.0))
+    assert ratio == low == high == 1.5
+    with pytest.raises(ValueError, match="shapes"):
+        ratio_of_means_ci(np.ones(3), np.ones(2))
