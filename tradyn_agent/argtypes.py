@@ -66,10 +66,7 @@ def add_threads_arg(parser: argparse.ArgumentParser, kind: str) -> None:
     """``--threads`` with the default of ``kind`` (see :func:`tradyn_agent.runtime.default_threads`) in its help."""
     from tradyn_agent.runtime import available_cores, default_threads
 
-    if kind == "single":
-        default = "1, for single-task planning"
-    else:
-        default = f"the free cores, now {default_threads(kind)} of {available_cores()}, for {kind} work"
+    default = f"the free cores, now {default_threads(kind)} of {available_cores()}, for {kind} work"
     parser.add_argument(
         "--threads",
         type=positive_int,

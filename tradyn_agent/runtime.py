@@ -2,10 +2,10 @@
 
 Thread defaults come from ``benchmarks/bench_threads.py`` (table in ``docs/performance.md``):
 torch's worker threads wait for each other at every operation, so a thread that shares its core
-with another busy process stalls all of them. On the shared 2-core machine of the table, two
-threads were 2-25x slower than one for every workload. Single-task planning (a chain of small
-matrix products) therefore gets one thread; batched planning and training get the cores that are
-free when the command starts (all of them on an idle machine, one on a busy one).
+with another busy process stalls all of them. On the 2-core machine of the table, two threads
+were 1.3-1.8x faster than one when the machine was otherwise idle and 1.3-3.3x slower beside one
+busy process, for every workload. So every kind of work gets the cores that are free when the
+command starts: all of them on an idle machine, one on a busy one.
 """
 
 from __future__ import annotations
@@ -41,10 +41,10 @@ def free_cores() -> int:
 
 def default_threads(kind: str) -> int:
     """The torch CPU threads a ``kind`` of work uses unless told otherwise (see :data:`THREAD_KINDS`):
-    1 for ``single``, :func:`free_cores` for ``batched`` and ``training``."""
+    :func:`free_cores` for each kind (the kinds name the work, so a command states what it runs)."""
     if kind not in THREAD_KINDS:
         raise ValueError(f"kind must be one of {list(THREAD_KINDS)}, got {kind!r}")
-    return 1 if kind == "single" else free_cores()
+    return free_cores()
 
 
 def set_threads(threads: int | None, kind: str) -> int:

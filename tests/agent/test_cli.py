@@ -95,11 +95,11 @@ TORCH_COMMANDS = [
     (["evaluate", "prediction"], "free cores"),
     (["evaluate", "planning"], "free cores"),
     (["evaluate", "noise"], "free cores"),
-    (["interpolate"], "default: 1"),
-    (["demo"], "default: 1"),
+    (["interpolate"], "free cores"),
+    (["demo"], "free cores"),
     (["benchmark"], "each benchmark"),
     (["baselines", "train"], "free cores"),
-    (["baselines", "evaluate"], "default: 1"),
+    (["baselines", "evaluate"], "free cores"),
 ]
 
 

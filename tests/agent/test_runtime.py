@@ -9,10 +9,9 @@ from tradyn_agent.runtime import THREAD_KINDS, available_cores, default_threads,
 def test_default_threads_per_kind(monkeypatch):
     cores = available_cores()
     monkeypatch.setattr(os, "getloadavg", lambda: (0.0, 0.0, 0.0))
-    assert default_threads("single") == 1
-    assert default_threads("batched") == default_threads("training") == cores  # idle: all cores
+    assert default_threads("single") == default_threads("batched") == default_threads("training") == cores  # idle
     monkeypatch.setattr(os, "getloadavg", lambda: (cores + 3.0, 0.0, 0.0))
-    assert default_threads("batched") == default_threads("training") == 1  # busy: one
+    assert default_threads("single") == default_threads("batched") == default_threads("training") == 1  # busy
     monkeypatch.setattr(os, "getloadavg", lambda: (1.2, 0.0, 0.0))
     assert default_threads("training") == max(1, cores - 1)
     with pytest.raises(ValueError, match="kind must be one of"):
@@ -20,7 +19,8 @@ def test_default_threads_per_kind(monkeypatch):
     assert set(THREAD_KINDS) == {"single", "batched", "training"}
 
 
-def test_set_threads_uses_the_default_unless_told():
+def test_set_threads_uses_the_default_unless_told(monkeypatch):
+    monkeypatch.setattr(os, "getloadavg", lambda: (available_cores() + 1.0, 0.0, 0.0))
     assert set_threads(None, "single") == 1 and torch.get_num_threads() == 1
     assert set_threads(2, "single") == 2 and torch.get_num_threads() == 2
     with pytest.raises(ValueError, match="positive integer, got 0"):
