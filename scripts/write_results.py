@@ -224,7 +224,10 @@ def noise_section(folder: Path, prov: dict) -> str:
     models = "; ".join(sorted(s for s in setups if not s.startswith("preset")))
     planner = "; ".join(sorted(s for s in setups if s.startswith("preset")))
     out = [
-        provenance_line(prov, models, planner, *sorted(sets)),
+        # the study's own commit: it may run at another commit than the planning and prediction runs
+        provenance_line(
+            {**prov, "commit": p.get("provenance", {}).get("commit") or prov["commit"]}, models, planner, *sorted(sets)
+        ),
         "",
         "| noise | level | success +T-C (5 cm) | success +T+C (5 cm) | mean energy +T+C (sum u_throttle^2) |",
         "|---|---:|---:|---:|---:|",
