@@ -8,8 +8,8 @@ plus ``kl_weight * sum_d max(KL_d(q(beta|C u D) || q(beta|C)), free_bits)`` and
 
 During training the terrain features come from the true states, so the GRU's input gates are
 known for the whole window before the recurrence runs, and the single-step and reconstruction
-terms batch over all time steps (:mod:`tradyn_agent.fused`; ``TrainConfig.fused_step=False`` runs
-the reference computation through ``nn.GRU`` instead).
+terms batch over all time steps. ``TrainConfig.fused_step=True`` computes the same loss with the
+fused step of :mod:`tradyn_agent.fused` (faster; off by default, see the field).
 """
 
 from __future__ import annotations
@@ -78,12 +78,15 @@ class TrainConfig:
     meant for fine-tuning (``init_from``) with ``param_weight`` > 0. 0 = off."""
     bf16: bool = False
     """Autocast matrix products to bfloat16 (CPU AMX / CUDA)."""
-    fused_step: bool = True
+    fused_step: bool = False
     """Compute the loss with :func:`tradyn_agent.fused.window_hidden_states` (input gates shared by
     the multi- and single-step predictions, a GRU recurrence with a hand-written backward, one
-    product for the decoders' hidden layers). False = the reference path: ``nn.GRU`` called for
-    the multi-step and for the single-step predictions and each decoder on its own (same loss,
-    float32 to rounding; about 2-3x slower)."""
+    product for the decoders' hidden layers): the same loss as the reference in float64 and
+    float32, 1.2-1.4x faster per step. Off by default: under bf16 autocast, three 1,000-step runs
+    ended with 13 % larger 50-step position errors than the reference in every seed (the fused
+    step rounds the decoders' hidden layers to bf16; docs/performance.md, "Training step").
+    False = the reference path: ``nn.GRU`` for the multi-step and for the single-step
+    predictions, each decoder on its own."""
     val_every: int = 250
     val_size: int = 512
     checkpoint_every: int = 100
