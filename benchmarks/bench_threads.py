@@ -204,7 +204,7 @@ def main() -> None:
             "",
             *lines,
             "",
-            "Defaults (`tradyn_agent.runtime.default_threads`): `single` 1; `batched` and `training` the cores "
+            "Defaults (`tradyn_agent.runtime.default_threads`): for every kind, the cores "
             "free when the command starts (available cores minus the rounded 1-minute load average, at least 1; "
             f"{default_threads('batched')} of {available_cores()} when this table was written).",
         ]
