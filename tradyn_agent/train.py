@@ -385,8 +385,6 @@ class Trainer:
         self.rng = np.random.default_rng([cfg.seed, 11])
         self.gen = torch.Generator(device=self.device).manual_seed(cfg.seed)
         self.step = 0
-        self.resumed_from = 0
-        """The step :meth:`run` started from (the checkpoint's with ``resume``)."""
         self.best_val = math.inf
         val = self.dataset.val
         vrng = np.random.default_rng([cfg.seed, 13])
@@ -468,9 +466,6 @@ class Trainer:
                 return self.out
         elif self.ckpt_path.exists() and not resume:
             raise FileExistsError(f"{self.ckpt_path} exists: pass resume=True to continue it, or choose another out")
-        self.resumed_from = self.step
-        if self.step >= cfg.steps:
-            return self.out  # nothing left to do: the run's files stay as they are
         if self.step == 0 and cfg.pretrain_context_steps > 0:
             errs = pretrain_context(
                 self.model,
