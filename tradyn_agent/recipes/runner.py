@@ -61,6 +61,10 @@ def run_recipe(
     datasets: dict[str, Dataset] = {}
     outputs: dict[str, Path] = {}
     for stage in rec.stages:
+        recorded = state["stages"].get(stage.name)
+        if recorded and (out / recorded["output"]).is_file():  # finished by an earlier invocation
+            outputs[stage.name] = out / recorded["output"]
+            continue
         if isinstance(stage, TrainStage):
             data_path = _dataset(rec, stage.data, out, run_seed, state, progress, datasets)
             outputs[stage.name] = _train_stage(
@@ -159,9 +163,6 @@ def _train_stage(
     device: str,
 ) -> Path:
     folder = out / "stages" / stage.name
-    result = folder / f"{stage.weights}.safetensors"
-    if stage.name in finished_stages(out) and result.is_file():
-        return result
     init = str(outputs[stage.init_from]) if stage.init_from else ""
     cfg = stage.train_config(data=str(data_path), out=str(folder), seed=seed, init_from=init, device=device)
     trainer = Trainer(cfg, datasets[stage.data])
@@ -171,20 +172,12 @@ def _train_stage(
             f"stage {stage.name!r} stopped at step {trainer.step} of {cfg.steps}; "
             "run the same recipe into the same folder again to resume"
         )
-    return result
+    return folder / f"{stage.weights}.safetensors"
 
 
 def _interpolate_stage(stage: InterpolateStage, out: Path, outputs: dict[str, Path]) -> Path:
     path = out / "stages" / f"{stage.name}.safetensors"
-    if stage.name in finished_stages(out) and path.is_file():
-        return path
     mixed = interpolate_weights(
         TradynModel.load(outputs[stage.base]), TradynModel.load(outputs[stage.tuned]), stage.alpha
     )
     return mixed.save(path)
-
-
-def finished_stages(out: Path) -> set[str]:
-    """Names of the stages a run folder has finished."""
-    path = out / "run.json"
-    return set(json.loads(path.read_text())["stages"]) if path.exists() else set()
