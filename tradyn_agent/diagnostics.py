@@ -18,9 +18,10 @@ import numpy as np
 import torch
 
 from tradyn_agent.argtypes import nonneg_int, positive_int
+from tradyn_agent.calibration import record_calibration, task_options
 from tradyn_agent.data import Split
 from tradyn_agent.evaluation import failure_counts, model_policy_factory, oracle_factory, run_planning
-from tradyn_agent.model import TradynModel
+from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset
 from tradyn_agent.tasksets import check_tuning_split, draw_tasks, make_tasks
 from tradyn_agent.train import validation_errors
@@ -93,29 +94,18 @@ def throttle_test(
     out = {}
     for ratio, robot in PROBE_ROBOTS.items():
         env = TerrainUnicycleVectorEnv(num_envs=n, terrain="test", max_episode_steps=10 + steps + 1)
-        options = {
-            "state": np.stack([t.state for t in tasks]),
-            "goal": np.stack([t.goal for t in tasks]),
-            "robot": [robot] * n,
-            "terrain": [t.terrain_index for t in tasks],
-        }
-        obs, _ = env.reset(seed=seed, options=options)
-        ctx_o, ctx_n = [], []
-        for k in range(10):
-            nxt, *_ = env.step(cal_actions[:, k])
-            ctx_o.append(obs[:, :8])
-            ctx_n.append(nxt[:, :8])
-            obs = nxt
-        obs, _ = env.reset(options=options)
+        obs, _ = env.reset(seed=seed, options={**task_options(tasks), "robot": [robot] * n})
+        # 10 transitions from each start (the model reads the observations without the goal),
+        # after which the env is back at the starts
+        context = tuple(c[..., :OBS_DIM] for c in record_calibration(env, obs, cal_actions))
         start = env.states[:, :2].copy()
         for k in range(steps):
             env.step(u[:, k])
         true = np.linalg.norm(env.states[:, :2] - start, axis=1)
-        context = (np.stack(ctx_o, 1), cal_actions, np.stack(ctx_n, 1))
         terrains = [t.terrain for t in tasks]
         row = {"true": float(true.mean())}
         for key, c in (("calibrated", context), ("empty", None)):
-            mean, _ = model.rollout(obs[:, :8], u, terrains, context=c)
+            mean, _ = model.rollout(obs[:, :OBS_DIM], u, terrains, context=c)
             row[key] = float(np.linalg.norm(mean[:, -1, :2].cpu().numpy() - obs[:, :2], axis=1).mean())
         out[ratio] = row
         env.close()
