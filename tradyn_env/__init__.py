@@ -15,20 +15,18 @@ ENV_ID = "TerrainUnicycle-v0"
 GOAL_ENV_ID = "TerrainUnicycleGoal-v0"
 MAX_EPISODE_STEPS = 50
 
-if ENV_ID not in registry:
-    register(
-        id=ENV_ID,
-        entry_point="tradyn_env.env:TerrainUnicycleEnv",
-        vector_entry_point="tradyn_env.vector:TerrainUnicycleVectorEnv",
-        max_episode_steps=MAX_EPISODE_STEPS,
-    )
-if GOAL_ENV_ID not in registry:
-    register(
-        id=GOAL_ENV_ID,
-        entry_point="tradyn_env.env:TerrainUnicycleGoalEnv",
-        vector_entry_point="tradyn_env.vector:TerrainUnicycleGoalVectorEnv",
-        max_episode_steps=MAX_EPISODE_STEPS,
-    )
+for _id, _env, _vector in (
+    (ENV_ID, "TerrainUnicycleEnv", "TerrainUnicycleVectorEnv"),
+    (GOAL_ENV_ID, "TerrainUnicycleGoalEnv", "TerrainUnicycleGoalVectorEnv"),
+):
+    if _id not in registry:
+        register(
+            id=_id,
+            entry_point=f"tradyn_env.env:{_env}",
+            vector_entry_point=f"tradyn_env.vector:{_vector}",
+            max_episode_steps=MAX_EPISODE_STEPS,
+        )
+del _id, _env, _vector
 
 __all__ = [
     "ENV_ID",
