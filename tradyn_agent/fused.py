@@ -10,9 +10,9 @@ hidden layers. The multi-step recurrence is :class:`GRUSequence`: a hand-written
 backward with one ``(B, H) x (H, 3H)`` product per step each way and the weight gradient as one
 product over all steps.
 
-Under bfloat16 autocast the matrix products run in bfloat16 with weights cast once per call,
-while gates, hidden states and the decoders' output layers stay float32 (as in the planner's
-rollout, :meth:`tradyn_agent.model.TradynModel.predict`).
+Under bfloat16 autocast the GRU's matrix products run in bfloat16 with weights cast once per call
+(as ``nn.GRU`` does under autocast), while gates, hidden states and both decoder layers stay
+float32 (as the reference decodes).
 """
 
 from __future__ import annotations
@@ -114,8 +114,7 @@ def window_hidden_states(
     Returns:
         ``(pred, recon)``: (B, 2N, 2E), whose steps ``[:N]`` predict ``obs[:, 1:]`` multi-step and
         ``[N:]`` single-step, and (B, N+1, 2E) reconstructing ``obs``. Columns ``[:E]`` feed the
-        mean decoder's output layer, ``[E:]`` the variance decoder's. The dtype is the matrix
-        products' (bfloat16 under autocast).
+        mean decoder's output layer, ``[E:]`` the variance decoder's. At least float32.
     """
     c = model.config
     hdim, e_dim = c.hidden_dim, c.embed_dim
@@ -138,18 +137,21 @@ def window_hidden_states(
             gi = _mm(torch.cat(steps_in, -1), w_ih[:, :k], low) + (
                 _mm(e_beta, w_ih[:, k:], low) + b_ih + b_rz
             ).unsqueeze(1)
-        # One product of the true hidden states: single-step recurrent gates | decoder hidden layers.
-        # Split (not sliced) so that the backward joins the gradients in one copy.
-        w_true = torch.cat([w_hh, dec_w])
-        b_true = torch.cat([b_hh - b_rz, dec_b])
-        if low is not None:
-            w_true, b_true, dec_w, dec_b = w_true.to(low), b_true.to(low), dec_w.to(low), dec_b.to(low)
+        h0 = at_least_float32(h_true)
+        # Single-step recurrent gates from the true hidden states; with the decoders' hidden layers
+        # in one product when no autocast dtype separates them (the decoders run in float32, as
+        # in the reference: bf16 hidden layers trained to larger position errors).
+        b_gh = b_hh - b_rz
         with record_function("tradyn::gru_single_step"):
-            gh, recon = F.linear(h_true if low is None else h_true.to(low), w_true, b_true).split(
-                [3 * hdim, 2 * e_dim], -1
-            )
+            if low is None:
+                # Split (not sliced) so that the backward joins the gradients in one copy.
+                gh, recon = F.linear(h0, torch.cat([w_hh, dec_w]), torch.cat([b_gh, dec_b])).split(
+                    [3 * hdim, 2 * e_dim], -1
+                )
+            else:
+                gh = F.linear(h_true.to(low), w_hh.to(low), b_gh.to(low))
+                recon = F.linear(h0, dec_w, dec_b)
             gh = gh[:, :-1]
-            h0 = at_least_float32(h_true)
             gi_rz, gi_n = gi.split([2 * hdim, hdim], -1)
             gh_rz, gh_n = gh.split([2 * hdim, hdim], -1)
             r, z = torch.sigmoid(gi_rz + gh_rz).split([hdim, hdim], -1)
@@ -159,12 +161,12 @@ def window_hidden_states(
             multi_h = GRUSequence.apply(gi, h0[:, 0], w_hh, b_hh[2 * hdim :], low)
         with record_function("tradyn::decoders"):
             both = torch.cat([multi_h, single_h], 1)
-            dec = F.linear(both if low is None else both.to(low), dec_w, dec_b)
+            dec = F.linear(both, dec_w, dec_b)
     return dec, recon
 
 
 def decode_hidden(model: TradynModel, hidden: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-    """Decoders' output layers (float32) on hidden layers from :func:`window_hidden_states`.
+    """Decoders' output layers on hidden layers from :func:`window_hidden_states`.
 
     Returns normalised ``(mean, var)``, each (..., 5), as :meth:`TradynModel.decode`. Both output
     layers are one product with a block-diagonal weight, so the (..., 2E) input is read once.
@@ -172,7 +174,7 @@ def decode_hidden(model: TradynModel, hidden: torch.Tensor) -> tuple[torch.Tenso
     d_m2, d_v2 = model.d_mean[2], model.d_var[2]
     with torch.autocast(device_type=hidden.device.type, enabled=False), record_function("tradyn::decoders"):
         out = F.linear(
-            at_least_float32(torch.relu(hidden)),
+            torch.relu(hidden),
             torch.block_diag(d_m2.weight, d_v2.weight),
             torch.cat([d_m2.bias, d_v2.bias]),
         )
