@@ -734,7 +734,18 @@ def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
         f"![baselines vs MPC]({rel})",
         MARKER_END,
     ]
-    block = "\n".join(lines)
+    write_between_markers(md, "\n".join(lines))
+    return md, png
+
+
+def write_between_markers(path: str | Path, block: str) -> Path:
+    """Put ``block`` (which starts with :data:`MARKER_START` and ends with :data:`MARKER_END`) in
+    the markdown file ``path`` in place of its block between the markers, else append it.
+
+    A missing file is created with a ``# Benchmarks`` title; a file with one marker only, or the
+    end marker first, is refused.
+    """
+    md = Path(path)
     text = md.read_text() if md.is_file() else "# Benchmarks\n"
     has_start, has_end = MARKER_START in text, MARKER_END in text
     if has_start != has_end or (has_start and text.index(MARKER_START) > text.index(MARKER_END)):
@@ -746,7 +757,7 @@ def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
         text = text.rstrip("\n") + "\n\n" + block + "\n"
     md.parent.mkdir(parents=True, exist_ok=True)
     md.write_text(text)
-    return md, png
+    return md
 
 
 # ---------------------------------------------------------------------------------------------

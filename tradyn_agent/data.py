@@ -120,6 +120,12 @@ class DataConfig:
         if len(self.terrains) == 0 or any(not 0 <= int(t) < 100 for t in self.terrains):
             raise ValueError(f"terrains must be built-in indices in 0..99, got {self.terrains!r}")
 
+    @property
+    def env_steps(self) -> int:
+        """Env steps the dataset records: (training + validation settings) x 2 trajectories x
+        ``n_steps`` (3,000,000 for the paper's data, the defaults)."""
+        return (self.n_train + self.n_val) * 2 * self.n_steps
+
 
 @dataclass
 class Split:

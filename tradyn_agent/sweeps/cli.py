@@ -1,4 +1,4 @@
-"""The ``tradyn sweep run|status`` subcommands.
+"""The ``tradyn sweep run|status|report`` subcommands.
 
 Exit codes: 0 when every job is done, 1 when some failed (``status``: failed or pending), 2 for
 bad input (argparse errors and the ValueError/TypeError that ``tradyn``'s main turns into 2).
@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from pathlib import Path
 
 from tradyn_agent.argtypes import positive_int
 from tradyn_agent.sweeps.executors import EXECUTORS
@@ -43,8 +44,32 @@ def _cmd_status(args: argparse.Namespace) -> None:
     _report(sweep_status(args.out))
 
 
+def _cmd_report(args: argparse.Namespace) -> None:
+    from tradyn_agent.sweeps.report import load_results, write_sweep_report
+
+    results = load_results(args.out, random=not args.no_random)
+    counts = results.counts
+    print(
+        f"{counts['done']} of {sum(counts.values())} jobs done; left out: {counts['failed']} failed, "
+        f"{counts['pending']} pending"
+    )
+    for why in results.left_out:
+        print(f"left out (incomplete): {why}")
+    if args.write_docs:
+        md, figure = Path("docs") / "benchmarks.md", Path("docs") / "img" / "benchmarks-learning-curves.png"
+        if not md.is_file():
+            raise FileNotFoundError("--write-docs writes docs/benchmarks.md: run it from the repository's root")
+    else:
+        md = Path(args.out_md) if args.out_md else Path(args.out) / "report.md"
+        figure = md.with_name(f"{md.stem}-learning-curves.png")
+    md, png = write_sweep_report(results, md, figure, args.reps)
+    runs = {name: agent.success.shape[0] for name, agent in results.agents.items()}
+    print(", ".join(f"{name} ({n} run{'s' * (n != 1)})" for name, n in runs.items()))
+    print("wrote " + ", ".join(str(p) for p in (md, png) if p is not None))
+
+
 def register_cli(subparsers: argparse._SubParsersAction) -> None:
-    """Add ``sweep run`` and ``sweep status`` to an argparse ``add_subparsers()`` object."""
+    """Add ``sweep run``, ``sweep status`` and ``sweep report`` to an argparse ``add_subparsers()`` object."""
     p = subparsers.add_parser("sweep", help="run sweeps of jobs (baselines, planning) locally or on Ray")
     sub = p.add_subparsers(dest="sweep_command", metavar="ACTION", required=True)
 
@@ -61,3 +86,14 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     s = sub.add_parser("status", help="done / failed / pending per job of a sweep output folder")
     s.add_argument("out", help="the sweep's output folder")
     s.set_defaults(func=_cmd_status)
+
+    rep = sub.add_parser("report", help="the table and learning curves of a baselines sweep's output folder")
+    rep.add_argument("out", help="the sweep's output folder")
+    where = rep.add_mutually_exclusive_group()
+    where.add_argument(
+        "--write-docs", action="store_true", help="write docs/benchmarks.md and docs/img/ (from the repository root)"
+    )
+    where.add_argument("--out-md", default=None, help="markdown file (default: OUT/report.md; figure next to it)")
+    rep.add_argument("--reps", type=positive_int, default=2000, help="bootstrap replicates (default: %(default)s)")
+    rep.add_argument("--no-random", action="store_true", help="do not evaluate a random policy on the task set")
+    rep.set_defaults(func=_cmd_report)

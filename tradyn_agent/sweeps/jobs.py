@@ -18,6 +18,7 @@ import copy
 import dataclasses
 import json
 import os
+import platform
 import time
 import traceback
 from collections.abc import Callable, Mapping
@@ -26,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0 in every worker that runs a job
+from tradyn_agent.provenance import run_metadata
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
@@ -134,7 +136,8 @@ def write_json(path: Path, data: Any) -> None:
 def run_job(kind: str, name: str, config: dict[str, Any], folder: str, threads: int) -> dict[str, Any]:
     """Run one job in ``folder`` (absolute) with ``threads`` torch threads; never raises.
 
-    Writes ``result.json`` (``job``, ``kind``, ``config``, ``result``, ``wall_time_s``) on success,
+    Writes ``result.json`` (``job``, ``kind``, ``config``, ``result``, ``threads``, ``provenance``:
+    tradyn version, commit and machine, and ``wall_time_s``) on success,
     else ``error.json`` (``type``, ``message``, ``traceback``). Returns ``{"job", "status",
     "error"}`` with status ``"done"`` or ``"failed"``.
     """
@@ -147,7 +150,8 @@ def run_job(kind: str, name: str, config: dict[str, Any], folder: str, threads: 
     t0 = time.perf_counter()
     try:
         result = KINDS[kind].run(config, path)
-        record = {"job": name, "kind": kind, "config": config, "result": result}
+        record = {"job": name, "kind": kind, "config": config, "result": result, "threads": threads}
+        record["provenance"] = run_metadata(machine=f"{os.cpu_count()}-core CPU ({platform.processor() or 'unknown'})")
         write_json(path / RESULT_FILE, record | {"wall_time_s": time.perf_counter() - t0})
     except Exception as exc:  # noqa: BLE001 - a failing job is recorded and must not stop the sweep
         error = {"type": type(exc).__name__, "message": str(exc), "traceback": traceback.format_exc()}

@@ -1,0 +1,216 @@
+"""``tradyn sweep report`` on a sweep output folder written by hand: numbers against values computed
+by hand, shards joined and refused, the markers of docs/benchmarks.md replaced, the figure written."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tradyn_agent.baselines import MARKER_END, MARKER_START
+from tradyn_agent.cli import main
+from tradyn_agent.sweeps.report import MPC_ENV_STEPS, REFERENCE, load_results, summarize
+
+pytest.importorskip("matplotlib")
+
+DOCS = Path(__file__).resolve().parents[2] / "docs" / "benchmarks.md"
+N_TASKS, CURVE_TASKS, BUDGETS = 8, 4, [100, 1000, 10000]
+# Final success per seed and task of the SAC runs (16 of 24), and of MPC +T+C (all but task 7).
+SAC_SUCCESS = [[1, 1, 0, 0, 1, 0, 1, 0], [1, 1, 1, 0, 1, 0, 1, 1], [1, 0, 1, 0, 1, 1, 1, 1]]
+MPC_SUCCESS = [1, 1, 1, 1, 1, 1, 1, 0]
+
+
+def _distances(success: list[int]) -> list[float]:
+    # Failures exactly at 5 cm: success is a final distance strictly below it.
+    return [0.01 if s else 0.05 for s in success]
+
+
+def _evaluation(success: list[int], energy: list[float], env_steps: int, wall: float, decision: float) -> dict:
+    return {
+        "env_steps": env_steps,
+        "wall_time_s": wall,
+        "n_tasks": len(success),
+        "success_rate": float(np.mean(success)),
+        "energy": float(np.mean(energy)),
+        "final_distance": float(np.mean(_distances(success))),
+        "decision_time_s": decision,
+        "per_task": {"success": [bool(s) for s in success], "energy": energy, "final_distance": _distances(success)},
+    }
+
+
+def _baseline(algo: str, seed: int, success: list[int], energy: list[float], wall: float, decision: float) -> dict:
+    checkpoints = []
+    for k, budget in enumerate(BUDGETS):  # curve: the first tasks, energies falling with the budget
+        curve_energy = [e + 3.0 * (len(BUDGETS) - 1 - k) for e in energy[:CURVE_TASKS]]
+        point = _evaluation(success[:CURVE_TASKS], curve_energy, budget, wall * (k + 1) / len(BUDGETS), decision)
+        checkpoints.append({"budget": budget, **point})
+    return {
+        "algo": algo,
+        "seed": seed,
+        "eval": {"split": "test", "seed": 0},
+        "checkpoints": checkpoints,
+        "final": _evaluation(success, energy, BUDGETS[-1], wall, decision),
+    }
+
+
+def _planning(variant: str, start: int, stop: int, success: list[int], energy: list[float], seconds: float) -> dict:
+    return {
+        "variant": variant,
+        "model": None if variant == "oracle" else "tradyn",
+        "planner": {"population": 16},
+        "split": "test",
+        "seed": 0,
+        "task_indices": list(range(start, stop)),
+        "final_distance": _distances(success[start:stop]),
+        "energy": energy[start:stop],
+        "evaluations_per_step": 100.0,
+        "seconds": seconds,
+    }
+
+
+def _write_sweep(out: Path, jobs: dict[str, tuple[str, dict | None, float]], failed=(), n_tasks=N_TASKS) -> Path:
+    """A sweep output folder: ``jobs`` name -> (kind, result or None for pending, job wall time)."""
+    records = [{"name": name, "kind": kind, "config": {}} for name, (kind, _, _) in jobs.items()]
+    records += [{"name": name, "kind": "baseline", "config": {}} for name in failed]
+    out.mkdir(parents=True)
+    (out / "sweep.json").write_text(json.dumps({"sha256": "ab" * 32, "source": "/x/baselines.toml", "jobs": records}))
+    for name, (kind, result, wall) in jobs.items():
+        folder = out / "jobs" / name
+        folder.mkdir(parents=True)
+        if result is None:
+            continue
+        config = {"n_tasks": n_tasks, "preset": "fast"} if kind == "planning" else {}
+        record = {"job": name, "kind": kind, "config": config, "result": result, "wall_time_s": wall, "threads": 2}
+        record["provenance"] = {"commit": "abc1234", "tradyn_version": "0.2.0", "machine": "2-core CPU (x86_64)"}
+        (folder / "result.json").write_text(json.dumps(record))
+    for name in failed:
+        (out / "jobs" / name).mkdir(parents=True)
+        (out / "jobs" / name / "error.json").write_text(json.dumps({"type": "RuntimeError", "message": "boom"}))
+    return out
+
+
+def _jobs() -> dict[str, tuple[str, dict | None, float]]:
+    sac_energy = [[1.0 + 8 * s + t for t in range(N_TASKS)] for s in range(3)]  # 1 .. 24
+    jobs = {
+        f"sac-seed{s}": (
+            "baseline",
+            _baseline("sac", s, SAC_SUCCESS[s], sac_energy[s], 600.0 + 300 * s, 2e-4 + 1e-4 * s),
+            3600.0,
+        )
+        for s in range(3)
+    }
+    for s in range(2):
+        result = _baseline("ppo", s, [0] * N_TASKS, [6.0] * N_TASKS, 60.0, 1e-4)
+        jobs[f"ppo-seed{s}"] = ("baseline", result, 90.0)
+    mpc_energy = [0.5] * (N_TASKS - 1) + [30.0]  # task 7: worse than every SAC run
+    jobs["plan+T+C-tasks0"] = ("planning", _planning("+T+C", 0, 4, MPC_SUCCESS, mpc_energy, 2.0), 10.0)
+    jobs["plan+T+C-tasks4"] = ("planning", _planning("+T+C", 4, 8, MPC_SUCCESS, mpc_energy, 3.0), 20.0)
+    jobs["plan-oracle"] = ("planning", _planning("oracle", 0, 8, [1] * N_TASKS, [0.4] * N_TASKS, 0.5), 1.0)
+    jobs["plan-T-C-tasks0"] = ("planning", _planning("-T-C", 0, 4, [1] * N_TASKS, [0.6] * N_TASKS, 2.0), 10.0)
+    jobs["plan-T-C-tasks4"] = ("planning", None, 0.0)  # pending: -T-C is incomplete
+    return jobs
+
+
+@pytest.fixture
+def sweep_out(tmp_path) -> Path:
+    return _write_sweep(tmp_path / "sweep", _jobs(), failed=["td3-seed0"])
+
+
+def test_results_and_aggregates_by_hand(sweep_out):
+    results = load_results(sweep_out, random=False)
+    assert results.counts == {"done": 9, "failed": 1, "pending": 1}
+    assert list(results.agents) == ["sac", "ppo", REFERENCE, "oracle"]
+    assert results.tasks == ("test", 0, N_TASKS) and results.curve_tasks == CURVE_TASKS
+    assert results.left_out == ["-T-C: its done shards ['plan-T-C-tasks0'] cover 4 of 8 tasks"]
+    sac, mpc = results.agents["sac"], results.agents[REFERENCE]
+    np.testing.assert_array_equal(sac.success, SAC_SUCCESS)  # 5 cm exactly is a failure
+    np.testing.assert_array_equal(mpc.success, [MPC_SUCCESS])
+    assert sac.cpu_seconds == 3 * 3600.0 * 2 and mpc.cpu_seconds == (10.0 + 20.0) * 2
+    assert mpc.decision_time_s == pytest.approx(5.0 / (N_TASKS * 50)) and mpc.dataset_env_steps == MPC_ENV_STEPS
+    assert MPC_ENV_STEPS == 3_000_000  # (10,000 + 5,000 settings) x 2 trajectories x 100 steps
+
+    s = summarize(sac, mpc, reps=500)
+    # 16 ones, 8 zeros: the IQM drops 6 zeros and 6 ones, leaving 2 zeros and 10 ones.
+    assert s["success_iqm"][0] == pytest.approx(10 / 12) and s["success_mean"][0] == pytest.approx(16 / 24)
+    assert s["energy_iqm"][0] == pytest.approx(np.mean(np.arange(7, 19))) and s["energy_mean"][0] == 12.5
+    # Per task, P(MPC > a SAC run) + half the ties (SAC columns: 111, 110, 011, 000, 111, 001, 111, 011; MPC 0 on 7).
+    p = (0.5 + 2 / 3 + 2 / 3 + 1 + 0.5 + 5 / 6 + 0.5 + 1 / 6) / 8
+    assert s["p_success"][0] == pytest.approx(p)
+    assert s["p_energy"][0] == pytest.approx(7 / 8)  # lower energy on every task but 7
+    for value in s.values():
+        assert value[1] <= value[0] <= value[2]
+    assert "p_success" not in summarize(mpc, mpc, reps=10)
+
+    curve = results.curves["sac"]
+    assert curve.success.shape == curve.energy.shape == (3, 3, CURVE_TASKS)
+    np.testing.assert_array_equal(curve.env_steps, BUDGETS)
+    np.testing.assert_array_equal(curve.energy[0, 1], [9 + 6.0, 10 + 6.0, 11 + 6.0, 12 + 6.0])
+
+
+def test_cli_writes_table_and_figure_next_to_the_report(sweep_out, capsys):
+    assert main(["sweep", "report", str(sweep_out), "--reps", "300"]) == 0
+    printed = capsys.readouterr().out
+    assert "9 of 11 jobs done; left out: 1 failed, 1 pending" in printed and "-T-C: its done shards" in printed
+    text = (sweep_out / "report.md").read_text()
+    assert (sweep_out / "report-learning-curves.png").stat().st_size > 0
+    assert "![learning curves](report-learning-curves.png)" in text
+    assert "9 of 11 jobs done (1 failed, 1 pending: left out)" in text and "sha256 abababababab" in text
+    assert "jobs ran at commit abc1234, tradyn 0.2.0, 2-core CPU (x86_64), 2 thread(s) per job" in text
+    rows = {line.split(" | ")[0][2:]: line.split(" | ") for line in text.splitlines() if line.startswith("| ")}
+    sac = rows["sac"]
+    assert sac[1:6] == ["3", "10,000", "15.0 min", "6.00", "0.30 ms"]  # wall 600/900/1200 s, 3 x 1 h x 2 threads
+    assert sac[6].startswith("83.3 % [") and sac[7].startswith("66.7 % [") and sac[9].startswith("12.50 [")
+    mpc = rows[REFERENCE]
+    assert mpc[1:6] == ["1", "3,000,000 (dataset)", "-", "0.02", "12.50 ms (batched)"]
+    # 8 entries: the IQM drops the lowest 2 and the highest 2 (0/1 and 0.5/30 on task 7).
+    assert mpc[6:] == ["100.0 %", "87.5 %", "0.50", "4.19", "-", "- |"]  # one run: no intervals
+    assert rows["ppo"][6] == "0.0 % [0.0, 0.0]" and rows["ppo"][10] == "0.94 [0.94, 0.94]"  # (7 + 0.5) / 8
+    assert rows["oracle"][2] == "-"
+    random = rows["random"]
+    assert random[1] == "1" and random[5].endswith(" ms") and 0 <= float(random[7].split()[0]) <= 100
+
+
+def test_write_docs_replaces_only_the_marked_block(sweep_out, tmp_path, monkeypatch):
+    root = tmp_path / "repo"
+    (root / "docs").mkdir(parents=True)
+    shutil.copy(DOCS, root / "docs" / "benchmarks.md")
+    before = (root / "docs" / "benchmarks.md").read_text()
+    monkeypatch.chdir(root)
+    assert main(["sweep", "report", str(sweep_out), "--write-docs", "--no-random", "--reps", "100"]) == 0
+    after = (root / "docs" / "benchmarks.md").read_text()
+    head, tail = before.split(MARKER_START)[0], before.split(MARKER_END)[1]
+    assert after.startswith(head + MARKER_START) and after.endswith(MARKER_END + tail)
+    assert after.count(MARKER_START) == 1 and "| sac | 3 |" in after and "| random |" not in after
+    assert "![learning curves](img/benchmarks-learning-curves.png)" in after
+    assert (root / "docs" / "img" / "benchmarks-learning-curves.png").stat().st_size > 0
+
+
+def test_overlapping_and_inconsistent_shards_are_refused(tmp_path):
+    jobs = _jobs()
+    jobs["plan+T+C-tasks4"] = ("planning", _planning("+T+C", 3, 8, MPC_SUCCESS, [0.5] * N_TASKS, 3.0), 20.0)
+    with pytest.raises(ValueError, match=r"'plan\+T\+C-tasks0' and 'plan\+T\+C-tasks4' .* both hold task 3"):
+        load_results(_write_sweep(tmp_path / "overlap", jobs), random=False)
+    jobs = _jobs()
+    jobs["plan+T+C-tasks4"][1]["model"] = "tradyn-no-lookup"
+    with pytest.raises(ValueError, match="differ in 'model'"):
+        load_results(_write_sweep(tmp_path / "model", jobs), random=False)
+
+
+def test_inconsistent_results_are_refused(tmp_path):
+    jobs = {name: job for name, job in _jobs().items() if name.startswith("sac")}
+    jobs["plan-oracle"] = ("planning", _planning("oracle", 0, 10, [1] * 10, [0.4] * 10, 0.5), 1.0)
+    with pytest.raises(ValueError, match="different final task sets"):  # oracle on 10 tasks, SAC on 8
+        load_results(_write_sweep(tmp_path / "tasks", jobs, n_tasks=10), random=False)
+    jobs = {name: job for name, job in _jobs().items() if name.startswith("sac")}
+    jobs["sac-seed1"][1]["checkpoints"].pop(0)
+    with pytest.raises(ValueError, match="different checkpoint budgets"):
+        load_results(_write_sweep(tmp_path / "budgets", jobs), random=False)
+    jobs = {name: job for name, job in _jobs().items() if name.startswith("ppo")}
+    jobs["ppo-seed0"][1]["final"] = None
+    with pytest.raises(ValueError, match="'ppo-seed0' has no final evaluation"):
+        load_results(_write_sweep(tmp_path / "final", jobs), random=False)
+    empty = _write_sweep(tmp_path / "empty", {"sac-seed0": ("baseline", None, 0.0)})
+    assert main(["sweep", "report", str(empty)]) == 2

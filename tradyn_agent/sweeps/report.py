@@ -1,0 +1,544 @@
+"""The report of a baselines sweep: the table and the learning curves of docs/benchmarks.md.
+
+:func:`load_results` reads the done jobs of a sweep output folder (``tradyn sweep run ... --out
+DIR``): ``baseline`` jobs grouped by algorithm (one run per seed), ``planning`` shards joined per
+variant into full task sets. Every agent is scored per task of one final task set (success: final
+distance below :data:`SUCCESS_RADIUS_M`; throttle energy); :func:`summarize` aggregates the runs
+with :mod:`tradyn_agent.stats` (IQM, mean, 95 % stratified bootstrap intervals over runs, the
+probability that MPC +T+C improves on each agent); :func:`write_sweep_report` writes the table
+between the baselines markers of a markdown file and the learning-curve figure.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from tradyn_agent.baselines import ENV_ID, EPISODE_STEPS, MARKER_END, MARKER_START, RandomPolicy, write_between_markers
+from tradyn_agent.data import DataConfig
+from tradyn_agent.pretrained import PRETRAINED
+from tradyn_agent.provenance import git_commit
+from tradyn_agent.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
+from tradyn_agent.sweeps.jobs import RESULT_FILE
+from tradyn_agent.sweeps.runner import SWEEP_RECORD, sweep_status
+from tradyn_env.task import EnvConfig
+
+SUCCESS_RADIUS_M = EnvConfig.success_radius
+"""Success: final distance to the goal below this (m), the env's ``is_success``."""
+REFERENCE = "MPC +T+C"
+"""The agent whose probability of improving on each other agent the table gives."""
+MPC_ENV_STEPS = DataConfig().env_steps
+"""Env steps of the paper's dataset (DataConfig defaults) that the shipped models were trained on."""
+_PLANNING_KEYS = ("model", "planner", "split", "seed")
+
+
+@dataclass(frozen=True)
+class AgentRuns:
+    """One agent's scores on the final task set and its costs (one row of the table).
+
+    Attributes:
+        name: e.g. ``"ppo"``, ``"MPC +T+C"``, ``"oracle"``, ``"random"``.
+        success: (runs, tasks) 1.0 where the final distance is below :data:`SUCCESS_RADIUS_M`.
+        energy: (runs, tasks) sum of squared throttle per episode.
+        jobs: the sweep jobs the scores come from.
+        env_steps: training env steps per run (empty: no online training).
+        dataset_env_steps: env steps of the dataset its dynamics model was trained on (MPC).
+        train_wall_time_s: training wall time per run (s).
+        cpu_seconds: sum over its jobs of job wall time x threads (None: threads not recorded).
+        decision_time_s: mean time of one decision per step and task (s).
+        batched: the decision time is a batched planner's: shard wall time / (tasks x steps).
+    """
+
+    name: str
+    success: np.ndarray
+    energy: np.ndarray
+    jobs: tuple[str, ...] = ()
+    env_steps: tuple[int, ...] = ()
+    dataset_env_steps: int | None = None
+    train_wall_time_s: tuple[float, ...] = ()
+    cpu_seconds: float | None = None
+    decision_time_s: float | None = None
+    batched: bool = False
+
+
+@dataclass(frozen=True)
+class Curve:
+    """A baseline's learning curve: ``env_steps`` (checkpoints,) mean over seeds, and per-task
+    ``success`` / ``energy`` of shape (checkpoints, seeds, tasks)."""
+
+    algo: str
+    env_steps: np.ndarray
+    success: np.ndarray
+    energy: np.ndarray
+
+
+@dataclass
+class SweepResults:
+    """What :func:`load_results` read from a sweep output folder.
+
+    Attributes:
+        out: the output folder.
+        sweep: its ``sweep.json`` record (``sha256``, ``source``).
+        counts: jobs per state (``done``, ``failed``, ``pending``).
+        tasks: the final task set ``(split, seed, n_tasks)``.
+        curve_tasks: tasks of each checkpoint evaluation (the first ones of the set); None: no baselines.
+        agents: name -> :class:`AgentRuns`, in the sweep's order (random last).
+        curves: algorithm -> :class:`Curve`.
+        left_out: why agents with done jobs are not in the table (incomplete planning variants).
+        job_provenance: the distinct ``(commit, tradyn version, machine)`` the done jobs recorded.
+        threads: the distinct thread counts the done jobs ran with.
+        presets: the distinct planner presets of the planning jobs.
+    """
+
+    out: Path
+    sweep: dict[str, Any]
+    counts: dict[str, int]
+    tasks: tuple[str, int, int]
+    curve_tasks: int | None
+    agents: dict[str, AgentRuns]
+    curves: dict[str, Curve]
+    left_out: list[str] = field(default_factory=list)
+    job_provenance: list[tuple[str, str, str]] = field(default_factory=list)
+    threads: list[int] = field(default_factory=list)
+    presets: list[str] = field(default_factory=list)
+
+
+def _success(distance: Any) -> np.ndarray:
+    return (np.asarray(distance, dtype=float) < SUCCESS_RADIUS_M).astype(float)
+
+
+def _cpu_seconds(records: list[dict[str, Any]]) -> float | None:
+    if any("threads" not in r for r in records):
+        return None
+    return float(sum(r["wall_time_s"] * r["threads"] for r in records))
+
+
+def _baseline(algo: str, records: list[dict[str, Any]]) -> tuple[AgentRuns, Curve, tuple[str, int, int], int]:
+    """The row and curve of one algorithm's runs; also its final task set and its curve's task count."""
+    names = [r["job"] for r in records]
+    for r in records:
+        if r["result"]["final"] is None:
+            raise ValueError(f"baseline job {r['job']!r} has no final evaluation: set final_tasks in the sweep file")
+    first = records[0]["result"]
+    budgets = [c["budget"] for c in first["checkpoints"]]
+    for r in records[1:]:
+        other = [c["budget"] for c in r["result"]["checkpoints"]]
+        if other != budgets:
+            raise ValueError(
+                f"{algo} runs {names[0]!r} and {r['job']!r} have different checkpoint budgets ({budgets} and {other})"
+            )
+    curve_tasks = {c["n_tasks"] for r in records for c in r["result"]["checkpoints"]}
+    if len(curve_tasks) != 1:
+        raise ValueError(f"the checkpoints of {algo} ({names}) are evaluated on different task counts {curve_tasks}")
+    final = [r["result"]["final"] for r in records]
+    tasksets = {
+        (r["result"]["eval"]["split"], r["result"]["eval"]["seed"], f["n_tasks"])
+        for r, f in zip(records, final, strict=True)
+    }
+    if len(tasksets) != 1:
+        raise ValueError(f"the final evaluations of {algo} ({names}) use different task sets {sorted(tasksets)}")
+    row = AgentRuns(
+        name=algo,
+        success=np.array([_success(f["per_task"]["final_distance"]) for f in final]),
+        energy=np.array([f["per_task"]["energy"] for f in final], dtype=float),
+        jobs=tuple(names),
+        env_steps=tuple(int(f["env_steps"]) for f in final),
+        train_wall_time_s=tuple(float(f["wall_time_s"]) for f in final),
+        cpu_seconds=_cpu_seconds(records),
+        decision_time_s=float(np.mean([f["decision_time_s"] for f in final])),
+    )
+
+    def per_task(key: str) -> np.ndarray:
+        points = [r["result"]["checkpoints"] for r in records]
+        values = [[point[k]["per_task"][key] for point in points] for k in range(len(budgets))]
+        return np.array(values, dtype=float)
+
+    curve = Curve(
+        algo,
+        np.mean([[c["env_steps"] for c in r["result"]["checkpoints"]] for r in records], axis=0),
+        _success(per_task("final_distance")),
+        per_task("energy"),
+    )
+    return row, curve, tasksets.pop(), curve_tasks.pop()
+
+
+def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | None, tuple[str, int, int], str | None]:
+    """A variant's row from its shards (None when they do not cover the task set, with the reason)."""
+    first = records[0]
+    for r in records[1:]:
+        for key in _PLANNING_KEYS:
+            if r["result"][key] != first["result"][key]:
+                raise ValueError(
+                    f"planning shards {first['job']!r} and {r['job']!r} of variant {variant!r} differ in "
+                    f"{key!r} ({first['result'][key]!r} and {r['result'][key]!r}); one variant is one evaluation"
+                )
+        if r["config"]["n_tasks"] != first["config"]["n_tasks"]:
+            raise ValueError(
+                f"planning shards {first['job']!r} and {r['job']!r} of variant {variant!r} are taken from task sets "
+                f"of {first['config']['n_tasks']} and {r['config']['n_tasks']} tasks"
+            )
+    n_tasks = int(first["config"]["n_tasks"])
+    taskset = (first["result"]["split"], int(first["result"]["seed"]), n_tasks)
+    owner: dict[int, str] = {}
+    distance, energy = np.full(n_tasks, np.nan), np.full(n_tasks, np.nan)
+    for r in records:
+        res = r["result"]
+        for i, d, e in zip(res["task_indices"], res["final_distance"], res["energy"], strict=True):
+            if i in owner:
+                raise ValueError(
+                    f"planning shards {owner[i]!r} and {r['job']!r} of variant {variant!r} both hold task {i}; "
+                    "shards of a variant must not overlap"
+                )
+            owner[i] = r["job"]
+            distance[i], energy[i] = d, e
+    names = tuple(r["job"] for r in records)
+    if len(owner) != n_tasks:
+        return None, taskset, f"{variant}: its done shards {list(names)} cover {len(owner)} of {n_tasks} tasks"
+    model = first["result"]["model"]
+    row = AgentRuns(
+        name="oracle" if variant == "oracle" else f"MPC {variant}",
+        success=_success(distance)[None],
+        energy=energy[None],
+        jobs=names,
+        dataset_env_steps=MPC_ENV_STEPS if model in PRETRAINED else None,
+        cpu_seconds=_cpu_seconds(records),
+        decision_time_s=sum(r["result"]["seconds"] for r in records) / (n_tasks * EPISODE_STEPS),
+        batched=True,
+    )
+    return row, taskset, None
+
+
+def random_agent(tasks: tuple[str, int, int], seed: int = 0) -> AgentRuns:
+    """:class:`~tradyn_agent.baselines.RandomPolicy` scored on the task set ``(split, seed, n_tasks)``."""
+    import gymnasium as gym
+
+    from tradyn_agent.baselines import evaluate_agents
+
+    split, task_seed, n_tasks = tasks
+    env = gym.make(ENV_ID)
+    policy = RandomPolicy(env.action_space, seed=seed)
+    env.close()
+    m = evaluate_agents({"random": policy}, n_tasks, seed=task_seed, split=split)["random"]
+    return AgentRuns(
+        name="random",
+        success=_success(m["per_episode"]["final_distance"])[None],
+        energy=np.array(m["per_episode"]["energy"], dtype=float)[None],
+        decision_time_s=m["decision_time_s"],
+    )
+
+
+def load_results(out: str | Path, random: bool = True) -> SweepResults:
+    """Read the done jobs of the sweep output folder ``out`` (failed and pending ones are counted
+    and left out) and, with ``random``, score a random policy on the same final task set.
+
+    Raises ValueError for results that do not make one comparison: overlapping or inconsistent
+    planning shards, baselines without a final evaluation, agents on different task sets.
+    """
+    out = Path(out).resolve()
+    statuses = sweep_status(out)
+    counts = {state: sum(s.status == state for s in statuses) for state in ("done", "failed", "pending")}
+    records = [json.loads((s.folder / RESULT_FILE).read_text()) for s in statuses if s.status == "done"]
+    baselines: dict[str, list[dict]] = {}
+    planning: dict[str, list[dict]] = {}
+    for r in records:
+        if r["kind"] == "baseline":
+            baselines.setdefault(r["result"]["algo"], []).append(r)
+        elif r["kind"] == "planning":
+            planning.setdefault(r["result"]["variant"], []).append(r)
+    if not baselines and not planning:
+        raise ValueError(f"{out} has no done baseline or planning job ({counts})")
+    agents: dict[str, AgentRuns] = {}
+    curves: dict[str, Curve] = {}
+    tasksets: dict[tuple[str, int, int], list[str]] = {}
+    curve_tasks: dict[int, list[str]] = {}
+    left_out = []
+    for algo, runs in baselines.items():
+        row, curves[algo], taskset, n_curve = _baseline(algo, runs)
+        agents[algo] = row
+        tasksets.setdefault(taskset, []).append(algo)
+        curve_tasks.setdefault(n_curve, []).append(algo)
+    for variant, shards in planning.items():
+        row, taskset, why = _planning(variant, shards)
+        if row is None:
+            left_out.append(why)
+            continue
+        agents[row.name] = row
+        tasksets.setdefault(taskset, []).append(row.name)
+    if len(tasksets) > 1:
+        described = "; ".join(f"{split}/{seed}, {n} tasks: {names}" for (split, seed, n), names in tasksets.items())
+        raise ValueError(f"the agents are evaluated on different final task sets ({described})")
+    if len(curve_tasks) > 1:
+        raise ValueError(f"the learning curves use different task counts per checkpoint: {curve_tasks}")
+    if not agents:
+        raise ValueError(f"{out} has no agent with a complete evaluation: {'; '.join(left_out)}")
+    (tasks,) = tasksets
+    if random:
+        agents["random"] = random_agent(tasks)
+    presets = sorted({r["config"]["preset"] for r in records if r["kind"] == "planning"})
+    provenance = {
+        (
+            r.get("provenance", {}).get("commit") or "unknown",
+            r.get("provenance", {}).get("tradyn_version", "unknown"),
+            r.get("provenance", {}).get("machine", "unknown"),
+        )
+        for r in records
+    }
+    return SweepResults(
+        out=out,
+        sweep=json.loads((out / SWEEP_RECORD).read_text()),
+        counts=counts,
+        tasks=tasks,
+        curve_tasks=next(iter(curve_tasks)) if curve_tasks else None,
+        agents=agents,
+        curves=curves,
+        left_out=left_out,
+        job_provenance=sorted(provenance),
+        threads=sorted({r["threads"] for r in records if "threads" in r}),
+        presets=presets,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Aggregates
+# ---------------------------------------------------------------------------------------------
+
+Interval = tuple[float, float, float]
+"""``(point, low, high)``."""
+
+
+def summarize(agent: AgentRuns, reference: AgentRuns | None, reps: int = 2000, seed: int = 0) -> dict[str, Interval]:
+    """IQM and mean of success and energy with 95 % stratified bootstrap intervals over runs, and
+    the probability that ``reference`` improves on ``agent`` (success: higher is better; energy:
+    lower is better, so both are negated), with its interval.
+
+    Keys: ``success_iqm``, ``success_mean``, ``energy_iqm``, ``energy_mean`` and, when a
+    ``reference`` other than ``agent`` is given, ``p_success`` and ``p_energy``.
+    """
+    out = {}
+    for metric, scores in (("success", agent.success), ("energy", agent.energy)):
+        for name, aggregate in (("iqm", iqm), ("mean", mean)):
+            out[f"{metric}_{name}"] = stratified_bootstrap_ci(aggregate, scores, reps=reps, seed=seed)
+    if reference is not None and reference is not agent:
+        pairs = (("p_success", reference.success, agent.success), ("p_energy", -reference.energy, -agent.energy))
+        for key, x, y in pairs:
+            out[key] = stratified_bootstrap_ci(probability_of_improvement, x, y, reps=reps, seed=seed)
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Table
+# ---------------------------------------------------------------------------------------------
+
+
+def _fmt_interval(value: Interval, runs: int, scale: float = 1.0, digits: int = 2, unit: str = "") -> str:
+    point, low, high = (scale * v for v in value)
+    text = f"{point:.{digits}f}{unit}"
+    return text if runs < 2 else f"{text} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def _fmt_p(value: Interval | None, runs: int) -> str:
+    return "-" if value is None else _fmt_interval(value, runs)
+
+
+def _fmt_duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.1f} min" if seconds < 7200 else f"{seconds / 3600:.2f} h"
+
+
+def _fmt_steps(agent: AgentRuns) -> str:
+    if agent.env_steps:
+        low, high = min(agent.env_steps), max(agent.env_steps)
+        return f"{low:,}" if low == high else f"{low:,}-{high:,}"
+    return "-" if agent.dataset_env_steps is None else f"{agent.dataset_env_steps:,} (dataset)"
+
+
+def _row(agent: AgentRuns, s: dict[str, Interval]) -> str:
+    runs = agent.success.shape[0]
+    wall = _fmt_duration(float(np.mean(agent.train_wall_time_s))) if agent.train_wall_time_s else "-"
+    cpu = "-" if agent.cpu_seconds is None else f"{agent.cpu_seconds / 3600:.2f}"
+    decision = "-" if agent.decision_time_s is None else f"{1000 * agent.decision_time_s:.2f} ms"
+    cells = [
+        agent.name,
+        str(runs),
+        _fmt_steps(agent),
+        wall,
+        cpu,
+        decision + (" (batched)" if agent.batched else ""),
+        _fmt_interval(s["success_iqm"], runs, 100, 1, " %"),
+        _fmt_interval(s["success_mean"], runs, 100, 1, " %"),
+        _fmt_interval(s["energy_iqm"], runs),
+        _fmt_interval(s["energy_mean"], runs),
+        _fmt_p(s.get("p_success"), runs),
+        _fmt_p(s.get("p_energy"), runs),
+    ]
+    return "| " + " | ".join(cells) + " |"
+
+
+def _short(commit: str | None) -> str:
+    """A commit as the docs write it: 7 hex digits, ``-dirty`` kept."""
+    if not commit or commit == "unknown":
+        return "unknown"
+    sha, dirty, _ = commit.partition("-dirty")
+    return sha[:7] + ("-dirty" if dirty else "")
+
+
+def _provenance(results: SweepResults) -> str:
+    sweep = results.sweep
+    source = Path(str(sweep.get("source", "?")))
+    try:
+        source_text = source.relative_to(Path.cwd()).as_posix()
+    except ValueError:
+        source_text = source.name
+    split, seed, n_tasks = results.tasks
+    counts = results.counts
+    skipped = counts["failed"] + counts["pending"]
+    jobs = f"{counts['done']} of {sum(counts.values())} jobs done" + (
+        f" ({counts['failed']} failed, {counts['pending']} pending: left out)" if skipped else ""
+    )
+    made = "; ".join(f"commit {_short(c)}, tradyn {v}, {m}" for c, v, m in results.job_provenance)
+    threads = "/".join(str(t) for t in results.threads) or "not recorded"
+    parts = [
+        f"*Sweep `{source_text}` (sha256 {str(sweep.get('sha256', '?'))[:12]}) · {jobs}",
+        f"jobs ran at {made}, {threads} thread(s) per job",
+        f"task set {split}/{seed}, {n_tasks} tasks"
+        + ("" if results.curve_tasks is None else f" (learning curves: the first {results.curve_tasks})"),
+    ]
+    if results.presets:
+        parts.append("planner preset " + ", ".join(f"`{p}`" for p in results.presets))
+    parts.append(
+        f"report by `tradyn sweep report` at commit {_short(git_commit())}, {os.cpu_count()}-core CPU "
+        f"({platform.processor() or 'unknown'}) · {time.strftime('%Y-%m-%d')}.*"
+    )
+    return " · ".join(parts)
+
+
+def report_markdown(results: SweepResults, reps: int = 2000, figure: str | None = None) -> str:
+    """The block between the baselines markers: provenance line, table, notes, figure link.
+
+    Args:
+        results: from :func:`load_results`.
+        reps: bootstrap replicates of every interval.
+        figure: path of the learning-curve figure relative to the markdown file (None: no figure).
+    """
+    reference = results.agents.get(REFERENCE)
+    split, seed, n_tasks = results.tasks
+    lines = [
+        MARKER_START,
+        _provenance(results),
+        "",
+        "| agent | runs | env steps | training wall time | CPU-hours | decision time/step "
+        "| success@5cm IQM | success@5cm mean | energy IQM | energy mean "
+        f"| P({REFERENCE} better): success | P({REFERENCE} better): energy |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    lines += [_row(agent, summarize(agent, reference, reps)) for agent in results.agents.values()]
+    notes = [
+        f"Every agent on the same {n_tasks} tasks of the {split}/{seed} set, {EPISODE_STEPS} steps, no early "
+        f"termination. Success: final distance below {100 * SUCCESS_RADIUS_M:.0f} cm; energy: sum of squared "
+        "throttle per episode (lower is better). A run is one training seed (baselines: the final model); "
+        f"MPC, oracle and random have one run. IQM and mean over runs x tasks, with 95 % stratified bootstrap "
+        f"intervals over runs ({reps} replicates; none for one run). "
+        f"P({REFERENCE} better): the probability that {REFERENCE} does better than a run of the agent on a "
+        "task (ties count half; energy: lower), averaged over tasks (rliable's probability of improvement), "
+        "with its interval.",
+        "",
+        "Env steps: those of training (baselines), the final checkpoint's; for MPC with a shipped model, the "
+        f"transitions of the paper's dataset it was trained on ({MPC_ENV_STEPS:,}: `DataConfig` defaults, "
+        "(10,000 + 5,000 settings) x 2 trajectories x 100 steps; its fine-tune data from rest is not counted). "
+        "Training wall time: mean per run. CPU-hours: the sum over the agent's jobs of job wall time "
+        "(training and every evaluation) x torch threads. Decision time: mean `predict` time per step; "
+        "batched: a planning shard's wall time / (tasks x steps), its tasks planned in one batch.",
+    ]
+    if reference is None:
+        notes += ["", f"No {REFERENCE} evaluation is complete: no probabilities of improvement."]
+    if results.left_out:
+        notes += ["", "Left out (incomplete): " + "; ".join(results.left_out) + "."]
+    lines += ["", *notes]
+    if figure is not None:
+        lines += ["", f"![learning curves]({figure})", "", _caption(results)]
+    lines.append(MARKER_END)
+    return "\n".join(lines)
+
+
+def _caption(results: SweepResults) -> str:
+    split, seed, _ = results.tasks
+    return (
+        f"*Learning curves: success at {100 * SUCCESS_RADIUS_M:.0f} cm and throttle energy of each checkpoint on "
+        f"the first {results.curve_tasks} tasks of the {split}/{seed} set against training env steps (log axis); "
+        "lines: IQM over seeds x tasks, bands: 95 % stratified bootstrap intervals over seeds. "
+        f"{REFERENCE}: one point at the {MPC_ENV_STEPS:,} env steps of the paper's dataset the shipped model was "
+        "trained on ((10,000 training + 5,000 validation settings) x 2 trajectories x 100 steps, "
+        "`tradyn_agent.data.DataConfig().env_steps`), IQM on the same tasks.*"
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# Figure
+# ---------------------------------------------------------------------------------------------
+
+
+def plot_learning_curves(results: SweepResults, path: str | Path, reps: int = 2000) -> Path:
+    """Success and energy against env steps (log x): IQM over seeds with 95 % stratified bootstrap
+    bands per algorithm, and MPC +T+C as a point at :data:`MPC_ENV_STEPS`. Returns ``path``."""
+    if not results.curves:
+        raise ValueError("no baseline results: nothing to plot")
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(10.0, 4.0), layout="constrained")
+    panels = (
+        ("success", f"success within {100 * SUCCESS_RADIUS_M:.0f} cm [%]", 100.0),
+        ("energy", "throttle energy [sum of u^2]", 1.0),
+    )
+    reference = results.agents.get(REFERENCE)
+    for ax, (metric, label, scale) in zip(fig.subplots(1, 2), panels, strict=True):
+        for curve in results.curves.values():
+            values = (
+                np.array([stratified_bootstrap_ci(iqm, scores, reps=reps) for scores in getattr(curve, metric)]) * scale
+            )
+            (line,) = ax.plot(curve.env_steps, values[:, 0], marker="o", markersize=3, label=curve.algo)
+            ax.fill_between(curve.env_steps, values[:, 1], values[:, 2], color=line.get_color(), alpha=0.2)
+        if reference is not None:
+            scores = getattr(reference, metric)[:, : results.curve_tasks]
+            ax.plot([MPC_ENV_STEPS], [scale * iqm(scores)], "k*", markersize=12, label=REFERENCE)
+        ax.set_xscale("log")
+        ax.set_xlabel("env steps")
+        ax.set_ylabel(label)
+        ax.grid(alpha=0.3)
+        if metric == "success":
+            ax.set_ylim(-2, 102)
+            ax.legend(fontsize=8)
+        else:
+            ax.set_ylim(bottom=0)
+    split, seed, _ = results.tasks
+    fig.suptitle(
+        f"first {results.curve_tasks} tasks of {split}/{seed}; IQM over seeds, 95 % bootstrap bands", fontsize=9
+    )
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    return path
+
+
+def write_sweep_report(
+    results: SweepResults, md: str | Path, figure: str | Path | None, reps: int = 2000
+) -> tuple[Path, Path | None]:
+    """Write the table block between the baselines markers of ``md`` (created if missing) and the
+    learning curves to ``figure`` (skipped when None or when there are no baselines).
+
+    Returns ``(markdown path, figure path or None)``.
+    """
+    md = Path(md)
+    png = None
+    if figure is not None and results.curves:
+        png = plot_learning_curves(results, figure, reps)
+    rel = None if png is None else Path(os.path.relpath(png.resolve(), md.resolve().parent)).as_posix()
+    write_between_markers(md, report_markdown(results, reps, rel))
+    return md, png
