@@ -12,7 +12,7 @@ import pytest
 
 from tradyn_agent.baselines import MARKER_END, MARKER_START
 from tradyn_agent.cli import main
-from tradyn_agent.sweeps.report import MPC_ENV_STEPS, REFERENCE, load_results, summarize
+from tradyn_agent.sweeps.report import MPC_ENV_STEPS, REFERENCE, load_results, summarize, write_sweep_report
 
 pytest.importorskip("matplotlib")
 
@@ -214,3 +214,45 @@ def test_inconsistent_results_are_refused(tmp_path):
         load_results(_write_sweep(tmp_path / "final", jobs), random=False)
     empty = _write_sweep(tmp_path / "empty", {"sac-seed0": ("baseline", None, 0.0)})
     assert main(["sweep", "report", str(empty)]) == 2
+
+
+TINY_SWEEP = """
+[[grid]]
+kind = "baseline"
+name = "ppo-seed{seed}"
+algo = "ppo"
+total_timesteps = 128
+checkpoints = 2
+eval_tasks = 2
+final_tasks = 3
+hyperparams = { n_envs = 2, n_steps = 32, batch_size = 32, n_epochs = 1, policy_kwargs = { net_arch = [16] } }
+vary = { seed = [0, 1] }
+
+[[grid]]
+kind = "planning"
+name = "plan{variant}-{tasks[0]}"
+n_tasks = 3
+planner = { horizon = 4, population = 8, elites = 2, iterations = 1 }
+vary = { variant = ["+T+C", "oracle"], tasks = [[0, 2], [2, 3]] }
+"""
+
+
+def test_report_of_a_real_tiny_sweep(tmp_path):
+    pytest.importorskip("stable_baselines3")
+    from tradyn_agent.sweeps import run_sweep
+
+    sweep = tmp_path / "tiny.toml"
+    sweep.write_text(TINY_SWEEP)
+    statuses = run_sweep(sweep, tmp_path / "out", workers=2, progress=False)
+    assert [s.status for s in statuses] == ["done"] * 6, [s.error for s in statuses]
+    results = load_results(tmp_path / "out")
+    assert list(results.agents) == ["ppo", REFERENCE, "oracle", "random"]
+    assert results.tasks == ("test", 0, 3) and results.curve_tasks == 2
+    assert results.threads == [1] and results.presets == ["fast"]
+    ppo = results.agents["ppo"]
+    assert ppo.success.shape == ppo.energy.shape == (2, 3) and ppo.env_steps == (128, 128)
+    np.testing.assert_array_equal(results.curves["ppo"].env_steps, [64, 128])
+    md, png = write_sweep_report(results, tmp_path / "report.md", tmp_path / "curves.png", reps=100)
+    text = md.read_text()
+    assert png.stat().st_size > 0 and "| ppo | 2 | 128 |" in text and "| oracle | 1 | - | - |" in text
+    assert f"commit {results.job_provenance[0][0][:7]}" in text
