@@ -212,6 +212,10 @@ def test_inconsistent_results_are_refused(tmp_path):
     jobs["ppo-seed0"][1]["final"] = None
     with pytest.raises(ValueError, match="'ppo-seed0' has no final evaluation"):
         load_results(_write_sweep(tmp_path / "final", jobs), random=False)
+    jobs = {name: job for name, job in _jobs().items() if name.startswith("ppo")}
+    del jobs["ppo-seed1"][1]["eval"]
+    with pytest.raises(ValueError, match=r"\['ppo-seed0', 'ppo-seed1'\] \(ppo\) lacks the entry 'eval'"):
+        load_results(_write_sweep(tmp_path / "old", jobs), random=False)
     empty = _write_sweep(tmp_path / "empty", {"sac-seed0": ("baseline", None, 0.0)})
     assert main(["sweep", "report", str(empty)]) == 2
 
@@ -256,3 +260,12 @@ def test_report_of_a_real_tiny_sweep(tmp_path):
     text = md.read_text()
     assert png.stat().st_size > 0 and "| ppo | 2 | 128 |" in text and "| oracle | 1 | - | - |" in text
     assert f"commit {results.job_provenance[0][0][:7]}" in text
+
+
+def test_help_and_exclusive_options(sweep_out, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sweep", "report", "--help"])
+    assert exit_info.value.code == 0 and "--write-docs" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as exit_info:
+        main(["sweep", "report", str(sweep_out), "--write-docs", "--out-md", "x.md"])
+    assert exit_info.value.code == 2 and "not allowed with" in capsys.readouterr().err

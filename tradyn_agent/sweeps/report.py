@@ -15,13 +15,23 @@ import json
 import os
 import platform
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+import gymnasium as gym
 import numpy as np
 
-from tradyn_agent.baselines import ENV_ID, EPISODE_STEPS, MARKER_END, MARKER_START, RandomPolicy, write_between_markers
+from tradyn_agent.baselines import (
+    ENV_ID,
+    EPISODE_STEPS,
+    MARKER_END,
+    MARKER_START,
+    RandomPolicy,
+    evaluate_agents,
+    write_between_markers,
+)
 from tradyn_agent.data import DataConfig
 from tradyn_agent.pretrained import PRETRAINED
 from tradyn_agent.provenance import git_commit
@@ -215,12 +225,19 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
     return row, taskset, None
 
 
+def _read(reader: Callable[[str, list[dict[str, Any]]], Any], group: str, records: list[dict[str, Any]]) -> Any:
+    """``reader(group, records)``, a result.json without an expected entry named in a ValueError."""
+    try:
+        return reader(group, records)
+    except KeyError as exc:
+        jobs = [r.get("job") for r in records]
+        raise ValueError(
+            f"the result.json of jobs {jobs} ({group}) lacks the entry {exc}: not a sweep's result"
+        ) from None
+
+
 def random_agent(tasks: tuple[str, int, int], seed: int = 0) -> AgentRuns:
     """:class:`~tradyn_agent.baselines.RandomPolicy` scored on the task set ``(split, seed, n_tasks)``."""
-    import gymnasium as gym
-
-    from tradyn_agent.baselines import evaluate_agents
-
     split, task_seed, n_tasks = tasks
     env = gym.make(ENV_ID)
     policy = RandomPolicy(env.action_space, seed=seed)
@@ -260,12 +277,12 @@ def load_results(out: str | Path, random: bool = True) -> SweepResults:
     curve_tasks: dict[int, list[str]] = {}
     left_out = []
     for algo, runs in baselines.items():
-        row, curves[algo], taskset, n_curve = _baseline(algo, runs)
+        row, curves[algo], taskset, n_curve = _read(_baseline, algo, runs)
         agents[algo] = row
         tasksets.setdefault(taskset, []).append(algo)
         curve_tasks.setdefault(n_curve, []).append(algo)
     for variant, shards in planning.items():
-        row, taskset, why = _planning(variant, shards)
+        row, taskset, why = _read(_planning, variant, shards)
         if row is None:
             left_out.append(why)
             continue
@@ -454,7 +471,7 @@ def report_markdown(results: SweepResults, reps: int = 2000, figure: str | None 
         f"transitions of the paper's dataset it was trained on ({MPC_ENV_STEPS:,}: `DataConfig` defaults, "
         "(10,000 + 5,000 settings) x 2 trajectories x 100 steps; its fine-tune data from rest is not counted). "
         "Training wall time: mean per run. CPU-hours: the sum over the agent's jobs of job wall time "
-        "(training and every evaluation) x torch threads. Decision time: mean `predict` time per step; "
+        "(training and every evaluation) x torch threads ('-': threads not recorded). Decision time: mean `predict` time per step; "
         "batched: a planning shard's wall time / (tasks x steps), its tasks planned in one batch.",
     ]
     if reference is None:
@@ -505,8 +522,8 @@ def plot_learning_curves(results: SweepResults, path: str | Path, reps: int = 20
             )
             (line,) = ax.plot(curve.env_steps, values[:, 0], marker="o", markersize=3, label=curve.algo)
             ax.fill_between(curve.env_steps, values[:, 1], values[:, 2], color=line.get_color(), alpha=0.2)
-        if reference is not None:
-            scores = getattr(reference, metric)[:, : results.curve_tasks]
+        if reference is not None and results.curve_tasks <= reference.success.shape[1]:
+            scores = getattr(reference, metric)[:, : results.curve_tasks]  # the checkpoints' tasks
             ax.plot([MPC_ENV_STEPS], [scale * iqm(scores)], "k*", markersize=12, label=REFERENCE)
         ax.set_xscale("log")
         ax.set_xlabel("env steps")
