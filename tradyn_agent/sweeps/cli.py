@@ -2,6 +2,8 @@
 
 Exit codes: 0 when every job is done, 1 when some failed (``status``: failed or pending), 2 for
 bad input (argparse errors and the ValueError/TypeError that ``tradyn``'s main turns into 2).
+``report`` exits 0 once it has written the report, also of a sweep with failed or pending jobs
+(it counts them and leaves them out).
 """
 
 from __future__ import annotations
