@@ -80,11 +80,10 @@ class TrainConfig:
     """Autocast matrix products to bfloat16 (CPU AMX / CUDA)."""
     fused_step: bool = False
     """Compute the loss with :func:`tradyn_agent.fused.window_hidden_states` (input gates shared by
-    the multi- and single-step predictions, a GRU recurrence with a hand-written backward, one
-    product for the decoders' hidden layers): the same loss as the reference in float64 and
-    float32, 1.2-1.4x faster per step. Off by default: under bf16 autocast, three 1,000-step runs
-    ended with 13 % larger 50-step position errors than the reference in every seed (the fused
-    step rounds the decoders' hidden layers to bf16; docs/performance.md, "Training step").
+    the multi- and single-step predictions, a GRU recurrence with a hand-written backward): the
+    same loss as the reference in float64 and float32, 1.1-1.3x faster per step at batch 128. Off
+    by default: under bf16 autocast two of three 1,000-step runs ended with larger 50-step position
+    errors than the reference's (mean 0.295 against 0.270 m; docs/performance.md, "Training step").
     False = the reference path: ``nn.GRU`` for the multi-step and for the single-step
     predictions, each decoder on its own."""
     val_every: int = 250
