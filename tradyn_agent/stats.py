@@ -44,6 +44,14 @@ def mean(scores: object) -> float:
     return float(np.mean(_scores(scores)))
 
 
+# The same aggregates over a stack of (reps, runs, tasks) resamples at once: one call instead of
+# one per bootstrap replicate (scipy's per-call checks dominated a sweep report's time).
+_BATCHED: dict[Callable, Callable[[np.ndarray], np.ndarray]] = {
+    iqm: lambda stack: trim_mean(stack.reshape(len(stack), -1), 0.25, axis=1),
+    mean: lambda stack: stack.reshape(len(stack), -1).mean(axis=1),
+}
+
+
 def probability_of_improvement(x: object, y: object) -> float:
     """P(X > Y) + P(X = Y) / 2 for a random run of X and one of Y on the same task, averaged over
     tasks: per task the Mann-Whitney U statistic of X over ``runs_x * runs_y``.
@@ -90,10 +98,15 @@ def stratified_bootstrap_ci(
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
     rng = np.random.default_rng(seed)
     cols = [np.arange(m.shape[1]) for m in mats]
-    values = np.empty(reps)
-    for r in range(reps):
-        resampled = [m[rng.integers(0, m.shape[0], size=m.shape), c] for m, c in zip(mats, cols, strict=True)]
-        values[r] = aggregate(*resampled)
+    batched = _BATCHED.get(aggregate) if len(mats) == 1 else None
+    if batched is not None:
+        m, c = mats[0], cols[0]
+        values = batched(np.stack([m[rng.integers(0, m.shape[0], size=m.shape), c] for _ in range(reps)]))
+    else:
+        values = np.empty(reps)
+        for r in range(reps):
+            resampled = [m[rng.integers(0, m.shape[0], size=m.shape), c] for m, c in zip(mats, cols, strict=True)]
+            values[r] = aggregate(*resampled)
     alpha = 100.0 * (1.0 - confidence) / 2.0
     low, high = np.percentile(values, [alpha, 100.0 - alpha])
     return float(aggregate(*mats)), float(low), float(high)

@@ -51,6 +51,15 @@ def test_stratified_bootstrap_interval_by_hand():
     assert first[1] <= first[0] <= first[2]
 
 
+@pytest.mark.parametrize("aggregate", [iqm, mean], ids=["iqm", "mean"])
+def test_stratified_bootstrap_batched_aggregates_equal_one_call_per_replicate(aggregate):
+    # iqm and mean take the batched path; a wrapper of the same function takes the loop.
+    scores = np.random.default_rng(0).normal(size=(5, 7))
+    batched = stratified_bootstrap_ci(aggregate, scores, reps=300, seed=4)
+    looped = stratified_bootstrap_ci(lambda x: aggregate(x), scores, reps=300, seed=4)
+    assert batched == pytest.approx(looped, rel=1e-12, abs=1e-15)
+
+
 @pytest.mark.parametrize(
     ("call", "message"),
     [
