@@ -130,7 +130,8 @@ def test_results_and_aggregates_by_hand(sweep_out):
     np.testing.assert_array_equal(mpc.success, [MPC_SUCCESS])
     assert sac.cpu_seconds == 3 * 3600.0 * 2 and mpc.cpu_seconds == (10.0 + 20.0) * 2
     assert mpc.decision_time_s == pytest.approx(5.0 / (N_TASKS * 50)) and mpc.dataset_env_steps == MPC_ENV_STEPS
-    assert MPC_ENV_STEPS == 3_000_000  # (10,000 + 5,000 settings) x 2 trajectories x 100 steps
+    # Two datasets (paper, from rest), each (10,000 + 5,000 settings) x 2 trajectories x 100 steps.
+    assert MPC_ENV_STEPS == 6_000_000
 
     s = summarize(sac, mpc, reps=500)
     # 16 ones, 8 zeros: the IQM drops 6 zeros and 6 ones, leaving 2 zeros and 10 ones.
@@ -164,7 +165,7 @@ def test_cli_writes_table_and_figure_next_to_the_report(sweep_out, capsys):
     assert sac[1:6] == ["3", "10,000", "15.0 min", "6.00", "0.30 ms"]  # wall 600/900/1200 s, 3 x 1 h x 2 threads
     assert sac[6].startswith("83.3 % [") and sac[7].startswith("66.7 % [") and sac[9].startswith("12.50 [")
     mpc = rows[REFERENCE]
-    assert mpc[1:6] == ["1", "3,000,000 (dataset)", "-", "0.02", "12.50 ms (batched)"]
+    assert mpc[1:6] == ["1", "6,000,000 (dataset)", "-", "0.02", "12.50 ms (batched)"]
     # 8 entries: the IQM drops the lowest 2 and the highest 2 (0/1 and 0.5/30 on task 7).
     assert mpc[6:] == ["100.0 %", "87.5 %", "0.50", "4.19", "-", "- |"]  # one run: no intervals
     assert rows["ppo"][6] == "0.0 % [0.0, 0.0]" and rows["ppo"][10] == "0.94 [0.94, 0.94]"  # (7 + 0.5) / 8

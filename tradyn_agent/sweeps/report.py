@@ -32,7 +32,6 @@ from tradyn_agent.baselines import (
     evaluate_agents,
     write_between_markers,
 )
-from tradyn_agent.data import DataConfig
 from tradyn_agent.pretrained import PRETRAINED
 from tradyn_agent.provenance import git_commit
 from tradyn_agent.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
@@ -44,8 +43,22 @@ SUCCESS_RADIUS_M = EnvConfig.success_radius
 """Success: final distance to the goal below this (m), the env's ``is_success``."""
 REFERENCE = "MPC +T+C"
 """The agent whose probability of improving on each other agent the table gives."""
-MPC_ENV_STEPS = DataConfig().env_steps
-"""Env steps of the paper's dataset (DataConfig defaults) that the shipped models were trained on."""
+
+
+def recipe_env_steps(model: str) -> int | None:
+    """Env steps of every dataset the recipe of a shipped model generates (its training
+    interaction), or None for a model that is not shipped."""
+    if model not in PRETRAINED:
+        return None
+    from tradyn_agent.recipes import load_recipe
+
+    recipe = load_recipe(model)
+    return sum(recipe.data_config(name, recipe.seed).env_steps for name in recipe.datasets)
+
+
+MPC_ENV_STEPS = recipe_env_steps("tradyn")
+"""Env steps of the datasets the shipped ``tradyn`` model's recipe generates (the paper's and the
+from-rest dataset)."""
 _PLANNING_KEYS = ("model", "planner", "split", "seed")
 
 
@@ -217,7 +230,7 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
         success=_success(distance)[None],
         energy=energy[None],
         jobs=names,
-        dataset_env_steps=MPC_ENV_STEPS if model in PRETRAINED else None,
+        dataset_env_steps=recipe_env_steps(model),
         cpu_seconds=_cpu_seconds(records),
         decision_time_s=sum(r["result"]["seconds"] for r in records) / (n_tasks * EPISODE_STEPS),
         batched=True,
@@ -468,8 +481,8 @@ def report_markdown(results: SweepResults, reps: int = 2000, figure: str | None 
         "with its interval.",
         "",
         "Env steps: those of training (baselines), the final checkpoint's; for MPC with a shipped model, the "
-        f"transitions of the paper's dataset it was trained on ({MPC_ENV_STEPS:,}: `DataConfig` defaults, "
-        "(10,000 + 5,000 settings) x 2 trajectories x 100 steps; its fine-tune data from rest is not counted). "
+        "transitions of the datasets its recipe generates (for `tradyn`: the paper's dataset and the "
+        "from-rest dataset, each (10,000 + 5,000 settings) x 2 trajectories x 100 steps). "
         "Training wall time: mean per run. CPU-hours: the sum over the agent's jobs of job wall time "
         "(training and every evaluation) x torch threads ('-': threads not recorded). Decision time: mean `predict` time per step; "
         "batched: a planning shard's wall time / (tasks x steps), its tasks planned in one batch.",
@@ -491,9 +504,8 @@ def _caption(results: SweepResults) -> str:
         f"*Learning curves: success at {100 * SUCCESS_RADIUS_M:.0f} cm and throttle energy of each checkpoint on "
         f"the first {results.curve_tasks} tasks of the {split}/{seed} set against training env steps (log axis); "
         "lines: IQM over seeds x tasks, bands: 95 % stratified bootstrap intervals over seeds. "
-        f"{REFERENCE}: one point at the {MPC_ENV_STEPS:,} env steps of the paper's dataset the shipped model was "
-        "trained on ((10,000 training + 5,000 validation settings) x 2 trajectories x 100 steps, "
-        "`tradyn_agent.data.DataConfig().env_steps`), IQM on the same tasks.*"
+        f"{REFERENCE}: one point at the env steps of the datasets its model's recipe generates "
+        "(`tradyn_agent.sweeps.report.recipe_env_steps`), IQM on the same tasks.*"
     )
 
 
@@ -504,7 +516,7 @@ def _caption(results: SweepResults) -> str:
 
 def plot_learning_curves(results: SweepResults, path: str | Path, reps: int = 2000) -> Path:
     """Success and energy against env steps (log x): IQM over seeds with 95 % stratified bootstrap
-    bands per algorithm, and MPC +T+C as a point at :data:`MPC_ENV_STEPS`. Returns ``path``."""
+    bands per algorithm, and MPC +T+C as a point at its model's training env steps. Returns ``path``."""
     if not results.curves:
         raise ValueError("no baseline results: nothing to plot")
     from matplotlib.figure import Figure
@@ -522,9 +534,13 @@ def plot_learning_curves(results: SweepResults, path: str | Path, reps: int = 20
             )
             (line,) = ax.plot(curve.env_steps, values[:, 0], marker="o", markersize=3, label=curve.algo)
             ax.fill_between(curve.env_steps, values[:, 1], values[:, 2], color=line.get_color(), alpha=0.2)
-        if reference is not None and results.curve_tasks <= reference.success.shape[1]:
+        if (
+            reference is not None
+            and reference.dataset_env_steps is not None
+            and results.curve_tasks <= reference.success.shape[1]
+        ):
             scores = getattr(reference, metric)[:, : results.curve_tasks]  # the checkpoints' tasks
-            ax.plot([MPC_ENV_STEPS], [scale * iqm(scores)], "k*", markersize=12, label=REFERENCE)
+            ax.plot([reference.dataset_env_steps], [scale * iqm(scores)], "k*", markersize=12, label=REFERENCE)
         ax.set_xscale("log")
         ax.set_xlabel("env steps")
         ax.set_ylabel(label)
