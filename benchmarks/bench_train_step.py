@@ -1,4 +1,4 @@
-"""One training step (loss, backward, gradient clipping, Adam) profiled and timed, reference against fast path.
+"""One training step (loss, backward, gradient clipping, Adam) profiled and timed, per Adam update.
 
     python benchmarks/bench_train_step.py --batch 128 512 --threads 2 --repeats 8
 
@@ -6,10 +6,8 @@ The step is the one ``tradyn train --bf16`` runs (lookup model, paper architectu
 windows). Variants, timed interleaved in one process (each step of each variant in turn, median
 over ``--repeats``), so that load from other jobs hits all of them alike:
 
-- ``reference``: ``TrainConfig(fused_step=False)``, ``torch.optim.Adam`` with its default (for-loop) update;
-- ``fused_step``: the fused training step alone (:mod:`tradyn_agent.fused`);
-- ``fused_adam``: the reference step with ``Adam(fused=True)`` alone;
-- ``fast``: both (what ``Trainer`` runs).
+- ``reference``: ``torch.optim.Adam`` with its default (for-loop) update;
+- ``fused_adam``: ``Adam(fused=True)``, one kernel for all parameters (what ``Trainer`` runs).
 
 The profile (``torch.profiler``, two steps per variant) attributes each operator's own time to the
 model part whose forward created it (backward operators through their autograd sequence number)
@@ -37,10 +35,8 @@ from tradyn_agent.model import TradynModel
 from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
 
 VARIANTS = {
-    "reference": {"fused_step": False, "adam_fused": False},
-    "fused_step": {"fused_step": True, "adam_fused": False},
-    "fused_adam": {"fused_step": False, "adam_fused": True},
-    "fast": {"fused_step": True, "adam_fused": True},
+    "reference": {"adam_fused": False},
+    "fused_adam": {"adam_fused": True},
 }
 MODULE_PART = {
     "e_trans": "context encoder",
@@ -52,9 +48,8 @@ MODULE_PART = {
     "e_x": "state encoder (e_x)",
 }
 SCOPE_PART = {
-    "tradyn::gru_input_gates": "GRU input gates",
     "tradyn::gru_recurrence": "GRU multi-step recurrence",
-    "tradyn::gru_single_step": "GRU single step (+ recon. product)",
+    "tradyn::gru_single_step": "GRU single step",
     "tradyn::decoders": "decoders",
     "bench::data": "batch sampling",
     "bench::optimiser": "optimiser (zero_grad, clip, Adam)",
@@ -196,7 +191,7 @@ def run(batch_size: int, repeats: int, ds, variants: list[str], profiled: tuple[
         model = TradynModel(terrain_lookup=True)
         model.load_state_dict(base.state_dict())
         opt = torch.optim.Adam(model.parameters(), lr=1e-3, eps=1e-4, fused=v["adam_fused"] or None)
-        cfg = TrainConfig(batch_size=batch_size, bf16=True, fused_step=v["fused_step"])
+        cfg = TrainConfig(batch_size=batch_size, bf16=True)
         steps[name] = (
             model,
             make_step(model, opt, cfg, ds, np.random.default_rng(0), torch.Generator().manual_seed(0), batch_size),

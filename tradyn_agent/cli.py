@@ -76,7 +76,6 @@ def cmd_train(args: argparse.Namespace) -> None:
         lr=args.lr,
         lr_final=args.lr_final,
         bf16=args.bf16,
-        fused_step=args.fused_step,
         val_every=args.val_every,
         checkpoint_every=args.checkpoint_every,
         device=args.device,
@@ -539,12 +538,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="cosine-decay the learning rate to this value at --steps (default: %(default)s: constant --lr)",
     )
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast for matrix products")
-    p.add_argument(
-        "--fused-step",
-        action=argparse.BooleanOptionalAction,
-        default=TrainConfig.fused_step,
-        help="compute the loss with the fused step of tradyn_agent.fused (default: %(default)s)",
-    )
     p.add_argument(
         "--val-every",
         type=_positive_int,

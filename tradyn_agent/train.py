@@ -8,8 +8,7 @@ plus ``kl_weight * sum_d max(KL_d(q(beta|C u D) || q(beta|C)), free_bits)`` and
 
 During training the terrain features come from the true states, so the GRU's input gates are
 known for the whole window before the recurrence runs, and the single-step and reconstruction
-terms batch over all time steps. ``TrainConfig.fused_step=True`` computes the same loss with the
-fused step of :mod:`tradyn_agent.fused` (faster; off by default, see the field).
+terms batch over all time steps.
 """
 
 from __future__ import annotations
@@ -29,7 +28,6 @@ from torch.profiler import record_function
 from tqdm.auto import tqdm
 
 from tradyn_agent.data import Batch, Dataset, load_dataset, sample_batch
-from tradyn_agent.fused import at_least_float32, decode_hidden, window_hidden_states
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
@@ -78,14 +76,6 @@ class TrainConfig:
     meant for fine-tuning (``init_from``) with ``param_weight`` > 0. 0 = off."""
     bf16: bool = False
     """Autocast matrix products to bfloat16 (CPU AMX / CUDA)."""
-    fused_step: bool = False
-    """Compute the loss with :func:`tradyn_agent.fused.window_hidden_states` (input gates shared by
-    the multi- and single-step predictions, a GRU recurrence with a hand-written backward): the
-    same loss as the reference in float64 and float32, 1.1-1.3x faster per step at batch 128. Off
-    by default: under bf16 autocast two of three 1,000-step runs ended with larger 50-step position
-    errors than the reference's (mean 0.295 against 0.270 m; docs/performance.md, "Training step").
-    False = the reference path: ``nn.GRU`` for the multi-step and for the single-step
-    predictions, each decoder on its own."""
     val_every: int = 250
     val_size: int = 512
     checkpoint_every: int = 100
@@ -225,11 +215,15 @@ def pretrain_context(
     return history
 
 
-def _reference_nll(
+def _at_least_float32(x: torch.Tensor) -> torch.Tensor:
+    """``x`` in float32 if it is in a narrower float type, else unchanged (float64 stays float64)."""
+    return x if x.dtype in (torch.float32, torch.float64) else x.float()
+
+
+def _window_nll(
     model: TradynModel, obs: torch.Tensor, u: torch.Tensor, e_beta: torch.Tensor, target: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Multi-step, single-step and reconstruction NLL (each a mean over the batch) through ``nn.GRU``
-    (``TrainConfig.fused_step=False``)."""
+    """Multi-step, single-step and reconstruction NLL (each a mean over the batch) through ``nn.GRU``."""
     n_batch, n_steps = u.shape[0], u.shape[1]
     inputs = [model.e_u(u), e_beta.unsqueeze(1).expand(-1, n_steps, -1)]
     if model.config.terrain_lookup:
@@ -246,9 +240,9 @@ def _reference_nll(
 
     # Decoders run in float32 even under bf16 autocast: bf16 outputs would quantise positions.
     with torch.autocast(device_type=obs.device.type, enabled=False), record_function("tradyn::decoders"):
-        nll_multi = gaussian_nll(*model.decode(at_least_float32(multi)), target[:, 1:]).sum(1).mean()
-        nll_single = gaussian_nll(*model.decode(at_least_float32(single)), target[:, 1:]).sum(1).mean()
-        nll_recon = gaussian_nll(*model.decode(at_least_float32(h_all)), target).sum(1).mean()
+        nll_multi = gaussian_nll(*model.decode(_at_least_float32(multi)), target[:, 1:]).sum(1).mean()
+        nll_single = gaussian_nll(*model.decode(_at_least_float32(single)), target[:, 1:]).sum(1).mean()
+        nll_recon = gaussian_nll(*model.decode(_at_least_float32(h_all)), target).sum(1).mean()
     return nll_multi, nll_single, nll_recon
 
 
@@ -262,7 +256,6 @@ def elbo_loss(
     """Negative ELBO of a batch (mean over items) and its terms; ``step`` sets the KL warm-up."""
     kl_weight = kl_weight_at(cfg, step)
     obs, u = b["target_obs"], b["target_actions"]
-    n_steps = u.shape[1]
     s = model.normalise(obs[..., :STATE_DIM])
     # The context path runs in float32 even under bf16 autocast: bf16 rounding of the belief means
     # (resolution ~0.4 %) would hide the small differences between robots the encoder must learn.
@@ -280,14 +273,7 @@ def elbo_loss(
         e_beta = model.e_beta(beta)
 
     target = s.float()
-    if cfg.fused_step:
-        pred, recon = window_hidden_states(model, obs, u, e_beta)
-        with torch.autocast(device_type=obs.device.type, enabled=False):
-            nll = gaussian_nll(*decode_hidden(model, pred), target[:, 1:].repeat(1, 2, 1))
-            nll_multi, nll_single = (part.sum(1).mean() for part in nll.split(n_steps, 1))
-            nll_recon = gaussian_nll(*decode_hidden(model, recon), target).sum(1).mean()
-    else:
-        nll_multi, nll_single, nll_recon = _reference_nll(model, obs, u, e_beta, target)
+    nll_multi, nll_single, nll_recon = _window_nll(model, obs, u, e_beta, target)
     kl_ctx = kl_diag(mean_p.float(), var_p.float(), mean_c.float(), var_c.float())
     kl_prior = kl_diag(mean_0.float(), var_0.float(), torch.zeros_like(mean_0).float(), torch.ones_like(var_0).float())
     kl_ctx_term = torch.clamp(kl_ctx, min=cfg.free_bits).sum(-1).mean()
