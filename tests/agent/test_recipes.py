@@ -84,6 +84,29 @@ def test_killed_recipe_resumes_at_stage_and_step(tmp_path, monkeypatch):
     assert_same_weights(run_recipe(tiny_recipe(), tmp_path / "cut", seed=1, progress=False), whole)
 
 
+def test_a_run_resumed_under_other_code_names_every_commit(tmp_path, monkeypatch):
+    import tradyn_agent.recipes.runner as runner
+
+    torch.set_num_threads(1)
+    save = Trainer.save_checkpoint
+
+    def killed(self):
+        save(self)
+        if "rest" in str(self.out) and self.step == 4:
+            raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "git_commit", lambda: "aaaa111")
+    monkeypatch.setattr(Trainer, "save_checkpoint", killed)
+    with pytest.raises(KeyboardInterrupt):
+        run_recipe(tiny_recipe(), tmp_path / "run", seed=1, progress=False)
+    monkeypatch.setattr(Trainer, "save_checkpoint", save)
+    monkeypatch.setattr(runner, "git_commit", lambda: "bbbb222")
+    meta = TradynModel.load(run_recipe(tiny_recipe(), tmp_path / "run", seed=1, progress=False)).metadata
+    assert meta["git_commit"] == "aaaa111 bbbb222" and meta["torch_threads"] == "1"
+    invocations = json.loads((tmp_path / "run" / "run.json").read_text())["invocations"]
+    assert [i["git_commit"] for i in invocations] == ["aaaa111", "bbbb222"]
+
+
 def test_first_200_steps_are_reproducible(tmp_path):
     torch.set_num_threads(1)
     rec = tiny_recipe(steps=(200, 1), batch=8, checkpoint_every=100)

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -58,6 +59,7 @@ def run_recipe(
         raise ValueError(f"seed must be an integer >= 0, got {run_seed!r}")
     out = Path(out).resolve()
     state = _open_run(rec, out, run_seed)
+    _record_invocation(out, state)
     datasets: dict[str, Dataset] = {}
     outputs: dict[str, Path] = {}
     for stage in rec.stages:
@@ -77,24 +79,59 @@ def run_recipe(
     for name in rec.datasets:  # every dataset enters the fingerprint, also one no stage used
         _dataset(rec, name, out, run_seed, state, progress, datasets)
     final = TradynModel.load(outputs[rec.output])
-    return final.save(out / "model.safetensors", metadata=provenance(rec, run_seed, final, datasets))
+    metadata = provenance(rec, run_seed, final, datasets, state.get("invocations", []))
+    return final.save(out / "model.safetensors", metadata=metadata)
 
 
-def provenance(rec: Recipe, seed: int, model: TradynModel, datasets: dict[str, Dataset]) -> dict[str, str]:
+def _invocation() -> dict[str, str]:
+    return {
+        "git_commit": git_commit() or "unknown",
+        "tradyn_version": tradyn_env.__version__,
+        "torch_threads": str(torch.get_num_threads()),
+    }
+
+
+def _record_invocation(out: Path, state: dict) -> None:
+    """Append this process's code version and thread count to ``run.json`` when they differ from
+    the last invocation's: a run resumed under other code says so in its model's provenance."""
+    runs = state.setdefault("invocations", [])
+    now = _invocation()
+    if not runs or runs[-1] != now:
+        runs.append(now)
+        _write_state(out, state)
+
+
+def provenance(
+    rec: Recipe,
+    seed: int,
+    model: TradynModel,
+    datasets: dict[str, Dataset],
+    invocations: Sequence[Mapping[str, str]] = (),
+) -> dict[str, str]:
     """Header entries of a recipe's model: recipe name and sha256, seed, versions, steps, data
-    fingerprint and validation errors (m) on the first dataset's validation split."""
+    fingerprint and validation errors (m) on the first dataset's validation split.
+
+    ``invocations``: the code version and thread count of each process that ran part of the run,
+    in order (``run.json``); ``git_commit``, ``tradyn_version`` and ``torch_threads`` are the
+    first's, or space-separated lists of all distinct values when they changed between resumes.
+    """
+    runs = list(invocations) or [_invocation()]
+
+    def values(key: str) -> str:
+        return " ".join(dict.fromkeys(r[key] for r in runs))
+
     errors = validation_errors(model, datasets[next(iter(rec.datasets))])
     return {
         "recipe": rec.name,
         "recipe_sha256": rec.sha256,
         "seed": str(seed),
-        "tradyn_version": tradyn_env.__version__,
-        "git_commit": git_commit() or "unknown",
+        "tradyn_version": values("tradyn_version"),
+        "git_commit": values("git_commit"),
         "train_steps": str(rec.train_steps()),
         "data_fingerprint": data_fingerprint([datasets[n] for n in rec.datasets]),
         "val_pos_err_calibrated_m": f"{errors['pos_err_calibrated']:.6f}",
         "val_pos_err_uncalibrated_m": f"{errors['pos_err_uncalibrated']:.6f}",
-        "torch_threads": str(torch.get_num_threads()),
+        "torch_threads": values("torch_threads"),
     }
 
 
