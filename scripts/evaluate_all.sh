@@ -3,8 +3,8 @@
 # repository root. Models: the shipped ones, or files given as
 #   LOOKUP_MODELS="runs/recipe-tradyn-seed0/model.safetensors ..." NO_LOOKUP_MODELS="..." bash scripts/evaluate_all.sh
 # (e.g. made by `tradyn train --recipe tradyn --seed S --out runs/recipe-tradyn-seedS`).
-# SB3 agents are read from runs/baselines (scripts/train_baselines.sh). Planning and the noise
-# study are resumable: rerun after a stop. Sized for a 2-core CPU.
+# Planning and the noise study are resumable: rerun after a stop. Sized for a 2-core CPU. The
+# model-free table of docs/benchmarks.md comes from its own sweep (docs/benchmarks.md).
 set -ex
 export OMP_NUM_THREADS=2
 mkdir -p results
@@ -29,9 +29,6 @@ tradyn diagnose context --data data/tradyn-data.npz ${LOOKUP_MODELS:-tradyn} ${N
   > results/diagnose-context.log 2>&1
 tradyn diagnose validation data/tradyn-data.npz ${LOOKUP_MODELS:-tradyn} ${NO_LOOKUP_MODELS:-tradyn-no-lookup} \
   > results/diagnose-validation.log 2>&1
-# Writes the table of docs/benchmarks.md (shipped models).
-tradyn baselines evaluate --split test --seed 0 --agents-dir runs/baselines --episodes 10 \
-  --out results/baselines --write-docs --threads 2 > results/baselines.log 2>&1
 # Write sections of docs/performance.md.
 python benchmarks/bench_presets.py --split test --seed 0 --tasks 150 --dynamics oracle > results/presets_oracle.log 2>&1
 python benchmarks/bench_presets.py --split test --seed 0 --tasks 6 --bf16 > results/presets.log 2>&1
