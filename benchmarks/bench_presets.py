@@ -9,8 +9,6 @@ Writes the section `bench-presets` (model) or `bench-presets-oracle` of docs/per
 
 import argparse
 import json
-import os
-import platform
 import time
 from pathlib import Path
 
@@ -27,7 +25,7 @@ from tradyn_agent.evaluation import (
     oracle_factory,
     run_planning,
 )
-from tradyn_agent.provenance import git_commit
+from tradyn_agent.provenance import git_commit, machine_description
 
 
 def main() -> None:
@@ -66,7 +64,7 @@ def main() -> None:
         f"{' --bf16' if args.bf16 else ''}{' --dynamics oracle' if oracle else ''}` ({torch.get_num_threads()} threads), "
         f"{'the oracle (exact dynamics)' if oracle else 'lookup + calibration, shipped `tradyn`'}, the same {args.tasks} "
         f"tasks of task set {args.split}/{args.seed}, commit {git_commit() or 'unknown'}, "
-        f"{os.cpu_count()}-core CPU ({platform.processor() or 'unknown'}).",
+        f"{machine_description()}.",
         "",
         "| preset | model evaluations / control step | failures at 5 cm | failures at 1 cm | mean energy (sum u_throttle^2) | wall time (s) |",
         "|---|---:|---:|---:|---:|---:|",

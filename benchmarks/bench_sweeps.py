@@ -18,6 +18,7 @@ import time
 from pathlib import Path
 
 from tradyn_agent.benchmarking import write_section
+from tradyn_agent.provenance import machine_description
 from tradyn_agent.sweeps import run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -88,7 +89,7 @@ def main() -> None:
             "",
             f"- 2 workers / 1 worker wall time: **{ratio:.2f}**",
             "",
-            f"Machine: {platform.processor() or platform.machine()}, nproc {os.cpu_count()}, python "
+            f"Machine: {machine_description()}, python "
             f"{platform.python_version()}; load average (1/5/15 min) {load_before} before, {_load()} after "
             f"(measured {time.strftime('%Y-%m-%d %H:%M')}).",
         ]

@@ -32,6 +32,7 @@ from torch.profiler import ProfilerActivity, profile, record_function
 from tradyn_agent.benchmarking import write_section
 from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
 from tradyn_agent.model import TradynModel
+from tradyn_agent.provenance import machine_description
 from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
 
 VARIANTS = {
@@ -253,13 +254,13 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     load_before = Path("/proc/loadavg").read_text().split()[:3]
     ds = generate_dataset(DataConfig(n_train=1000, n_val=10), progress=False)
-    profiled = () if args.no_profile else ("reference", "fast")
+    profiled = () if args.no_profile else ("reference",)
     results = [run(b, args.repeats, ds, args.variants, profiled) for b in args.batch]
     load_after = Path("/proc/loadavg").read_text().split()[:3]
     commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
     lines = [
         f"`python benchmarks/bench_train_step.py --batch {' '.join(map(str, args.batch))} --threads {args.threads} "
-        f"--repeats {args.repeats} --variants {' '.join(args.variants)}{' --no-profile' if args.no_profile else ''}` at commit {commit}; 2-core CPU (Intel Xeon with AMX-BF16), torch "
+        f"--repeats {args.repeats} --variants {' '.join(args.variants)}{' --no-profile' if args.no_profile else ''}` at commit {commit}; {machine_description()}, torch "
         f"{torch.__version__}, {args.threads} threads, load average (1/5/15 min) {' / '.join(load_before)} "
         f"before and {' / '.join(load_after)} after. One step = bf16-autocast loss, backward, gradient "
         "clipping and Adam; median of the interleaved repeats.",

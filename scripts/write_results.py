@@ -16,7 +16,6 @@ import argparse
 import dataclasses
 import datetime
 import json
-import os
 import re
 import shutil
 from pathlib import Path
@@ -27,14 +26,6 @@ ROOT = Path(__file__).resolve().parents[1]
 PAPER_FAILURES = {"-T-C": (5, 7, 112), "-T+C": (0, 0, 30), "+T-C": (5, 12, 72), "+T+C": (0, 0, 2)}
 SHIPPED = ("tradyn", "tradyn-no-lookup")
 METRICS = {"position_m": "position (m)", "velocity_mps": "velocity (m/s)", "angle_deg": "angle (deg)"}
-
-
-def machine() -> str:
-    """The machine in words, e.g. ``2-core CPU, no GPU``."""
-    import torch
-
-    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
-    return f"{os.cpu_count()}-core CPU, {gpu}"
 
 
 def describe_model(meta: dict[str, str]) -> str:
@@ -49,7 +40,7 @@ def record(results: Path, lookup: list[str], no_lookup: list[str]) -> Path:
     models and of the model files evaluated instead of them (``lookup``, ``no_lookup``)."""
     from tradyn_agent.evaluation import model_fingerprint
     from tradyn_agent.pretrained import load_model
-    from tradyn_agent.provenance import git_commit
+    from tradyn_agent.provenance import git_commit, machine_description
 
     models = {}
     for name in (*SHIPPED, *lookup, *no_lookup):
@@ -58,7 +49,7 @@ def record(results: Path, lookup: list[str], no_lookup: list[str]) -> Path:
     prov = {
         "commit": git_commit() or "unknown",
         "date": datetime.date.today().isoformat(),
-        "machine": machine(),
+        "machine": machine_description(),
         "models": models,
         "evaluated": [*(lookup or ["tradyn"]), *(no_lookup or ["tradyn-no-lookup"])],
     }

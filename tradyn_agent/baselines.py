@@ -22,7 +22,6 @@ import copy
 import json
 import math
 import os
-import platform
 import re
 import time
 import warnings
@@ -39,7 +38,7 @@ import tradyn_env  # registers TerrainUnicycle-v0
 from tradyn_agent.argtypes import add_threads_arg, positive_int
 from tradyn_agent.calibration import single_task_options
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
-from tradyn_agent.provenance import describe_file, git_commit, package_version, run_metadata
+from tradyn_agent.provenance import describe_file, git_commit, machine_description, package_version, run_metadata
 from tradyn_agent.tasksets import SPLITS, TaskSet, make_tasks
 
 if TYPE_CHECKING:
@@ -714,7 +713,7 @@ def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
         f"tasks per agent (the same for every agent), {EPISODE_STEPS} steps, no early termination. "
         "Energy: sum of squared throttle per episode. MPC agents plan with the shipped `tradyn` model; "
         f"commit {git_commit() or 'unknown'}, tradyn {package_version()}, {time.strftime('%Y-%m-%d')}, "
-        f"{os.cpu_count()}-core CPU ({platform.processor() or 'unknown'}).",
+        f"{machine_description()}.",
         "",
         "| agent | success@5cm | energy | final distance | training env steps | training wall time | decision time/step |",
         "|---|---:|---:|---:|---:|---:|---:|",

@@ -10,8 +10,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
-import platform
 import subprocess
 import sys
 import time
@@ -231,7 +229,7 @@ BENCHMARK_THREADS = {"data": "batched", "training": "training", "training-memory
 
 
 def cmd_benchmark(args: argparse.Namespace) -> None:
-    from tradyn_agent.provenance import run_metadata
+    from tradyn_agent.provenance import machine_description, run_metadata
     from tradyn_agent.runtime import set_threads
 
     names = list(BENCHMARKS) if args.which == "all" else [args.which]
@@ -255,8 +253,7 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
                 page,
                 f"bench-{name}",
                 f"Measured {stamp}, `tradyn benchmark {name}`, {torch.get_num_threads()} threads, commit "
-                f"{provenance['commit'] or 'unknown'}, {os.cpu_count()}-core CPU ({platform.processor() or 'unknown'}).\n\n"
-                + _markdown(res),
+                f"{provenance['commit'] or 'unknown'}, {machine_description()}.\n\n" + _markdown(res),
             )
         print(f"updated {page}")
 

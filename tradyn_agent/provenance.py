@@ -14,6 +14,8 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import os
+import platform
 import subprocess
 from collections.abc import Mapping, Sequence
 from importlib import metadata
@@ -25,6 +27,7 @@ __all__ = [
     "describe_model",
     "describe_models",
     "file_sha256",
+    "machine_description",
     "model_fingerprint",
     "package_version",
     "run_metadata",
@@ -96,6 +99,25 @@ def package_version() -> str:
         return metadata.version("tradyn")
     except metadata.PackageNotFoundError:
         return "unknown"
+
+
+def machine_description() -> str:
+    """The machine in words for provenance lines, e.g. ``2-core CPU (Intel(R) Xeon(R) ...), no GPU``:
+    the CPU count, the CPU model (``/proc/cpuinfo``, else the platform's processor or
+    architecture) and the first CUDA device when torch sees one."""
+    cpu = platform.processor() or platform.machine() or "unknown"
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((ln.split(":", 1)[1].strip() for ln in f if ln.startswith("model name")), cpu)
+    except OSError:
+        pass
+    try:
+        import torch
+
+        gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
+    except ImportError:  # the env-only install has no torch
+        gpu = "no GPU"
+    return f"{os.cpu_count()}-core CPU ({cpu}), {gpu}"
 
 
 def git_commit() -> str | None:

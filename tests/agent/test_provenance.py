@@ -1,7 +1,9 @@
 import hashlib
 import json
 import os
+import re
 
+import torch
 from conftest import shipped
 from safetensors import safe_open
 from safetensors.torch import save_file
@@ -9,7 +11,13 @@ from safetensors.torch import save_file
 from tradyn_agent import load_pretrained
 from tradyn_agent.evaluation import evaluate_prediction
 from tradyn_agent.model import TradynModel
-from tradyn_agent.provenance import describe_file, describe_model, model_fingerprint, run_metadata
+from tradyn_agent.provenance import (
+    describe_file,
+    describe_model,
+    machine_description,
+    model_fingerprint,
+    run_metadata,
+)
 from tradyn_agent.tables import text_table
 from tradyn_agent.tasksets import make_tasks
 
@@ -77,3 +85,10 @@ def test_text_table_aligns_columns():
         "a                1.00",
         "long name       12.50",
     ]
+
+
+def test_machine_description_names_cores_cpu_and_gpu():
+    text = machine_description()
+    gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
+    assert re.fullmatch(rf"{os.cpu_count()}-core CPU \(.+\), {re.escape(gpu)}", text), text
+    assert "unknown" not in text or not os.path.exists("/proc/cpuinfo")

@@ -18,7 +18,6 @@ import copy
 import dataclasses
 import json
 import os
-import platform
 import time
 import traceback
 from collections.abc import Callable, Mapping
@@ -27,7 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0 in every worker that runs a job
-from tradyn_agent.provenance import run_metadata
+from tradyn_agent.provenance import machine_description, run_metadata
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
@@ -151,7 +150,7 @@ def run_job(kind: str, name: str, config: dict[str, Any], folder: str, threads: 
     try:
         result = KINDS[kind].run(config, path)
         record = {"job": name, "kind": kind, "config": config, "result": result, "threads": threads}
-        record["provenance"] = run_metadata(machine=f"{os.cpu_count()}-core CPU ({platform.processor() or 'unknown'})")
+        record["provenance"] = run_metadata(machine=machine_description())
         write_json(path / RESULT_FILE, record | {"wall_time_s": time.perf_counter() - t0})
     except Exception as exc:  # noqa: BLE001 - a failing job is recorded and must not stop the sweep
         error = {"type": type(exc).__name__, "message": str(exc), "traceback": traceback.format_exc()}

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import json
 import os
-import platform
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -33,7 +32,7 @@ from tradyn_agent.baselines import (
     write_between_markers,
 )
 from tradyn_agent.pretrained import PRETRAINED
-from tradyn_agent.provenance import git_commit
+from tradyn_agent.provenance import git_commit, machine_description
 from tradyn_agent.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
 from tradyn_agent.sweeps.jobs import RESULT_FILE
 from tradyn_agent.sweeps.runner import SWEEP_RECORD, sweep_status
@@ -444,8 +443,8 @@ def _provenance(results: SweepResults) -> str:
     if results.presets:
         parts.append("planner preset " + ", ".join(f"`{p}`" for p in results.presets))
     parts.append(
-        f"report by `tradyn sweep report` at commit {_short(git_commit())}, {os.cpu_count()}-core CPU "
-        f"({platform.processor() or 'unknown'}) · {time.strftime('%Y-%m-%d')}.*"
+        f"report by `tradyn sweep report` at commit {_short(git_commit())}, {machine_description()} · "
+        f"{time.strftime('%Y-%m-%d')}.*"
     )
     return " · ".join(parts)
 
