@@ -39,6 +39,7 @@ from tradyn_agent.argtypes import add_threads_arg, positive_int
 from tradyn_agent.calibration import single_task_options
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.provenance import describe_file, git_commit, machine_description, package_version, run_metadata
+from tradyn_agent.tables import format_duration, text_table
 from tradyn_agent.tasksets import SPLITS, TaskSet, make_tasks
 
 if TYPE_CHECKING:
@@ -640,12 +641,6 @@ def _fmt_steps(steps: int | None) -> str:
     return "-" if steps is None else f"{steps:,}"
 
 
-def _fmt_wall(seconds: float | None) -> str:
-    if seconds is None:
-        return "-"
-    return f"{seconds:.0f} s" if seconds < 120 else f"{seconds / 60:.1f} min"
-
-
 def _plot(results: Mapping[str, Mapping[str, Any]], path: Path) -> None:
     """Bars of success, energy and final distance per agent, with 95 % intervals over the tasks
     (Wilson for the success rate, mean +- 1.96 standard errors for the others)."""
@@ -721,7 +716,7 @@ def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
     for name, m in results.items():
         lines.append(
             f"| {name} | {100 * m['success_rate']:.1f} % | {m['energy']:.2f} | {100 * m['final_distance']:.1f} cm | "
-            f"{_fmt_steps(m.get('train_env_steps'))} | {_fmt_wall(m.get('train_wall_time_s'))} | "
+            f"{_fmt_steps(m.get('train_env_steps'))} | {format_duration(m.get('train_wall_time_s'))} | "
             f"{1000 * m['decision_time_s']:.2f} ms |"
         )
     rel = Path(os.path.relpath(png, md.parent)).as_posix()
@@ -825,8 +820,6 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
 
 def results_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     """The results of :func:`evaluate_agents` as a text table with units."""
-    from tradyn_agent.tables import text_table
-
     headers = ["agent", "success @5 cm [%]", "energy [sum u^2]", "final distance [cm]", "decision [ms/step]"]
     rows = [
         [name, f"{100 * m['success_rate']:.1f}", f"{m['energy']:.2f}", f"{100 * m['final_distance']:.1f}"]

@@ -1,4 +1,5 @@
-"""Plain-text tables for the CLI's printed results (aligned columns, units in the headers)."""
+"""Plain-text tables for the CLI's printed results (aligned columns, units in the headers) and the
+cell formats the markdown tables share."""
 
 from __future__ import annotations
 
@@ -17,3 +18,13 @@ def text_table(headers: Sequence[str], rows: Sequence[Sequence[object]], left: i
         )
 
     return "\n".join([line(cells[0]), "  ".join("-" * w for w in widths), *(line(r) for r in cells[1:])])
+
+
+def format_duration(seconds: float | None) -> str:
+    """A wall time for a table cell: ``"45 s"`` below 2 minutes, ``"12.5 min"`` below 2 hours,
+    else ``"3.40 h"``; ``"-"`` for None."""
+    if seconds is None:
+        return "-"
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    return f"{seconds / 60:.1f} min" if seconds < 7200 else f"{seconds / 3600:.2f} h"

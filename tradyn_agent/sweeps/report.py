@@ -36,6 +36,7 @@ from tradyn_agent.provenance import git_commit, machine_description
 from tradyn_agent.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
 from tradyn_agent.sweeps.jobs import RESULT_FILE
 from tradyn_agent.sweeps.runner import SWEEP_RECORD, sweep_status
+from tradyn_agent.tables import format_duration
 from tradyn_env.task import EnvConfig
 
 SUCCESS_RADIUS_M = EnvConfig.success_radius
@@ -376,12 +377,6 @@ def _fmt_p(value: Interval | None, runs: int) -> str:
     return "-" if value is None else _fmt_interval(value, runs)
 
 
-def _fmt_duration(seconds: float) -> str:
-    if seconds < 120:
-        return f"{seconds:.0f} s"
-    return f"{seconds / 60:.1f} min" if seconds < 7200 else f"{seconds / 3600:.2f} h"
-
-
 def _fmt_steps(agent: AgentRuns) -> str:
     if agent.env_steps:
         low, high = min(agent.env_steps), max(agent.env_steps)
@@ -391,7 +386,7 @@ def _fmt_steps(agent: AgentRuns) -> str:
 
 def _row(agent: AgentRuns, s: dict[str, Interval]) -> str:
     runs = agent.success.shape[0]
-    wall = _fmt_duration(float(np.mean(agent.train_wall_time_s))) if agent.train_wall_time_s else "-"
+    wall = format_duration(float(np.mean(agent.train_wall_time_s)) if agent.train_wall_time_s else None)
     cpu = "-" if agent.cpu_seconds is None else f"{agent.cpu_seconds / 3600:.2f}"
     decision = "-" if agent.decision_time_s is None else f"{1000 * agent.decision_time_s:.2f} ms"
     cells = [
