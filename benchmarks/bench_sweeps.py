@@ -12,13 +12,12 @@ runs did equal work. Writes the section `bench-sweeps` of docs/performance.md.
 import argparse
 import os
 import platform
-import subprocess
 import tempfile
 import time
 from pathlib import Path
 
 from tradyn_agent.benchmarking import write_section
-from tradyn_agent.provenance import machine_description
+from tradyn_agent.provenance import machine_description, short_commit
 from tradyn_agent.sweeps import run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -35,15 +34,6 @@ vary = {{ planner_seed = [0, 1, 2, 3] }}
 
 def _load() -> str:
     return " / ".join(f"{x:.2f}" for x in os.getloadavg())
-
-
-def _commit() -> str:
-    try:
-        return subprocess.run(
-            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True
-        ).stdout.strip()
-    except OSError:
-        return "unknown"
 
 
 def main() -> None:
@@ -77,7 +67,7 @@ def main() -> None:
         [
             "## Sweeps",
             "",
-            f"Measured with `python benchmarks/bench_sweeps.py --tasks {args.tasks}` at commit {_commit()}: 4 equal "
+            f"Measured with `python benchmarks/bench_sweeps.py --tasks {args.tasks}` at commit {short_commit()}: 4 equal "
             f"planning jobs (+T+C, `fast` preset, {args.tasks} test tasks each), local executor, 1 torch thread per "
             "worker; wall time of the whole `run_sweep` call, worker start-up included, summed over two "
             "runs each (order 1, 2, 2, 1 workers).",

@@ -34,6 +34,7 @@ from tradyn_agent import MPCPolicy, collect_calibration, load_pretrained
 from tradyn_agent.benchmarking import write_section
 from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
 from tradyn_agent.model import TradynModel
+from tradyn_agent.provenance import short_commit
 from tradyn_agent.runtime import available_cores, default_threads
 from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
 
@@ -119,11 +120,6 @@ def measure(fn: Callable[[], float], threads: int, loaded: bool) -> tuple[float,
             hog.wait()
 
 
-def _commit() -> str:
-    out = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True)
-    return out.stdout.strip() or "unknown"
-
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--repeats", type=int, default=5, help="timed MPC or training steps per measurement (median)")
@@ -157,7 +153,7 @@ def main() -> None:
                         "load": load,
                         "repeats": args.repeats,
                         "time": time.strftime("%H:%M"),
-                        "commit": _commit(),
+                        "commit": short_commit(),
                     }
                     cache_path.parent.mkdir(parents=True, exist_ok=True)
                     cache_path.write_text(json.dumps(cache, indent=1))

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import subprocess
 import time
 from pathlib import Path
 
@@ -32,7 +31,7 @@ from torch.profiler import ProfilerActivity, profile, record_function
 from tradyn_agent.benchmarking import write_section
 from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
 from tradyn_agent.model import TradynModel
-from tradyn_agent.provenance import machine_description
+from tradyn_agent.provenance import machine_description, short_commit
 from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
 
 VARIANTS = {
@@ -257,7 +256,7 @@ def main() -> None:
     profiled = () if args.no_profile else ("reference",)
     results = [run(b, args.repeats, ds, args.variants, profiled) for b in args.batch]
     load_after = Path("/proc/loadavg").read_text().split()[:3]
-    commit = subprocess.run(["git", "rev-parse", "--short", "HEAD"], capture_output=True, text=True).stdout.strip()
+    commit = short_commit()
     lines = [
         f"`python benchmarks/bench_train_step.py --batch {' '.join(map(str, args.batch))} --threads {args.threads} "
         f"--repeats {args.repeats} --variants {' '.join(args.variants)}{' --no-profile' if args.no_profile else ''}` at commit {commit}; {machine_description()}, torch "

@@ -30,6 +30,7 @@ __all__ = [
     "machine_description",
     "model_fingerprint",
     "package_version",
+    "short_commit",
     "run_metadata",
 ]
 
@@ -136,6 +137,16 @@ def git_commit() -> str | None:
     except (OSError, subprocess.CalledProcessError):
         return None
     return sha.stdout.strip() + ("-dirty" if dirty.stdout.strip() else "")
+
+
+def short_commit(commit: str | None = None) -> str:
+    """A commit as provenance lines write it: 7 hex digits, ``-dirty`` kept, ``"unknown"`` for
+    None; ``commit`` defaults to this checkout's (:func:`git_commit`)."""
+    commit = git_commit() if commit is None else commit
+    if not commit or commit == "unknown":
+        return "unknown"
+    sha, dirty, _ = commit.partition("-dirty")
+    return sha[:7] + ("-dirty" if dirty else "")
 
 
 def _preset_record(preset: Any) -> dict[str, Any]:

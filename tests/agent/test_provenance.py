@@ -17,6 +17,7 @@ from tradyn_agent.provenance import (
     machine_description,
     model_fingerprint,
     run_metadata,
+    short_commit,
 )
 from tradyn_agent.tables import text_table
 from tradyn_agent.tasksets import make_tasks
@@ -92,3 +93,9 @@ def test_machine_description_names_cores_cpu_and_gpu():
     gpu = torch.cuda.get_device_name(0) if torch.cuda.is_available() else "no GPU"
     assert re.fullmatch(rf"{os.cpu_count()}-core CPU \(.+\), {re.escape(gpu)}", text), text
     assert "unknown" not in text or not os.path.exists("/proc/cpuinfo")
+
+
+def test_short_commit_keeps_dirty_and_names_unknown():
+    assert short_commit("0123456789abcdef" * 2 + "01234567") == "0123456"
+    assert short_commit("0123456789abcdef" * 2 + "01234567-dirty") == "0123456-dirty"
+    assert short_commit("unknown") == "unknown" and short_commit("") == "unknown"

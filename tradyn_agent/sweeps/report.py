@@ -32,7 +32,7 @@ from tradyn_agent.baselines import (
     write_between_markers,
 )
 from tradyn_agent.pretrained import PRETRAINED
-from tradyn_agent.provenance import git_commit, machine_description
+from tradyn_agent.provenance import machine_description, short_commit
 from tradyn_agent.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
 from tradyn_agent.sweeps.jobs import RESULT_FILE
 from tradyn_agent.sweeps.runner import SWEEP_RECORD, sweep_status
@@ -406,14 +406,6 @@ def _row(agent: AgentRuns, s: dict[str, Interval]) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
-def _short(commit: str | None) -> str:
-    """A commit as the docs write it: 7 hex digits, ``-dirty`` kept."""
-    if not commit or commit == "unknown":
-        return "unknown"
-    sha, dirty, _ = commit.partition("-dirty")
-    return sha[:7] + ("-dirty" if dirty else "")
-
-
 def _provenance(results: SweepResults) -> str:
     sweep = results.sweep
     source = Path(str(sweep.get("source", "?")))
@@ -427,7 +419,7 @@ def _provenance(results: SweepResults) -> str:
     jobs = f"{counts['done']} of {sum(counts.values())} jobs done" + (
         f" ({counts['failed']} failed, {counts['pending']} pending: left out)" if skipped else ""
     )
-    made = "; ".join(f"commit {_short(c)}, tradyn {v}, {m}" for c, v, m in results.job_provenance)
+    made = "; ".join(f"commit {short_commit(c)}, tradyn {v}, {m}" for c, v, m in results.job_provenance)
     threads = "/".join(str(t) for t in results.threads) or "not recorded"
     parts = [
         f"*Sweep `{source_text}` (sha256 {str(sweep.get('sha256', '?'))[:12]}) · {jobs}",
@@ -438,7 +430,7 @@ def _provenance(results: SweepResults) -> str:
     if results.presets:
         parts.append("planner preset " + ", ".join(f"`{p}`" for p in results.presets))
     parts.append(
-        f"report by `tradyn sweep report` at commit {_short(git_commit())}, {machine_description()} · "
+        f"report by `tradyn sweep report` at commit {short_commit()}, {machine_description()} · "
         f"{time.strftime('%Y-%m-%d')}.*"
     )
     return " · ".join(parts)
