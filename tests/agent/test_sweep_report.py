@@ -12,7 +12,7 @@ import pytest
 
 from tradyn_agent.baselines import MARKER_END, MARKER_START
 from tradyn_agent.cli import main
-from tradyn_agent.sweeps.report import MPC_ENV_STEPS, REFERENCE, load_results, summarize, write_sweep_report
+from tradyn_agent.sweeps.report import REFERENCE, load_results, recipe_env_steps, summarize, write_sweep_report
 
 pytest.importorskip("matplotlib")
 
@@ -129,9 +129,11 @@ def test_results_and_aggregates_by_hand(sweep_out):
     np.testing.assert_array_equal(sac.success, SAC_SUCCESS)  # 5 cm exactly is a failure
     np.testing.assert_array_equal(mpc.success, [MPC_SUCCESS])
     assert sac.cpu_seconds == 3 * 3600.0 * 2 and mpc.cpu_seconds == (10.0 + 20.0) * 2
-    assert mpc.decision_time_s == pytest.approx(5.0 / (N_TASKS * 50)) and mpc.dataset_env_steps == MPC_ENV_STEPS
+    assert mpc.decision_time_s == pytest.approx(5.0 / (N_TASKS * 50)) and mpc.dataset_env_steps == recipe_env_steps(
+        "tradyn"
+    )
     # Two datasets (paper, from rest), each (10,000 + 5,000 settings) x 2 trajectories x 100 steps.
-    assert MPC_ENV_STEPS == 6_000_000
+    assert recipe_env_steps("tradyn") == 6_000_000
 
     s = summarize(sac, mpc, reps=500)
     # 16 ones, 8 zeros: the IQM drops 6 zeros and 6 ones, leaving 2 zeros and 10 ones.

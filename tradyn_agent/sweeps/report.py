@@ -56,9 +56,6 @@ def recipe_env_steps(model: str) -> int | None:
     return sum(recipe.data_config(name, recipe.seed).env_steps for name in recipe.datasets)
 
 
-MPC_ENV_STEPS = recipe_env_steps("tradyn")
-"""Env steps of the datasets the shipped ``tradyn`` model's recipe generates (the paper's and the
-from-rest dataset)."""
 _PLANNING_KEYS = ("model", "planner", "split", "seed")
 
 
