@@ -18,9 +18,10 @@ import os
 import platform
 import subprocess
 from collections.abc import Mapping, Sequence
-from importlib import metadata
 from pathlib import Path
 from typing import Any
+
+import tradyn_env
 
 __all__ = [
     "describe_file",
@@ -95,11 +96,8 @@ def describe_models(models: Mapping[str, Sequence[Any]] | Sequence[Any]) -> dict
 
 
 def package_version() -> str:
-    """The installed tradyn version (``"unknown"`` when not installed)."""
-    try:
-        return metadata.version("tradyn")
-    except metadata.PackageNotFoundError:
-        return "unknown"
+    """The tradyn version: ``tradyn_env.__version__``, the one the package metadata is built from."""
+    return tradyn_env.__version__
 
 
 def machine_description() -> str:

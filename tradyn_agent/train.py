@@ -485,6 +485,9 @@ class Trainer:
         writer.writerows(kept)
         bar = tqdm(total=cfg.steps, initial=self.step, desc=desc, unit="step", disable=not progress)
         t_start = time.time()
+        # ``time_s`` is training time over all invocations: a resumed run continues the clock of
+        # the last kept row (steps redone after a stop are counted once).
+        t_offset = float(kept[-1]["time_s"]) if kept else 0.0
         try:
             while self.step < cfg.steps:
                 if cfg.time_budget_s and time.time() - t_start > cfg.time_budget_s:
@@ -507,7 +510,7 @@ class Trainer:
                 torch.nn.utils.clip_grad_norm_(self.model.parameters(), cfg.grad_clip)
                 self.opt.step()
                 self.step += 1
-                row = {"step": self.step, "time_s": round(time.time() - t_start, 2)} | terms
+                row = {"step": self.step, "time_s": round(t_offset + time.time() - t_start, 2)} | terms
                 if self.step % cfg.val_every == 0 or self.step == cfg.steps:
                     row |= self.validate()
                     if row["val_loss"] < self.best_val:

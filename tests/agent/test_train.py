@@ -61,8 +61,11 @@ def test_resume_is_exact(tiny_dataset, tmp_path):
     a = TradynModel.load(straight / "last.safetensors").state_dict()
     b = TradynModel.load(resumed / "last.safetensors").state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
-    steps = [int(r["step"]) for r in csv.DictReader(open(resumed / "log.csv"))]
-    assert steps == list(range(1, 7))
+    rows = list(csv.DictReader(open(resumed / "log.csv")))
+    assert [int(r["step"]) for r in rows] == list(range(1, 7))
+    # the clock goes on across the resume instead of restarting at zero
+    times = [float(r["time_s"]) for r in rows]
+    assert times == sorted(times)
 
 
 def test_existing_run_needs_resume(tiny_dataset, tmp_path):

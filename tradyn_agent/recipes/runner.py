@@ -24,10 +24,9 @@ from pathlib import Path
 import numpy as np
 import torch
 
-import tradyn_env
 from tradyn_agent.data import Dataset, generate_dataset, load_dataset, save_dataset
 from tradyn_agent.model import TradynModel, interpolate_weights
-from tradyn_agent.provenance import git_commit
+from tradyn_agent.provenance import git_commit, package_version
 from tradyn_agent.recipes.spec import InterpolateStage, Recipe, TrainStage, load_recipe
 from tradyn_agent.train import Trainer, validation_errors
 
@@ -86,7 +85,7 @@ def run_recipe(
 def _invocation() -> dict[str, str]:
     return {
         "git_commit": git_commit() or "unknown",
-        "tradyn_version": tradyn_env.__version__,
+        "tradyn_version": package_version(),
         "torch_threads": str(torch.get_num_threads()),
     }
 
