@@ -25,7 +25,7 @@ from tradyn_agent.evaluation import (
     oracle_factory,
     run_planning,
 )
-from tradyn_agent.provenance import git_commit, machine_description
+from tradyn_agent.provenance import git_commit, machine_description, model_origin
 
 
 def main() -> None:
@@ -62,7 +62,8 @@ def main() -> None:
     body = [
         f"Measured {time.strftime('%Y-%m-%d')} with `python benchmarks/bench_presets.py --tasks {args.tasks}"
         f"{' --bf16' if args.bf16 else ''}{' --dynamics oracle' if oracle else ''}` ({torch.get_num_threads()} threads), "
-        f"{'the oracle (exact dynamics)' if oracle else 'lookup + calibration, shipped `tradyn`'}, the same {args.tasks} "
+        f"{'the oracle (exact dynamics)' if oracle else f'lookup + calibration, shipped `tradyn` ({model_origin(model.metadata)})'}, "
+        f"the same {args.tasks} "
         f"tasks of task set {args.split}/{args.seed}, commit {git_commit() or 'unknown'}, "
         f"{machine_description()}.",
         "",

@@ -28,24 +28,17 @@ SHIPPED = ("tradyn", "tradyn-no-lookup")
 METRICS = {"position_m": "position (m)", "velocity_mps": "velocity (m/s)", "angle_deg": "angle (deg)"}
 
 
-def describe_model(meta: dict[str, str]) -> str:
-    """A model's origin: its recipe, hash and seed, or the legacy note for files without metadata."""
-    if "recipe_sha256" in meta:
-        return f"recipe `{meta['recipe']}` sha256 {meta['recipe_sha256'][:12]}, seed {meta.get('seed', '?')}"
-    return "legacy shipped weights, no recipe"
-
-
 def record(results: Path, lookup: list[str], no_lookup: list[str]) -> Path:
     """Write ``results/provenance.json``: commit, date, machine, and the identities of the shipped
     models and of the model files evaluated instead of them (``lookup``, ``no_lookup``)."""
     from tradyn_agent.evaluation import model_fingerprint
     from tradyn_agent.pretrained import load_model
-    from tradyn_agent.provenance import git_commit, machine_description
+    from tradyn_agent.provenance import git_commit, machine_description, model_origin
 
     models = {}
     for name in (*SHIPPED, *lookup, *no_lookup):
         model = load_model(name)
-        models[name] = {"fingerprint": model_fingerprint(model), "origin": describe_model(model.metadata)}
+        models[name] = {"fingerprint": model_fingerprint(model), "origin": model_origin(model.metadata)}
     prov = {
         "commit": git_commit() or "unknown",
         "date": datetime.date.today().isoformat(),

@@ -228,8 +228,18 @@ BENCHMARK_THREADS = {"data": "batched", "training": "training", "training-memory
 """The kind of work of each benchmark: its default threads (:func:`tradyn_agent.runtime.default_threads`)."""
 
 
+def _models_used(benchmark: str) -> str:
+    """``, shipped `tradyn` (recipe ...)`` for the benchmarks that run a shipped model, else ``""``."""
+    if benchmark != "planning":
+        return ""
+    from tradyn_agent.pretrained import load_pretrained
+    from tradyn_agent.provenance import model_origin
+
+    return f", shipped `tradyn` ({model_origin(load_pretrained('tradyn').metadata)})"
+
+
 def cmd_benchmark(args: argparse.Namespace) -> None:
-    from tradyn_agent.provenance import machine_description, run_metadata
+    from tradyn_agent.provenance import machine_description, run_metadata, short_commit
     from tradyn_agent.runtime import set_threads
 
     names = list(BENCHMARKS) if args.which == "all" else [args.which]
@@ -253,7 +263,8 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
                 page,
                 f"bench-{name}",
                 f"Measured {stamp}, `tradyn benchmark {name}`, {torch.get_num_threads()} threads, commit "
-                f"{provenance['commit'] or 'unknown'}, {machine_description()}.\n\n" + _markdown(res),
+                f"{short_commit(provenance['commit'])}{_models_used(name)}, {machine_description()}.\n\n"
+                + _markdown(res),
             )
         print(f"updated {page}")
 

@@ -29,6 +29,7 @@ __all__ = [
     "describe_models",
     "file_sha256",
     "machine_description",
+    "model_origin",
     "model_fingerprint",
     "package_version",
     "short_commit",
@@ -86,6 +87,15 @@ def describe_model(model: Any, name: str | None = None) -> dict[str, Any]:
     if recipe:
         record["recipe_sha256"] = recipe
     return record
+
+
+def model_origin(metadata: Mapping[str, str]) -> str:
+    """A model file's origin for provenance lines, from its metadata (``TradynModel.metadata``):
+    ``recipe `tradyn` sha256 fa12400fc2a2, seed 0``, or ``weights without recipe metadata``
+    for a file that records none."""
+    if "recipe_sha256" in metadata:
+        return f"recipe `{metadata.get('recipe', '?')}` sha256 {metadata['recipe_sha256'][:12]}, seed {metadata.get('seed', '?')}"
+    return "weights without recipe metadata"
 
 
 def describe_models(models: Mapping[str, Sequence[Any]] | Sequence[Any]) -> dict[str, list] | list:

@@ -16,6 +16,8 @@ from tradyn_agent.provenance import (
     describe_model,
     machine_description,
     model_fingerprint,
+    model_origin,
+    package_version,
     run_metadata,
     short_commit,
 )
@@ -46,6 +48,20 @@ def test_the_recipe_hash_comes_from_the_file_metadata(tmp_path):
         meta, tensors = f.metadata(), {k: f.get_tensor(k) for k in f.keys()}
     save_file(tensors, str(tmp_path / "b.safetensors"), metadata=meta | {"recipe_sha256": "ab" * 32})
     assert describe_model(TradynModel.load(tmp_path / "b.safetensors"))["recipe_sha256"] == "ab" * 32
+
+
+def test_model_origin_names_recipe_hash_and_seed():
+    meta = {"recipe": "tradyn", "recipe_sha256": "fa12400fc2a2" + "0" * 52, "seed": "3"}
+    assert model_origin(meta) == "recipe `tradyn` sha256 fa12400fc2a2, seed 3"
+    assert model_origin({}) == "weights without recipe metadata"
+
+
+def test_one_version_for_package_metadata_and_provenance():
+    from importlib import metadata
+
+    import tradyn_env
+
+    assert package_version() == tradyn_env.__version__ == metadata.version("tradyn")
 
 
 def test_run_metadata_records_tasks_preset_and_version():
