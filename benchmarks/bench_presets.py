@@ -25,7 +25,7 @@ from tradyn_agent.evaluation import (
     oracle_factory,
     run_planning,
 )
-from tradyn_agent.provenance import git_commit, machine_description, model_origin
+from tradyn_agent.provenance import machine_description, model_origin, short_commit
 
 
 def main() -> None:
@@ -57,14 +57,15 @@ def main() -> None:
             "seconds": time.time() - t,
         }
         print(preset, json.dumps(rows[preset]))
+    threads = torch.get_num_threads()
     ratio = rows["paper"]["evaluations_per_control_step"] / rows["fast"]["evaluations_per_control_step"]
     energy = rows["fast"]["mean_energy"] / rows["paper"]["mean_energy"]
     body = [
         f"Measured {time.strftime('%Y-%m-%d')} with `python benchmarks/bench_presets.py --tasks {args.tasks}"
-        f"{' --bf16' if args.bf16 else ''}{' --dynamics oracle' if oracle else ''}` ({torch.get_num_threads()} threads), "
+        f"{' --bf16' if args.bf16 else ''}{' --dynamics oracle' if oracle else ''}` ({threads} thread{'s' if threads != 1 else ''}), "
         f"{'the oracle (exact dynamics)' if oracle else f'lookup + calibration, shipped `tradyn` ({model_origin(model.metadata)})'}, "
         f"the same {args.tasks} "
-        f"tasks of task set {args.split}/{args.seed}, commit {git_commit() or 'unknown'}, "
+        f"tasks of task set {args.split}/{args.seed}, commit {short_commit()}, "
         f"{machine_description()}.",
         "",
         "| preset | model evaluations / control step | failures at 5 cm | failures at 1 cm | mean energy (sum u_throttle^2) | wall time (s) |",
