@@ -271,6 +271,8 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
 
 def register_cli(subparsers) -> None:
     """Add ``tradyn benchmark`` to the CLI."""
+    from tradyn_agent.runtime import available_cores, default_threads
+
     p = subparsers.add_parser("benchmark", help="benchmarks of data generation, training and planning")
     p.add_argument(
         "which", nargs="?", default="all", choices=["all", *BENCHMARKS], help="which benchmark (default: all)"
@@ -282,7 +284,7 @@ def register_cli(subparsers) -> None:
         "--threads",
         type=positive_int,
         default=None,
-        help="torch CPU threads (default: each benchmark's kind of work: 1 for planning, the free cores for data "
-        "and training; see docs/performance.md#threads)",
+        help="torch CPU threads (default: the free cores, now "
+        f"{default_threads('batched')} of {available_cores()}; see docs/performance.md#threads)",
     )
     p.set_defaults(func=cmd_benchmark)

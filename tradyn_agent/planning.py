@@ -108,8 +108,8 @@ PRESETS: dict[str, PlannerConfig] = {
     # alone left the oracle stuck at rest on high friction (3 of 150 tasks: no candidate pushed
     # past the friction threshold), so 5 % of the first iteration's candidates explore at 0.3.
     # With the warm start carrying the optimisation from step to step, two wide iterations beat
-    # more narrow ones at equal cost (tuned on seed-7 and seed-8 tasks, never the test seed;
-    # record in docs/agent.md).
+    # more narrow ones at equal cost (tuned on tasks that overlapped the test set, re-checked on
+    # the tuning split; record in docs/research-log.md, "Planner presets").
     "fast": PlannerConfig(
         method="icem",
         population=256,
