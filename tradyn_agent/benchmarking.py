@@ -228,6 +228,11 @@ BENCHMARK_THREADS = {"data": "batched", "training": "training", "training-memory
 """The kind of work of each benchmark: its default threads (:func:`tradyn_agent.runtime.default_threads`)."""
 
 
+def _threads_in_words() -> str:
+    n = torch.get_num_threads()
+    return f"{n} thread{'s' if n != 1 else ''}"
+
+
 def _models_used(benchmark: str) -> str:
     """``, shipped `tradyn` (recipe ...)`` for the benchmarks that run a shipped model, else ``""``."""
     if benchmark != "planning":
@@ -262,7 +267,7 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
             write_section(
                 page,
                 f"bench-{name}",
-                f"Measured {stamp}, `tradyn benchmark {name}`, {torch.get_num_threads()} threads, commit "
+                f"Measured {stamp}, `tradyn benchmark {name}`, {_threads_in_words()}, commit "
                 f"{short_commit(provenance['commit'])}{_models_used(name)}, {machine_description()}.\n\n"
                 + _markdown(res),
             )
