@@ -97,7 +97,7 @@ TORCH_COMMANDS = [
     (["evaluate", "noise"], "free cores"),
     (["interpolate"], "free cores"),
     (["demo"], "free cores"),
-    (["benchmark"], "each benchmark"),
+    (["benchmark"], "free cores"),
     (["baselines", "train"], "free cores"),
     (["baselines", "evaluate"], "free cores"),
 ]
