@@ -4,8 +4,12 @@ jobs, bad sweep files and the CLI's exit codes."""
 from __future__ import annotations
 
 import json
+import multiprocessing
 import shutil
+import signal
+import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
@@ -280,3 +284,90 @@ def test_bad_arguments(tmp_path):
     with pytest.raises(FileNotFoundError, match="not a sweep output folder"):
         sweep_status(tmp_path)
     assert not (tmp_path / "o").exists()
+
+
+_LONG_PPO = """
+[[job]]
+kind = "baseline"
+name = "long"
+algo = "ppo"
+total_timesteps = 100000000
+checkpoints = 1
+eval_tasks = 1
+"""
+
+
+def _children(pid: int) -> list[int]:
+    """Pids of the live child processes of ``pid`` (Linux /proc)."""
+    found = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[1]) == pid and fields[0] != "Z":
+            found.append(int(stat.parent.name))
+    return found
+
+
+def _alive(pid: int) -> bool:
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except OSError:
+        return False
+    return state != "Z"
+
+
+def _wait_for(condition, timeout_s: float = 120.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while not condition():
+        assert time.monotonic() < deadline, "timed out"
+        time.sleep(0.2)
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads processes from /proc")
+def test_sigterm_stops_the_sweep_at_checkpoints_and_leaves_no_worker(tmp_path):
+    sweep = _write(
+        tmp_path,
+        _LONG_PPO + f'\n[[job]]\nkind = "planning"\nname = "later"\nvariant = "oracle"\nn_tasks = 1\n{TINY_PLANNER}\n',
+    )
+    out = tmp_path / "out"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "tradyn_agent.cli", "sweep", "run", str(sweep), "--out", str(out), "--quiet"],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    try:
+        _wait_for(lambda: (out / "jobs" / "long" / "train").is_dir())  # the job has started
+        workers = _children(proc.pid)
+        assert workers
+        proc.send_signal(signal.SIGTERM)
+        _, stderr = proc.communicate(timeout=120)
+    finally:
+        proc.kill()
+    assert proc.returncode == 143, stderr
+    assert "sweep stopped with 2 of 2 jobs not done" in stderr and "resume with: " in stderr and " sweep run " in stderr
+    assert "stopped at" in stderr  # the PPO job's own message: it saved a checkpoint
+    assert not [pid for pid in workers if _alive(pid)]
+    assert list((out / "jobs" / "long" / "train").glob("*_steps.zip"))
+    assert {s.name: s.status for s in sweep_status(out)} == {"long": "pending", "later": "pending"}
+
+
+def test_closing_the_local_executor_ends_its_workers(tmp_path):
+    from tradyn_agent.sweeps.executors import run_local
+
+    sweep = _write(
+        tmp_path,
+        f'[[job]]\nkind = "planning"\nname = "quick"\nvariant = "oracle"\nn_tasks = 1\n{TINY_PLANNER}\n' + _LONG_PPO,
+    )
+    jobs = [(job, tmp_path / "out" / job.name) for job in load_sweep(sweep).jobs]
+    before = set(multiprocessing.active_children())
+    outcomes = run_local(jobs, workers=2, threads=1, grace_s=60)
+    assert next(outcomes)["job"] == "quick"
+    workers = set(multiprocessing.active_children()) - before
+    assert len(workers) == 2
+    _wait_for(lambda: (tmp_path / "out" / "long" / "train").is_dir())
+    outcomes.close()
+    assert not [p for p in workers if p.is_alive()]
+    assert not (tmp_path / "out" / "long" / "error.json").exists()

@@ -11,12 +11,15 @@ from __future__ import annotations
 
 import multiprocessing
 import os
+import signal
+import time
 import traceback
-from collections.abc import Iterator, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wait
 from pathlib import Path
 from typing import Any
 
+from tradyn_agent.interrupts import stop_on_signals
 from tradyn_agent.sweeps.jobs import ERROR_FILE, run_job, write_json
 from tradyn_agent.sweeps.spec import JobSpec
 
@@ -36,21 +39,86 @@ def _crashed(job: JobSpec, folder: Path, exc: BaseException) -> dict[str, Any]:
     return {"job": job.name, "status": "failed", "error": error}
 
 
-def run_local(jobs: Sequence[tuple[JobSpec, Path]], workers: int, threads: int) -> Iterator[dict[str, Any]]:
+_worker_stop: dict[str, Any] = {"event": None}
+
+
+def _init_worker(stop_event) -> None:
+    """Worker initializer. A Ctrl-C reaches the whole process group and a SIGTERM may come while a
+    worker waits for work: only the driver acts on them (see :func:`run_local`)."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    _worker_stop["event"] = stop_event
+
+
+def _run_job_in_worker(kind: str, name: str, config: dict[str, Any], folder: str, threads: int) -> dict[str, Any]:
+    """``run_job`` unless the sweep is stopping. The SIGTERM handler goes in before the check:
+    the driver sets the stop event before it sends SIGTERM, so either the check sees the event
+    or the handler sees the signal."""
+    with stop_on_signals((signal.SIGTERM,)):
+        if _worker_stop["event"].is_set():
+            return {"job": name, "status": "stopped", "error": None, "message": f"job {name} not started"}
+        return run_job(kind, name, config, folder, threads)
+
+
+def run_local(
+    jobs: Sequence[tuple[JobSpec, Path]],
+    workers: int,
+    threads: int,
+    stop: Callable[[], bool] = lambda: False,
+    grace_s: float = 60.0,
+) -> Iterator[dict[str, Any]]:
     """Run ``(job, folder)`` pairs on ``workers`` spawned processes, ``threads`` torch threads each
-    (``run_job`` calls ``torch.set_num_threads``)."""
+    (``run_job`` calls ``torch.set_num_threads``).
+
+    Once ``stop()`` returns true (polled twice a second), jobs not yet started are dropped and
+    each running job gets a SIGTERM: it stops at its next checkpoint and yields status
+    ``"stopped"``. However this generator ends (exhausted, closed, or by an exception such as a
+    second Ctrl-C), no worker outlives it: those still running a job get SIGTERM, and SIGKILL
+    ``grace_s`` seconds later.
+    """
     ctx = multiprocessing.get_context("spawn")  # no fork of a driver that holds torch threads
-    with ProcessPoolExecutor(max_workers=workers, mp_context=ctx) as pool:
-        futures: dict[Future, tuple[JobSpec, Path]] = {
-            pool.submit(run_job, job.kind, job.name, job.config, str(folder), threads): (job, folder)
-            for job, folder in jobs
-        }
+    stop_event = ctx.Event()
+    before = set(multiprocessing.active_children())
+    pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx, initializer=_init_worker, initargs=(stop_event,))
+    futures: dict[Future, tuple[JobSpec, Path]] = {}
+    finished = False
+    try:
+        for job, folder in jobs:
+            future = pool.submit(_run_job_in_worker, job.kind, job.name, job.config, str(folder), threads)
+            futures[future] = (job, folder)
         while futures:
-            done, _ = wait(futures, return_when=FIRST_COMPLETED)
+            if not stop_event.is_set() and stop():
+                stop_event.set()
+                for future in [f for f in futures if f.cancel()]:
+                    del futures[future]  # never dispatched to a worker: pending on rerun
+                _signal_workers(set(multiprocessing.active_children()) - before)
+            done, _ = wait(futures, timeout=0.5, return_when=FIRST_COMPLETED)
             for future in done:
                 job, folder = futures.pop(future)
                 exc = future.exception()
                 yield future.result() if exc is None else _crashed(job, folder, exc)
+        finished = True
+    finally:
+        if finished:
+            pool.shutdown(wait=True)
+        else:
+            stop_event.set()
+            pool.shutdown(wait=False, cancel_futures=True)  # idle workers exit on their own
+            workers_left = set(multiprocessing.active_children()) - before
+            _signal_workers(workers_left)
+            deadline = time.monotonic() + grace_s
+            for process in workers_left:
+                process.join(max(deadline - time.monotonic(), 0.0))
+                if process.is_alive():
+                    process.kill()
+                    process.join()
+
+
+def _signal_workers(processes: set[multiprocessing.process.BaseProcess]) -> None:
+    """One SIGTERM to each live process (a worker waiting for work ignores it)."""
+    for process in processes:
+        if process.is_alive():
+            os.kill(process.pid, signal.SIGTERM)
 
 
 def import_ray():
@@ -62,14 +130,20 @@ def import_ray():
 
 
 def run_ray(
-    jobs: Sequence[tuple[JobSpec, Path]], workers: int, threads: int, address: str | None = None
+    jobs: Sequence[tuple[JobSpec, Path]],
+    workers: int,
+    threads: int,
+    address: str | None = None,
+    stop: Callable[[], bool] = lambda: False,
 ) -> Iterator[dict[str, Any]]:
     """Run each ``(job, folder)`` as a Ray task with ``num_cpus=threads``.
 
     Uses the running Ray instance if this process already called ``ray.init``; else joins the
     cluster at ``address`` or ``RAY_ADDRESS``; else starts Ray here with ``workers * threads``
     CPUs (and shuts it down at the end). On a cluster, the job folders must be on storage that
-    every node sees at the same path.
+    every node sees at the same path. Once ``stop()`` returns true, every task is cancelled
+    (``ray.cancel``): a running job ends where it is and keeps what it last checkpointed; each
+    yields status ``"stopped"``.
     """
     ray = import_ray()
     started = not ray.is_initialized()
@@ -84,14 +158,27 @@ def run_ray(
         refs = {
             remote.remote(job.kind, job.name, job.config, str(folder), threads): (job, folder) for job, folder in jobs
         }
+        stopping = False
         while refs:
-            done, _ = ray.wait(list(refs), num_returns=1)
+            if not stopping and stop():
+                stopping = True
+                for ref in refs:
+                    ray.cancel(ref)
+            done, _ = ray.wait(list(refs), num_returns=1, timeout=0.5)
             for ref in done:
                 job, folder = refs.pop(ref)
                 try:
                     yield ray.get(ref)
                 except Exception as exc:  # noqa: BLE001 - a dead worker fails its job only
-                    yield _crashed(job, folder, exc)
+                    if stopping and isinstance(exc, (ray.exceptions.TaskCancelledError, ray.exceptions.RayTaskError)):
+                        yield {
+                            "job": job.name,
+                            "status": "stopped",
+                            "error": None,
+                            "message": f"job {job.name} cancelled",
+                        }
+                    else:
+                        yield _crashed(job, folder, exc)
     finally:
         if started:
             ray.shutdown()

@@ -26,6 +26,7 @@ from pathlib import Path
 from typing import Any
 
 import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0 in every worker that runs a job
+from tradyn_agent.interrupts import JobInterrupted
 from tradyn_agent.provenance import machine_description, run_metadata
 
 RESULT_FILE = "result.json"
@@ -138,7 +139,11 @@ def run_job(kind: str, name: str, config: dict[str, Any], folder: str, threads: 
     Writes ``result.json`` (``job``, ``kind``, ``config``, ``result``, ``threads``, ``provenance``:
     tradyn version, commit and machine, and ``wall_time_s``) on success,
     else ``error.json`` (``type``, ``message``, ``traceback``). Returns ``{"job", "status",
-    "error"}`` with status ``"done"`` or ``"failed"``.
+    "error"}`` with status ``"done"``, ``"failed"`` or ``"stopped"``: inside
+    :func:`~tradyn_agent.interrupts.stop_on_signals` (the local executor's workers), a signal
+    asked the job to stop and it did at its next checkpoint (``JobInterrupted``), writing neither
+    file, so a rerun resumes it; ``message`` then says where it stopped. A job that finishes
+    before it checks for the stop writes its result.
     """
     import torch
 
@@ -148,10 +153,12 @@ def run_job(kind: str, name: str, config: dict[str, Any], folder: str, threads: 
     torch.set_num_threads(threads)
     t0 = time.perf_counter()
     try:
-        result = KINDS[kind].run(config, path)
+        result = KINDS[kind].run(config, path)  # a job that finishes keeps its result, stop or not
         record = {"job": name, "kind": kind, "config": config, "result": result, "threads": threads}
         record["provenance"] = run_metadata(machine=machine_description())
         write_json(path / RESULT_FILE, record | {"wall_time_s": time.perf_counter() - t0})
+    except JobInterrupted as exc:
+        return {"job": name, "status": "stopped", "error": None, "message": exc.message}
     except Exception as exc:  # noqa: BLE001 - a failing job is recorded and must not stop the sweep
         error = {"type": type(exc).__name__, "message": str(exc), "traceback": traceback.format_exc()}
         write_json(path / ERROR_FILE, error | {"job": name, "wall_time_s": time.perf_counter() - t0})

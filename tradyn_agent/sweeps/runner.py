@@ -9,12 +9,14 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterator
+from contextlib import closing
 from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Any
 
 from tqdm.auto import tqdm
 
+from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.sweeps.executors import EXECUTORS, import_ray, run_local, run_ray
 from tradyn_agent.sweeps.jobs import ERROR_FILE, RESULT_FILE, write_json
 from tradyn_agent.sweeps.spec import JobSpec, load_sweep
@@ -79,6 +81,11 @@ def run_sweep(
         threads: torch threads per job (ray: CPUs each task requests).
         address: Ray cluster address (ray only; default ``RAY_ADDRESS``, else Ray starts here).
         progress: show a progress bar over jobs.
+
+    A SIGINT or SIGTERM stops the sweep cleanly: no job starts after it, running jobs stop at
+    their next checkpoint (local; Ray cancels its tasks), no worker is left running, and
+    :class:`~tradyn_agent.interrupts.JobInterrupted` is raised (the CLI exits 130 / 143 and
+    prints the command that resumes). A second signal stops at once.
     """
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {list(EXECUTORS)}, got {executor!r}")
@@ -95,16 +102,30 @@ def run_sweep(
     todo = [(job, job_folder(out, job.name)) for job in spec.jobs]
     todo = [(job, folder) for job, folder in todo if not (folder / RESULT_FILE).is_file()]
     if todo:
-        outcomes: Iterator[dict[str, Any]] = (
-            run_local(todo, workers, threads) if executor == "local" else run_ray(todo, workers, threads, address)
-        )
-        bar = tqdm(total=len(todo), desc="sweep", unit="job", disable=not progress)
-        with bar:
-            for outcome in outcomes:
-                bar.update(1)
-                if outcome["status"] == "failed":
-                    error = outcome["error"]
-                    bar.write(f"job {outcome['job']} failed: {error['type']}: {error['message']}")
+        with stop_on_signals():
+            outcomes: Iterator[dict[str, Any]] = (
+                run_local(todo, workers, threads, stop=stop_requested)
+                if executor == "local"
+                else run_ray(todo, workers, threads, address, stop=stop_requested)
+            )
+            stopped = []
+            bar = tqdm(total=len(todo), desc="sweep", unit="job", disable=not progress)
+            with bar, closing(outcomes):  # closing: the executor's cleanup runs on any exit
+                for outcome in outcomes:
+                    if outcome["status"] == "stopped":
+                        stopped.append(outcome["message"])
+                        continue
+                    bar.update(1)
+                    if outcome["status"] == "failed":
+                        error = outcome["error"]
+                        bar.write(f"job {outcome['job']} failed: {error['type']}: {error['message']}")
+            if stop_requested():
+                left = sum(s.status != "done" for s in sweep_status(out))
+                raise JobInterrupted(
+                    stop_signal(),
+                    f"sweep stopped with {left} of {len(spec.jobs)} jobs not done in {out}"
+                    + "".join(f"\n  {message}" for message in stopped),
+                )
     return sweep_status(out)
 
 
