@@ -5,7 +5,8 @@
 - :func:`evaluate_agents`: one evaluation loop over the same test tasks for every agent (SB3
   models, MPC with and without calibration, the oracle planner, :class:`RandomPolicy`).
 - :func:`write_report`: a markdown table and a bar plot (``tradyn baselines evaluate`` writes them
-  under ``--out``, default ``results/baselines/``; ``docs/`` only with ``--write-docs``).
+  under ``--out``, default ``results/baselines/``; docs/benchmarks.md is written by
+  ``tradyn sweep report --write-docs`` from the baselines sweep).
 - :func:`register_cli`: the ``tradyn baselines train|evaluate`` subcommands.
 
 Stable-Baselines3 (extra ``tradyn[sb3]``) and matplotlib (``tradyn[plot]``) are imported only
@@ -795,8 +796,6 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
     results = evaluate_agents(agents, args.episodes, args.seed, args.split)
     out = Path(args.out)
     written = list(write_report(results, Path(args.out_md) if args.out_md else out / "benchmarks.md"))
-    if args.write_docs:
-        written += write_report(results, Path("docs") / "benchmarks.md")
     raw = Path(args.out_json) if args.out_json else out / "baselines.json"
     raw.parent.mkdir(parents=True, exist_ok=True)
     sb3_files = [describe_file(p) for p in sorted(Path(args.agents_dir).glob("*.zip")) if _MODEL_FILE.fullmatch(p.name)]
@@ -861,9 +860,6 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     )
     e.add_argument("--out-md", default=None, help="markdown report instead of OUT/benchmarks.md")
     e.add_argument("--out-json", default=None, help="raw results instead of OUT/baselines.json")
-    e.add_argument(
-        "--write-docs", action="store_true", help="also update docs/benchmarks.md and docs/img/ (in a checkout)"
-    )
     e.add_argument("--no-mpc", action="store_true", help="skip the MPC agents (calibrated, uncalibrated, oracle)")
     e.add_argument("--preset", choices=("fast", "paper"), default="fast", help="planner preset for the MPC agents")
     add_threads_arg(e, "single")

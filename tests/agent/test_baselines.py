@@ -364,11 +364,6 @@ def test_cli_evaluate_writes_under_out_not_docs(tmp_path, capsys, monkeypatch):
     assert (out / "benchmarks.md").is_file() and (out / "baselines.json").is_file()
     assert (out / "img" / "benchmarks-baselines.png").is_file()
     assert not (tmp_path / "docs").exists()
-    args = parser.parse_args(
-        ["baselines", "evaluate", "--agents-dir", str(tmp_path), "--episodes", "1", "--no-mpc"] + ["--write-docs"]
-    )
-    args.func(args)
-    assert (tmp_path / "docs" / "benchmarks.md").is_file()
 
 
 def test_cli_rejects_bad_values(tmp_path, capsys):
