@@ -12,7 +12,14 @@ import pytest
 
 from tradyn_agent.baselines import MARKER_END, MARKER_START
 from tradyn_agent.cli import main
-from tradyn_agent.sweeps.report import REFERENCE, load_results, recipe_env_steps, summarize, write_sweep_report
+from tradyn_agent.sweeps.report import (
+    REFERENCE,
+    cluster_hours,
+    load_results,
+    recipe_env_steps,
+    summarize,
+    write_sweep_report,
+)
 
 pytest.importorskip("matplotlib")
 
@@ -174,6 +181,22 @@ def test_cli_writes_table_and_figure_next_to_the_report(sweep_out, capsys):
     assert rows["oracle"][2] == "-"
     random = rows["random"]
     assert random[1] == "1" and random[5].endswith(" ms") and 0 <= float(random[7].split()[0]) <= 100
+    # Done jobs x 2 threads: 3 SAC x 3600 s, 2 PPO x 90 s, planning 10 + 20 + 1 + 10 s.
+    assert "Cost: the 9 done jobs took 6.1 CPU-hours" in text and "the longest, `sac-seed0`, 2.00 h" in text
+    assert "4 cores 2.0 h, 8 cores 2.0 h" in text
+
+
+def test_cluster_hours_packs_longest_first():
+    hour = 3600.0
+    # 3, 3 on two cores, then 2, 2 (each core at 5 h), then the last 2 h job: 7 h.
+    assert cluster_hours([2 * hour, 3 * hour, 2 * hour, 3 * hour, 2 * hour], 2) == pytest.approx(7.0)
+    assert cluster_hours([2 * hour, 3 * hour, 2 * hour, 3 * hour, 2 * hour], 1) == pytest.approx(12.0)
+    assert cluster_hours([1 * hour, 5 * hour], 8) == pytest.approx(5.0)  # never below the longest job
+    assert cluster_hours([], 4) == 0.0
+    with pytest.raises(ValueError, match="cores must be a positive integer, got 0"):
+        cluster_hours([1.0], 0)
+    with pytest.raises(ValueError, match="job times must be finite"):
+        cluster_hours([1.0, float("nan")], 2)
 
 
 def test_write_docs_replaces_only_the_marked_block(sweep_out, tmp_path, monkeypatch):

@@ -11,6 +11,7 @@ between the baselines markers of a markdown file and the learning-curve figure.
 
 from __future__ import annotations
 
+import heapq
 import json
 import os
 import time
@@ -115,6 +116,8 @@ class SweepResults:
         job_provenance: the distinct ``(commit, tradyn version, machine)`` the done jobs recorded.
         threads: the distinct thread counts the done jobs ran with.
         presets: the distinct planner presets of the planning jobs.
+        job_cpu_s: done job name -> its wall time x threads (CPU-seconds); None where the job
+            recorded no thread count.
     """
 
     out: Path
@@ -128,6 +131,25 @@ class SweepResults:
     job_provenance: list[tuple[str, str, str]] = field(default_factory=list)
     threads: list[int] = field(default_factory=list)
     presets: list[str] = field(default_factory=list)
+    job_cpu_s: dict[str, float | None] = field(default_factory=dict)
+
+
+def cluster_hours(job_seconds: list[float], cores: int) -> float:
+    """Wall time (h) of jobs of the given lengths (s, one core each) on ``cores`` cores, each
+    next-longest job going to the first free core (longest-processing-time-first packing: at
+    most 4/3 of the shortest possible, and never below the longest job)."""
+    if isinstance(cores, bool) or not isinstance(cores, int) or cores < 1:
+        raise ValueError(f"cores must be a positive integer, got {cores!r}")
+    if any(not np.isfinite(t) or t < 0 for t in job_seconds):
+        raise ValueError(f"job times must be finite and >= 0 s, got {job_seconds!r}")
+    free = [0.0] * cores  # a heap of the times at which each core is next free
+    for t in sorted(job_seconds, reverse=True):
+        heapq.heapreplace(free, free[0] + t)
+    return max(free) / 3600.0
+
+
+CLUSTER_CORES = (4, 8, 16, 32)
+"""Cluster sizes the report's cost note extrapolates to."""
 
 
 def _success(distance: Any) -> np.ndarray:
@@ -329,6 +351,7 @@ def load_results(out: str | Path, random: bool = True) -> SweepResults:
         job_provenance=sorted(provenance),
         threads=sorted({r["threads"] for r in records if "threads" in r}),
         presets=presets,
+        job_cpu_s={r["job"]: r["wall_time_s"] * r["threads"] if "threads" in r else None for r in records},
     )
 
 
@@ -470,6 +493,9 @@ def report_markdown(results: SweepResults, reps: int = 2000, figure: str | None 
         "(training and every evaluation) x torch threads ('-': threads not recorded). Decision time: mean `predict` time per step; "
         "batched: a planning shard's wall time / (tasks x steps), its tasks planned in one batch.",
     ]
+    cost = _cost_note(results)
+    if cost:
+        notes += ["", cost]
     if reference is None:
         notes += ["", f"No {REFERENCE} evaluation is complete: no probabilities of improvement."]
     if results.left_out:
@@ -479,6 +505,22 @@ def report_markdown(results: SweepResults, reps: int = 2000, figure: str | None 
         lines += ["", f"![learning curves]({figure})", "", _caption(results)]
     lines.append(MARKER_END)
     return "\n".join(lines)
+
+
+def _cost_note(results: SweepResults) -> str:
+    """The sweep's measured CPU time and its extrapolated wall time on clusters of
+    :data:`CLUSTER_CORES` cores ('' when some job recorded no thread count)."""
+    if not results.job_cpu_s or any(t is None for t in results.job_cpu_s.values()):
+        return ""
+    times = list(results.job_cpu_s.values())
+    longest = max(results.job_cpu_s, key=results.job_cpu_s.get)
+    on = ", ".join(f"{c} cores {cluster_hours(times, c):.1f} h" for c in CLUSTER_CORES)
+    return (
+        f"Cost: the {len(times)} done jobs took {sum(times) / 3600:.1f} CPU-hours (job wall time x threads); "
+        f"the longest, `{longest}`, {results.job_cpu_s[longest] / 3600:.2f} h. On a Ray cluster of free cores, "
+        f"one core per job (`--threads 1`), packing these job times longest first: {on} "
+        "(`tradyn_agent.sweeps.report.cluster_hours`; a core like this machine's)."
+    )
 
 
 def _caption(results: SweepResults) -> str:
