@@ -35,6 +35,7 @@ import gymnasium as gym
 import numpy as np
 
 import tradyn_env
+from tradyn_agent.provenance import short_commit
 from tradyn_env.dynamics import RobotParams, exact_step_arrays
 from tradyn_env.terrain import TRAIN_TERRAINS, builtin_terrain
 
@@ -191,7 +192,7 @@ def run_benchmarks(quick: bool, repeats: int, note: str = DEFAULT_NOTE) -> str:
         "## Environment",
         "",
         f"Measured by `python benchmarks/bench_env.py`{' --quick' if quick else ''} on {date} "
-        f"({elapsed:.0f} s). Env-steps per second, best and median of {repeats} timed runs after a "
+        f"({elapsed:.0f} s) at commit {short_commit()}. Env-steps per second, best and median of {repeats} timed runs after a "
         "warm-up; autoresets (every 50 steps) included; the 50 training layouts are built before timing.",
         "",
         "| Workload | Steps per run | Env-steps/s (best) | Env-steps/s (median) |",

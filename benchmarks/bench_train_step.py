@@ -35,8 +35,10 @@ from tradyn_agent.provenance import machine_description, short_commit
 from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
 
 VARIANTS = {
-    "reference": {"adam_fused": False},
-    "fused_adam": {"adam_fused": True},
+    "reference": {"adam_fused": False, "bf16": True},
+    "fused_adam": {"adam_fused": True, "bf16": True},
+    # The same step without autocast: the fast path on CPUs without bf16 matrix units.
+    "float32": {"adam_fused": True, "bf16": False},
 }
 MODULE_PART = {
     "e_trans": "context encoder",
@@ -191,7 +193,7 @@ def run(batch_size: int, repeats: int, ds, variants: list[str], profiled: tuple[
         model = TradynModel(terrain_lookup=True)
         model.load_state_dict(base.state_dict())
         opt = torch.optim.Adam(model.parameters(), lr=1e-3, eps=1e-4, fused=v["adam_fused"] or None)
-        cfg = TrainConfig(batch_size=batch_size, bf16=True)
+        cfg = TrainConfig(batch_size=batch_size, bf16=v["bf16"])
         steps[name] = (
             model,
             make_step(model, opt, cfg, ds, np.random.default_rng(0), torch.Generator().manual_seed(0), batch_size),

@@ -29,7 +29,7 @@ from tradyn_agent.envaccess import env_views
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset, optimize, planning_cost, shift_warm_start
-from tradyn_agent.runtime import resolve_device
+from tradyn_agent.runtime import resolve_device, warn_if_slow_bf16
 from tradyn_env import MAX_EPISODE_STEPS
 from tradyn_env.dynamics import exact_step_arrays
 from tradyn_env.env import TerrainUnicycleEnv
@@ -268,6 +268,8 @@ class MPCPolicy(_RecedingHorizonPolicy):
         self.use_context = bool(use_context)
         self.online_calibration = bool(online_calibration) and self.use_context
         self.bf16 = bool(bf16)
+        if self.bf16:
+            warn_if_slow_bf16(self.device, "MPCPolicy(bf16=True)", "bf16=False plans in float32")
         self._calibration: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._maps: list[Terrain] = []
         self._table: TerrainTable | None = None

@@ -58,6 +58,34 @@ def set_threads(threads: int | None, kind: str) -> int:
     return n
 
 
+def native_bf16_cpu() -> bool:
+    """Whether this CPU runs bfloat16 matrix products in hardware (oneDNN's bf16 path: AVX-512 or
+    AMX). Where it does not (e.g. AVX2-only CPUs), torch falls back to a reference kernel: on a
+    2-core AMD EPYC with AVX2, a 256x200 by 200x800 product took 18 ms in bf16 against 1 ms in
+    float32 (docs/performance.md, "bfloat16 and the CPU")."""
+    import torch
+
+    check = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
+    return True if check is None else bool(check())  # an unknown torch: assume native, do not warn
+
+
+BF16_SLOW_HINT = (
+    "this CPU has no bfloat16 matrix units (AVX-512 or AMX), so bf16 matrix products run in a slow "
+    "fallback, about 10-18x slower than float32 here"
+)
+
+
+def warn_if_slow_bf16(device: torch.device | str, what: str, float32_hint: str) -> None:
+    """Warn (``UserWarning``) that ``what`` asks for bf16 on a CPU without bf16 matrix units, and
+    name the float32 alternative ``float32_hint``; silent on other devices and on such CPUs."""
+    import warnings
+
+    import torch
+
+    if torch.device(device).type == "cpu" and not native_bf16_cpu():
+        warnings.warn(f"{what}: {BF16_SLOW_HINT}; {float32_hint}", UserWarning, stacklevel=3)
+
+
 def resolve_device(device: str | torch.device) -> torch.device:
     """``device`` as a torch device this build and machine can use (ValueError in one line otherwise)."""
     import torch

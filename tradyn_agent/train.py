@@ -31,6 +31,7 @@ from tradyn_agent.data import Batch, Dataset, load_dataset, sample_batch
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
+from tradyn_agent.runtime import warn_if_slow_bf16
 from tradyn_env.dynamics import PAPER_PARAM_RANGES
 from tradyn_env.terrain import builtin_terrain
 
@@ -355,6 +356,10 @@ class Trainer:
         self.cfg = cfg
         self.out = Path(cfg.out)
         self.device = torch.device(cfg.device)
+        if cfg.bf16:
+            warn_if_slow_bf16(
+                self.device, "training with bf16 autocast", "without it (--bf16 off) it trains in float32"
+            )
         self.dataset = dataset if dataset is not None else load_dataset(cfg.data)
         torch.manual_seed(cfg.seed)  # weight init only; everything later uses explicit generators
         self.model = TradynModel(terrain_lookup=cfg.terrain_lookup).to(self.device)

@@ -34,3 +34,26 @@ def test_resolve_device():
     if not torch.cuda.is_available():
         with pytest.raises(ValueError, match="'cuda:1' is not available"):
             resolve_device("cuda:1")
+
+
+def test_bf16_on_a_cpu_without_bf16_units_warns(monkeypatch):
+    import warnings
+
+    import tradyn_env
+    from tradyn_agent import runtime
+    from tradyn_agent.policy import MPCPolicy
+    from tradyn_agent.pretrained import load_model
+
+    assert isinstance(runtime.native_bf16_cpu(), bool)
+    model = load_model("tradyn")
+    monkeypatch.setattr(runtime, "native_bf16_cpu", lambda: False)
+    with pytest.warns(UserWarning, match=r"MPCPolicy\(bf16=True\): this CPU has no bfloat16 matrix units"):
+        MPCPolicy(model, tradyn_env.builtin_terrain(0), bf16=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        MPCPolicy(model, tradyn_env.builtin_terrain(0))  # float32: nothing to say
+        runtime.warn_if_slow_bf16("meta", "on another device", "-")  # only CPUs are checked
+    monkeypatch.setattr(runtime, "native_bf16_cpu", lambda: True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        MPCPolicy(model, tradyn_env.builtin_terrain(0), bf16=True)
