@@ -371,3 +371,58 @@ def test_closing_the_local_executor_ends_its_workers(tmp_path):
     outcomes.close()
     assert not [p for p in workers if p.is_alive()]
     assert not (tmp_path / "out" / "long" / "error.json").exists()
+
+
+class _FakeRay:
+    """Just enough of Ray for run_ray's control flow: tasks never finish on their own."""
+
+    class exceptions:  # noqa: N801 - mirrors ray.exceptions
+        class TaskCancelledError(Exception):
+            pass
+
+        class RayTaskError(Exception):
+            pass
+
+    def __init__(self):
+        self.cancelled = set()
+
+    def is_initialized(self):
+        return True
+
+    def remote(self, **_):
+        class Remote:
+            def __init__(self, fn):
+                self.n = 0
+
+            def remote(self, *args):
+                self.n += 1
+                return (self.n, args[1])  # a ref: (id, job name)
+
+        return Remote
+
+    def wait(self, refs, num_returns, timeout):
+        done = [r for r in refs if r in self.cancelled][:num_returns]
+        return done, [r for r in refs if r not in done]
+
+    def cancel(self, ref):
+        self.cancelled.add(ref)
+
+    def get(self, ref):
+        raise self.exceptions.TaskCancelledError(f"task {ref} cancelled")
+
+
+def test_stopping_the_ray_executor_cancels_every_task(tmp_path, monkeypatch):
+    from tradyn_agent.sweeps import executors
+
+    sweep = _write(
+        tmp_path,
+        _LONG_PPO + f'\n[[job]]\nkind = "planning"\nname = "later"\nvariant = "oracle"\nn_tasks = 1\n{TINY_PLANNER}\n',
+    )
+    jobs = [(job, tmp_path / "out" / job.name) for job in load_sweep(sweep).jobs]
+    fake = _FakeRay()
+    monkeypatch.setattr(executors, "import_ray", lambda: fake)
+    polls = iter([False, False, True])
+    outcomes = list(executors.run_ray(jobs, workers=1, threads=1, stop=lambda: next(polls, True)))
+    assert [(o["job"], o["status"]) for o in outcomes] == [("long", "stopped"), ("later", "stopped")]
+    assert len(fake.cancelled) == 2
+    assert not list((tmp_path / "out").rglob("error.json"))
