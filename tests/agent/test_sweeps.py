@@ -426,3 +426,20 @@ def test_stopping_the_ray_executor_cancels_every_task(tmp_path, monkeypatch):
     assert [(o["job"], o["status"]) for o in outcomes] == [("long", "stopped"), ("later", "stopped")]
     assert len(fake.cancelled) == 2
     assert not list((tmp_path / "out").rglob("error.json"))
+
+
+def test_a_job_records_the_commit_it_started_at(tmp_path, monkeypatch):
+    from tradyn_agent import provenance
+    from tradyn_agent.sweeps.jobs import KINDS, JobKind, run_job
+
+    commits = iter(["a" * 40, "b" * 40])
+    now = {"commit": next(commits)}
+    monkeypatch.setattr(provenance, "git_commit", lambda: now["commit"])
+
+    def run(config, folder):
+        now["commit"] = next(commits)  # the checkout changes while the job runs
+        return {}
+
+    monkeypatch.setitem(KINDS, "test-kind", JobKind("test-kind", {}, run))
+    assert run_job("test-kind", "j", {}, str(tmp_path), 1)["status"] == "done"
+    assert json.loads((tmp_path / "result.json").read_text())["provenance"]["commit"] == "a" * 40

@@ -137,7 +137,7 @@ def run_job(kind: str, name: str, config: dict[str, Any], folder: str, threads: 
     """Run one job in ``folder`` (absolute) with ``threads`` torch threads; never raises.
 
     Writes ``result.json`` (``job``, ``kind``, ``config``, ``result``, ``threads``, ``provenance``:
-    tradyn version, commit and machine, and ``wall_time_s``) on success,
+    tradyn version, commit and machine as the job started, and ``wall_time_s``) on success,
     else ``error.json`` (``type``, ``message``, ``traceback``). Returns ``{"job", "status",
     "error"}`` with status ``"done"``, ``"failed"`` or ``"stopped"``: inside
     :func:`~tradyn_agent.interrupts.stop_on_signals` (the local executor's workers), a signal
@@ -151,11 +151,13 @@ def run_job(kind: str, name: str, config: dict[str, Any], folder: str, threads: 
     path.mkdir(parents=True, exist_ok=True)
     (path / ERROR_FILE).unlink(missing_ok=True)
     torch.set_num_threads(threads)
+    # The checkout as the job starts: the code it runs (the tree may change while it runs).
+    provenance = run_metadata(machine=machine_description())
     t0 = time.perf_counter()
     try:
         result = KINDS[kind].run(config, path)  # a job that finishes keeps its result, stop or not
         record = {"job": name, "kind": kind, "config": config, "result": result, "threads": threads}
-        record["provenance"] = run_metadata(machine=machine_description())
+        record["provenance"] = provenance
         write_json(path / RESULT_FILE, record | {"wall_time_s": time.perf_counter() - t0})
     except JobInterrupted as exc:
         return {"job": name, "status": "stopped", "error": None, "message": exc.message}
