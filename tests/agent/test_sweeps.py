@@ -443,3 +443,29 @@ def test_a_job_records_the_commit_it_started_at(tmp_path, monkeypatch):
     monkeypatch.setitem(KINDS, "test-kind", JobKind("test-kind", {}, run))
     assert run_job("test-kind", "j", {}, str(tmp_path), 1)["status"] == "done"
     assert json.loads((tmp_path / "result.json").read_text())["provenance"]["commit"] == "a" * 40
+
+
+def test_jobs_option_runs_only_the_matching_jobs(tmp_path, capsys):
+    plan = f'kind = "planning"\nvariant = "oracle"\nn_tasks = 1\n{TINY_PLANNER}\n'
+    sweep = _write(tmp_path, "".join(f'[[job]]\nname = "{n}"\n{plan}\n' for n in ("plan-a", "plan-b", "other")))
+    out = tmp_path / "out"
+    with pytest.raises(ValueError, match=r"job pattern\(s\) \['nope\*'\] match no job of the sweep"):
+        run_sweep(sweep, out, progress=False, only=["plan*", "nope*"])
+    assert not out.exists()  # refused before anything was written
+    with pytest.raises(SystemExit) as exit_info:  # exit 1: a job is still pending
+        main(["sweep", "run", str(sweep), "--out", str(out), "--jobs", "plan-*", "--quiet"])
+    assert exit_info.value.code == 1
+    assert {s.name: s.status for s in sweep_status(out)} == {"plan-a": "done", "plan-b": "done", "other": "pending"}
+    assert "2 done, 0 failed, 1 pending of 3 jobs" in capsys.readouterr().out
+
+
+def test_a_job_done_meanwhile_is_not_run_again(tmp_path, monkeypatch):
+    from tradyn_agent.sweeps.jobs import KINDS, JobKind, run_job
+
+    def run(config, folder):
+        raise AssertionError("ran again")
+
+    monkeypatch.setitem(KINDS, "test-kind", JobKind("test-kind", {}, run))
+    (tmp_path / "result.json").write_text('{"job": "j"}\n')  # written by another run into the folder
+    assert run_job("test-kind", "j", {}, str(tmp_path), 1) == {"job": "j", "status": "done", "error": None}
+    assert (tmp_path / "result.json").read_text() == '{"job": "j"}\n'

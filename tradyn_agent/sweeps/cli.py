@@ -34,7 +34,14 @@ def _report(statuses: list[JobStatus]) -> None:
 def _cmd_run(args: argparse.Namespace) -> None:
     try:
         statuses = run_sweep(
-            args.sweep, args.out, args.executor, args.workers, args.threads, args.address, progress=not args.quiet
+            args.sweep,
+            args.out,
+            args.executor,
+            args.workers,
+            args.threads,
+            args.address,
+            progress=not args.quiet,
+            only=args.jobs,
         )
     except ImportError as exc:  # the ray extra; main's generic hint names other extras
         print(f"tradyn sweep: error: {exc}", file=sys.stderr)
@@ -82,6 +89,9 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--workers", type=positive_int, default=1, help="jobs at once (default: %(default)s)")
     r.add_argument("--threads", type=positive_int, default=1, help="torch threads per job (default: %(default)s)")
     r.add_argument("--address", default=None, help="Ray cluster address (ray; default: RAY_ADDRESS, else local)")
+    r.add_argument(
+        "--jobs", nargs="+", default=None, metavar="PATTERN", help="run only the jobs matching these names ('plan*')"
+    )
     r.add_argument("--quiet", action="store_true", help="no progress bar")
     r.set_defaults(func=_cmd_run)
 

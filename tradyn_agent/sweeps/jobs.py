@@ -148,6 +148,8 @@ def run_job(kind: str, name: str, config: dict[str, Any], folder: str, threads: 
     import torch
 
     path = Path(folder)
+    if (path / RESULT_FILE).is_file():  # done since the sweep was started, e.g. by a `--jobs` run
+        return {"job": name, "status": "done", "error": None}
     path.mkdir(parents=True, exist_ok=True)
     (path / ERROR_FILE).unlink(missing_ok=True)
     torch.set_num_threads(threads)

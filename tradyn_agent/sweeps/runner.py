@@ -7,8 +7,9 @@ exists is done and skipped on rerun; failed (``error.json``) and pending jobs ru
 
 from __future__ import annotations
 
+import fnmatch
 import json
-from collections.abc import Iterator
+from collections.abc import Iterator, Sequence
 from contextlib import closing
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -70,6 +71,7 @@ def run_sweep(
     threads: int = 1,
     address: str | None = None,
     progress: bool = True,
+    only: Sequence[str] | None = None,
 ) -> list[JobStatus]:
     """Run the jobs of the sweep file ``sweep`` that are not done in ``out``; returns every job's status.
 
@@ -81,6 +83,8 @@ def run_sweep(
         threads: torch threads per job (ray: CPUs each task requests).
         address: Ray cluster address (ray only; default ``RAY_ADDRESS``, else Ray starts here).
         progress: show a progress bar over jobs.
+        only: run just the jobs whose names match one of these shell-style patterns (``fnmatch``,
+            e.g. ``"plan*"``); each pattern must match some job. None: every job.
 
     A SIGINT or SIGTERM stops the sweep cleanly: no job starts after it, running jobs stop at
     their next checkpoint (local; Ray cancels its tasks), no worker is left running, and
@@ -97,9 +101,10 @@ def run_sweep(
     if executor == "ray":
         import_ray()  # refuse before anything is written
     spec = load_sweep(sweep)
+    selected = _select(spec.jobs, only)  # refuse a bad pattern before anything is written
     out = Path(out).resolve()
     _claim(out, spec.path, spec.sha256, spec.jobs)
-    todo = [(job, job_folder(out, job.name)) for job in spec.jobs]
+    todo = [(job, job_folder(out, job.name)) for job in selected]
     todo = [(job, folder) for job, folder in todo if not (folder / RESULT_FILE).is_file()]
     if todo:
         with stop_on_signals():
@@ -127,6 +132,18 @@ def run_sweep(
                     + "".join(f"\n  {message}" for message in stopped),
                 )
     return sweep_status(out)
+
+
+def _select(jobs: list[JobSpec], only: Sequence[str] | None) -> list[JobSpec]:
+    """The jobs whose names match a pattern of ``only`` (all for None), in the sweep's order."""
+    if only is None:
+        return jobs
+    if isinstance(only, str) or not all(isinstance(p, str) for p in only):
+        raise TypeError(f"only must be a list of name patterns, got {only!r}")
+    unmatched = [p for p in only if not any(fnmatch.fnmatchcase(job.name, p) for job in jobs)]
+    if unmatched:
+        raise ValueError(f"job pattern(s) {unmatched} match no job of the sweep; its jobs are {[j.name for j in jobs]}")
+    return [job for job in jobs if any(fnmatch.fnmatchcase(job.name, p) for p in only)]
 
 
 def sweep_status(out: str | Path) -> list[JobStatus]:
