@@ -183,7 +183,7 @@ def test_cli_writes_table_and_figure_next_to_the_report(sweep_out, capsys):
     assert random[1] == "1" and random[5].endswith(" ms") and 0 <= float(random[7].split()[0]) <= 100
     # Done jobs x 2 threads: 3 SAC x 3600 s, 2 PPO x 90 s, planning 10 + 20 + 1 + 10 s.
     assert "Cost: the 9 done jobs took 6.1 CPU-hours" in text and "the longest, `sac-seed0`, 2.00 h" in text
-    assert "4 cores 2.0 h, 8 cores 2.0 h" in text
+    assert "2 cores 4.0 h, 4 cores 2.0 h, 8 cores 2.0 h" in text  # 2 cores: two SAC jobs on one
 
 
 def test_cluster_hours_packs_longest_first():

@@ -148,8 +148,8 @@ def cluster_hours(job_seconds: list[float], cores: int) -> float:
     return max(free) / 3600.0
 
 
-CLUSTER_CORES = (4, 8, 16, 32)
-"""Cluster sizes the report's cost note extrapolates to."""
+CLUSTER_CORES = (2, 4, 8, 16, 32)
+"""Core counts the report's cost note extrapolates to (2: a machine like the 2-core one here)."""
 
 
 def _success(distance: Any) -> np.ndarray:
@@ -517,9 +517,9 @@ def _cost_note(results: SweepResults) -> str:
     on = ", ".join(f"{c} cores {cluster_hours(times, c):.1f} h" for c in CLUSTER_CORES)
     return (
         f"Cost: the {len(times)} done jobs took {sum(times) / 3600:.1f} CPU-hours (job wall time x threads); "
-        f"the longest, `{longest}`, {results.job_cpu_s[longest] / 3600:.2f} h. On a Ray cluster of free cores, "
-        f"one core per job (`--threads 1`), packing these job times longest first: {on} "
-        "(`tradyn_agent.sweeps.report.cluster_hours`; a core like this machine's)."
+        f"the longest, `{longest}`, {results.job_cpu_s[longest] / 3600:.2f} h. These job times packed longest "
+        f"first onto free cores, one job per core (`--workers N --threads 1` locally, or a Ray cluster): {on} "
+        "(`tradyn_agent.sweeps.report.cluster_hours`; cores as fast as those the jobs ran on)."
     )
 
 
