@@ -103,8 +103,10 @@ def run_local(
             pool.shutdown(wait=True)
         else:
             stop_event.set()
-            pool.shutdown(wait=False, cancel_futures=True)  # idle workers exit on their own
-            workers_left = set(multiprocessing.active_children()) - before
+            # The pool's own record of its workers, and every child started since it was made.
+            workers_left = set((getattr(pool, "_processes", None) or {}).values())
+            workers_left |= set(multiprocessing.active_children()) - before
+            pool.shutdown(wait=False, cancel_futures=True)  # idle workers exit once no job runs
             _signal_workers(workers_left)
             deadline = time.monotonic() + grace_s
             for process in workers_left:
@@ -118,7 +120,10 @@ def _signal_workers(processes: set[multiprocessing.process.BaseProcess]) -> None
     """One SIGTERM to each live process (a worker waiting for work ignores it)."""
     for process in processes:
         if process.is_alive():
-            os.kill(process.pid, signal.SIGTERM)
+            try:
+                os.kill(process.pid, signal.SIGTERM)
+            except ProcessLookupError:  # it exited since is_alive()
+                pass
 
 
 def import_ray():
