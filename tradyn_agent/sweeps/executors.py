@@ -91,7 +91,7 @@ def run_local(
                 stop_event.set()
                 for future in [f for f in futures if f.cancel()]:
                     del futures[future]  # never dispatched to a worker: pending on rerun
-                _signal_workers(set(multiprocessing.active_children()) - before)
+                _signal_workers(_workers(pool, before))
             done, _ = wait(futures, timeout=0.5, return_when=FIRST_COMPLETED)
             for future in done:
                 job, folder = futures.pop(future)
@@ -103,9 +103,7 @@ def run_local(
             pool.shutdown(wait=True)
         else:
             stop_event.set()
-            # The pool's own record of its workers, and every child started since it was made.
-            workers_left = set((getattr(pool, "_processes", None) or {}).values())
-            workers_left |= set(multiprocessing.active_children()) - before
+            workers_left = _workers(pool, before)  # before shutdown, which drops the pool's record
             pool.shutdown(wait=False, cancel_futures=True)  # idle workers exit once no job runs
             _signal_workers(workers_left)
             deadline = time.monotonic() + grace_s
@@ -114,6 +112,11 @@ def run_local(
                 if process.is_alive():
                     process.kill()
                     process.join()
+
+
+def _workers(pool: ProcessPoolExecutor, before: set) -> set[multiprocessing.process.BaseProcess]:
+    """The pool's worker processes: its own record of them, and every child started since ``before``."""
+    return set((getattr(pool, "_processes", None) or {}).values()) | (set(multiprocessing.active_children()) - before)
 
 
 def _signal_workers(processes: set[multiprocessing.process.BaseProcess]) -> None:
