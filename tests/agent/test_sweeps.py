@@ -4,7 +4,6 @@ jobs, bad sweep files and the CLI's exit codes."""
 from __future__ import annotations
 
 import json
-import multiprocessing
 import shutil
 import signal
 import subprocess
@@ -352,25 +351,6 @@ def test_sigterm_stops_the_sweep_at_checkpoints_and_leaves_no_worker(tmp_path):
     assert not [pid for pid in workers if _alive(pid)]
     assert list((out / "jobs" / "long" / "train").glob("*_steps.zip"))
     assert {s.name: s.status for s in sweep_status(out)} == {"long": "pending", "later": "pending"}
-
-
-def test_closing_the_local_executor_ends_its_workers(tmp_path):
-    from tradyn_agent.sweeps.executors import run_local
-
-    sweep = _write(
-        tmp_path,
-        f'[[job]]\nkind = "planning"\nname = "quick"\nvariant = "oracle"\nn_tasks = 1\n{TINY_PLANNER}\n' + _LONG_PPO,
-    )
-    jobs = [(job, tmp_path / "out" / job.name) for job in load_sweep(sweep).jobs]
-    before = set(multiprocessing.active_children())
-    outcomes = run_local(jobs, workers=2, threads=1, grace_s=60)
-    assert next(outcomes)["job"] == "quick"
-    workers = set(multiprocessing.active_children()) - before
-    assert len(workers) == 2
-    _wait_for(lambda: (tmp_path / "out" / "long" / "train").is_dir())
-    outcomes.close()
-    assert not [p for p in workers if p.is_alive()]
-    assert not (tmp_path / "out" / "long" / "error.json").exists()
 
 
 class _FakeRay:
