@@ -109,7 +109,7 @@ def test_a_run_resumed_under_other_code_names_every_commit(tmp_path, monkeypatch
 
 def test_first_200_steps_are_reproducible(tmp_path):
     torch.set_num_threads(1)
-    rec = tiny_recipe(steps=(200, 1), batch=8, checkpoint_every=100)
+    rec = tiny_recipe(steps=(200, 1), batch=2, checkpoint_every=100)
     runs = []
     for k in range(2):
         run_recipe(rec, tmp_path / f"r{k}", seed=0, progress=False)
