@@ -186,6 +186,18 @@ def test_cli_writes_table_and_figure_next_to_the_report(sweep_out, capsys):
     assert "2 cores 4.0 h, 4 cores 2.0 h, 8 cores 2.0 h" in text  # 2 cores: two SAC jobs on one
 
 
+def test_the_report_names_the_commit_before_it_writes(sweep_out, tmp_path, monkeypatch):
+    from tradyn_agent.sweeps import report
+
+    figure = tmp_path / "curves.png"
+    # Writing the figure into a clean checkout makes it dirty: the report must name the checkout
+    # as it was before its own outputs.
+    monkeypatch.setattr(report, "git_commit", lambda: "abcdef0" + ("-dirty" if figure.exists() else ""))
+    md, _ = write_sweep_report(load_results(sweep_out, random=False), tmp_path / "report.md", figure, reps=50)
+    assert figure.stat().st_size > 0
+    assert "report by `tradyn sweep report` at commit abcdef0," in md.read_text()
+
+
 def test_cluster_hours_packs_longest_first():
     hour = 3600.0
     # 3, 3 on two cores, then 2, 2 (each core at 5 h), then the last 2 h job: 7 h.

@@ -33,7 +33,7 @@ from tradyn_agent.baselines import (
     write_between_markers,
 )
 from tradyn_agent.pretrained import PRETRAINED
-from tradyn_agent.provenance import machine_description, short_commit
+from tradyn_agent.provenance import git_commit, machine_description, short_commit
 from tradyn_agent.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
 from tradyn_agent.sweeps.jobs import RESULT_FILE
 from tradyn_agent.sweeps.runner import SWEEP_RECORD, sweep_status
@@ -426,7 +426,7 @@ def _row(agent: AgentRuns, s: dict[str, Interval]) -> str:
     return "| " + " | ".join(cells) + " |"
 
 
-def _provenance(results: SweepResults) -> str:
+def _provenance(results: SweepResults, commit: str | None = None) -> str:
     sweep = results.sweep
     source = Path(str(sweep.get("source", "?")))
     try:
@@ -450,25 +450,28 @@ def _provenance(results: SweepResults) -> str:
     if results.presets:
         parts.append("planner preset " + ", ".join(f"`{p}`" for p in results.presets))
     parts.append(
-        f"report by `tradyn sweep report` at commit {short_commit()}, {machine_description()} · "
+        f"report by `tradyn sweep report` at commit {short_commit(commit)}, {machine_description()} · "
         f"{time.strftime('%Y-%m-%d')}.*"
     )
     return " · ".join(parts)
 
 
-def report_markdown(results: SweepResults, reps: int = 2000, figure: str | None = None) -> str:
+def report_markdown(
+    results: SweepResults, reps: int = 2000, figure: str | None = None, commit: str | None = None
+) -> str:
     """The block between the baselines markers: provenance line, table, notes, figure link.
 
     Args:
         results: from :func:`load_results`.
         reps: bootstrap replicates of every interval.
         figure: path of the learning-curve figure relative to the markdown file (None: no figure).
+        commit: the commit the report names as its own (None: this checkout's, now).
     """
     reference = results.agents.get(REFERENCE)
     split, seed, n_tasks = results.tasks
     lines = [
         MARKER_START,
-        _provenance(results),
+        _provenance(results, commit),
         "",
         "| agent | runs | env steps | training wall time | CPU-hours | decision time/step "
         "| success@5cm IQM | success@5cm mean | energy IQM | energy mean "
@@ -594,9 +597,10 @@ def write_sweep_report(
     Returns ``(markdown path, figure path or None)``.
     """
     md = Path(md)
+    commit = git_commit() or "unknown"  # before writing: the report's own outputs are not a change
     png = None
     if figure is not None and results.curves:
         png = plot_learning_curves(results, figure, reps)
     rel = None if png is None else Path(os.path.relpath(png.resolve(), md.resolve().parent)).as_posix()
-    write_between_markers(md, report_markdown(results, reps, rel))
+    write_between_markers(md, report_markdown(results, reps, rel, commit))
     return md, png
