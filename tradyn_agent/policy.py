@@ -24,6 +24,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
+from tradyn_agent.bf16 import bf16_autocast
 from tradyn_agent.calibration import collect_calibration  # noqa: F401 - importable from here, its former home
 from tradyn_agent.envaccess import env_views
 from tradyn_agent.lookup import TerrainTable
@@ -469,7 +470,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         ids = torch.as_tensor(self._map_ids, device=self.device)
         xy = 0.0
         for i, m in enumerate(self.models):
-            with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.bf16):
+            with bf16_autocast(self.device, enabled=self.bf16):
                 mean, _ = m.predict_normalised(
                     x0, u_t, self.belief(np.arange(n), i), self._table, ids, return_var=False
                 )
@@ -497,7 +498,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
                 for s in range(0, t * c, MAX_ROWS):
                     sl = slice(s, s + MAX_ROWS)
                     first, last = int(rows_task[sl][0]), int(rows_task[sl][-1])  # the chunk's tasks
-                    with torch.autocast(device_type=dev.type, dtype=torch.bfloat16, enabled=self.bf16):
+                    with bf16_autocast(dev, enabled=self.bf16):
                         mean, _ = m.predict_normalised(
                             rows_x0[sl],
                             flat[sl],

@@ -62,7 +62,8 @@ def native_bf16_cpu() -> bool:
     """Whether this CPU runs bfloat16 matrix products in hardware (oneDNN's bf16 path: AVX-512 or
     AMX). Where it does not (e.g. AVX2-only CPUs), torch falls back to a reference kernel: on a
     2-core AMD EPYC with AVX2, a 256x200 by 200x800 product took 18 ms in bf16 against 1 ms in
-    float32 (docs/performance.md, "bfloat16 and the CPU")."""
+    float32 (docs/performance.md, "bfloat16 and the CPU"); :mod:`tradyn_agent.bf16` then computes
+    bf16 products as rounded float32 products."""
     import torch
 
     check = getattr(torch.ops.mkldnn, "_is_mkldnn_bf16_supported", None)
@@ -70,14 +71,14 @@ def native_bf16_cpu() -> bool:
 
 
 BF16_SLOW_HINT = (
-    "this CPU has no bfloat16 matrix units (AVX-512 or AMX), so bf16 matrix products run in a slow "
-    "fallback, about 10-18x slower than float32 here"
+    "this CPU has no bfloat16 matrix units (AVX-512 or AMX), so bf16 matrix products run as float32 "
+    "products rounded to bf16 (tradyn_agent.bf16), with bf16 conversions on top: about 2x slower than float32 here"
 )
 
 
 def warn_if_slow_bf16(device: torch.device | str, what: str, float32_hint: str) -> None:
     """Warn (``UserWarning``) that ``what`` asks for bf16 on a CPU without bf16 matrix units, and
-    name the float32 alternative ``float32_hint``; silent on other devices and on such CPUs."""
+    name the float32 alternative ``float32_hint``; silent on other devices and on CPUs with them."""
     import warnings
 
     import torch

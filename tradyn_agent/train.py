@@ -27,11 +27,11 @@ import torch
 from torch.profiler import record_function
 from tqdm.auto import tqdm
 
+from tradyn_agent.bf16 import bf16_autocast, bf16_products
 from tradyn_agent.data import Batch, Dataset, load_dataset, sample_batch
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
-from tradyn_agent.runtime import warn_if_slow_bf16
 from tradyn_env.dynamics import PAPER_PARAM_RANGES
 from tradyn_env.terrain import builtin_terrain
 
@@ -76,7 +76,9 @@ class TrainConfig:
     the belief's first two dimensions give :func:`param_targets` (:func:`pretrain_context`);
     meant for fine-tuning (``init_from``) with ``param_weight`` > 0. 0 = off."""
     bf16: bool = False
-    """Autocast matrix products to bfloat16 (CPU AMX / CUDA)."""
+    """Autocast matrix products to bfloat16 (CPU AVX-512 / AMX, CUDA). On a CPU without bf16
+    matrix units they run as float32 products rounded to bf16 (:mod:`tradyn_agent.bf16`): the
+    same numerics, at close to float32 speed."""
     val_every: int = 250
     val_size: int = 512
     checkpoint_every: int = 100
@@ -356,10 +358,6 @@ class Trainer:
         self.cfg = cfg
         self.out = Path(cfg.out)
         self.device = torch.device(cfg.device)
-        if cfg.bf16:
-            warn_if_slow_bf16(
-                self.device, "training with bf16 autocast", "without it (--bf16 off) it trains in float32"
-            )
         self.dataset = dataset if dataset is not None else load_dataset(cfg.data)
         torch.manual_seed(cfg.seed)  # weight init only; everything later uses explicit generators
         self.model = TradynModel(terrain_lookup=cfg.terrain_lookup).to(self.device)
@@ -431,7 +429,7 @@ class Trainer:
         return {"val_" + k: v for k, v in terms.items()} | {"val_" + k: v for k, v in errs.items()}
 
     def _autocast(self):
-        return torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=self.cfg.bf16)
+        return bf16_autocast(self.device, enabled=self.cfg.bf16)
 
     def run(self, resume: bool = False, progress: bool = True, desc: str = "train") -> Path:
         """Train to ``cfg.steps`` (from the checkpoint with ``resume``); returns the run folder.
@@ -501,14 +499,16 @@ class Trainer:
                 batch = batch_to_torch(
                     sample_batch(self.dataset.train, self.rng, cfg.batch_size, cfg.window, cfg.max_context), self.device
                 )
-                with self._autocast():
-                    loss, terms = elbo_loss(self.model, batch, cfg, self.gen, step=self.step)
-                if not math.isfinite(terms["loss"]):
-                    raise FloatingPointError(
-                        f"non-finite loss at step {self.step}: {terms}; last checkpoint kept in {self.out}"
-                    )
-                self.opt.zero_grad(set_to_none=True)
-                loss.backward()
+                # The backward's bf16 products run where the forward's do (bf16.bf16_products).
+                with bf16_products(self.device, enabled=cfg.bf16):
+                    with torch.autocast(device_type=self.device.type, dtype=torch.bfloat16, enabled=cfg.bf16):
+                        loss, terms = elbo_loss(self.model, batch, cfg, self.gen, step=self.step)
+                    if not math.isfinite(terms["loss"]):
+                        raise FloatingPointError(
+                            f"non-finite loss at step {self.step}: {terms}; last checkpoint kept in {self.out}"
+                        )
+                    self.opt.zero_grad(set_to_none=True)
+                    loss.backward()
                 for group in self.opt.param_groups:
                     # Set every step (also after a resume, which may change --lr or the schedule).
                     group["lr"] = lr_at(cfg, self.step)
