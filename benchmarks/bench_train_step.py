@@ -7,7 +7,11 @@ windows). Variants, timed interleaved in one process (each step of each variant 
 over ``--repeats``), so that load from other jobs hits all of them alike:
 
 - ``reference``: ``torch.optim.Adam`` with its default (for-loop) update;
-- ``fused_adam``: ``Adam(fused=True)``, one kernel for all parameters (what ``Trainer`` runs).
+- ``fused_adam``: ``Adam(fused=True)``, one kernel for all parameters (what ``Trainer`` runs
+  where the CPU has bf16 matrix units);
+- ``emulated``: ``fused_adam`` with the bf16 products computed as float32 products rounded to
+  bf16 (``tradyn_agent.bf16``; what ``Trainer`` runs on CPUs without bf16 matrix units);
+- ``float32``: ``fused_adam`` without autocast.
 
 The profile (``torch.profiler``, two steps per variant) attributes each operator's own time to the
 model part whose forward created it (backward operators through their autograd sequence number)
@@ -21,6 +25,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import contextlib
 import time
 from pathlib import Path
 
@@ -29,6 +34,7 @@ import torch
 from torch.profiler import ProfilerActivity, profile, record_function
 
 from tradyn_agent.benchmarking import write_section
+from tradyn_agent.bf16 import Bf16ProductsInFloat32
 from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
 from tradyn_agent.model import TradynModel
 from tradyn_agent.provenance import machine_description, short_commit
@@ -37,7 +43,10 @@ from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
 VARIANTS = {
     "reference": {"adam_fused": False, "bf16": True},
     "fused_adam": {"adam_fused": True, "bf16": True},
-    # The same step without autocast: the fast path on CPUs without bf16 matrix units.
+    # bf16 autocast with the products as float32 products rounded to bf16 (tradyn_agent.bf16):
+    # what Trainer runs on CPUs without bf16 matrix units.
+    "emulated": {"adam_fused": True, "bf16": True, "emulate": True},
+    # The same step without autocast.
     "float32": {"adam_fused": True, "bf16": False},
 }
 MODULE_PART = {
@@ -164,15 +173,16 @@ def attribute(events, n_steps: int) -> dict[str, dict[str, float]]:
     return table
 
 
-def make_step(model, opt, cfg, ds, rng, gen, batch_size):
+def make_step(model, opt, cfg, ds, rng, gen, batch_size, emulate: bool = False):
     def step() -> None:
         with record_function("bench::data"):
             b = batch_to_torch(sample_batch(ds.train, rng, batch_size), torch.device("cpu"))
-        with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
-            loss = elbo_loss(model, b, cfg, gen, step=0)[0]
-        with record_function("bench::optimiser"):
-            opt.zero_grad(set_to_none=True)
-        loss.backward()
+        with Bf16ProductsInFloat32() if emulate else contextlib.nullcontext():
+            with torch.autocast("cpu", dtype=torch.bfloat16, enabled=cfg.bf16):
+                loss = elbo_loss(model, b, cfg, gen, step=0)[0]
+            with record_function("bench::optimiser"):
+                opt.zero_grad(set_to_none=True)
+            loss.backward()
         with record_function("bench::optimiser"):
             torch.nn.utils.clip_grad_norm_(model.parameters(), cfg.grad_clip)
             opt.step()
@@ -196,7 +206,16 @@ def run(batch_size: int, repeats: int, ds, variants: list[str], profiled: tuple[
         cfg = TrainConfig(batch_size=batch_size, bf16=v["bf16"])
         steps[name] = (
             model,
-            make_step(model, opt, cfg, ds, np.random.default_rng(0), torch.Generator().manual_seed(0), batch_size),
+            make_step(
+                model,
+                opt,
+                cfg,
+                ds,
+                np.random.default_rng(0),
+                torch.Generator().manual_seed(0),
+                batch_size,
+                emulate=v.get("emulate", False),
+            ),
         )
     for _, step in steps.values():
         step()
@@ -251,6 +270,7 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--no-profile", action="store_true", help="timing only")
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--section", default="bench-train-step", help="docs/performance.md section to write")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     load_before = Path("/proc/loadavg").read_text().split()[:3]
@@ -266,13 +286,13 @@ def main() -> None:
         f"before and {' / '.join(load_after)} after. One step = bf16-autocast loss, backward, gradient "
         "clipping and Adam; median of the interleaved repeats.",
         "",
-        "| batch | variant | s / step | sequences / s | speed-up vs reference (same run) |",
+        f"| batch | variant | s / step | sequences / s | speed-up vs {args.variants[0]} (same run) |",
         "|---|---|---:|---:|---:|",
     ]
     for r in results:
-        ref = r["seconds"].get("reference")
+        base = r["seconds"][args.variants[0]]
         for name, sec in r["seconds"].items():
-            ratio = f"{ref / sec:.2f}x" if ref else "-"
+            ratio = f"{base / sec:.2f}x"
             lines.append(f"| {r['batch']} | {name} | {sec:.3f} | {r['batch'] / sec:.0f} | {ratio} |")
     lines.append("")
     for r in results:
@@ -288,7 +308,7 @@ def main() -> None:
     body = "\n".join(lines)
     print(body)
     if not args.no_write:
-        write_section(Path(__file__).resolve().parents[1] / "docs" / "performance.md", "bench-train-step", body)
+        write_section(Path(__file__).resolve().parents[1] / "docs" / "performance.md", args.section, body)
 
 
 if __name__ == "__main__":

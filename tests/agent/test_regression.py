@@ -5,21 +5,15 @@ import pytest
 from conftest import shipped
 
 from tradyn_agent.evaluation import failure_counts, make_tasks, model_policy_factory, run_planning
-from tradyn_agent.runtime import native_bf16_cpu
 
 
 @pytest.mark.parametrize(
     "bf16",
     [
         pytest.param(False, id="float32"),
-        # bf16 is the results page's setting. On a CPU without bf16 matrix units torch emulates
-        # the products about 10x slower than float32 (docs/performance.md), which would make this
-        # one test several minutes of the suite: there it is skipped, and float32 guards the claim.
-        pytest.param(
-            True,
-            id="bf16",
-            marks=pytest.mark.skipif(not native_bf16_cpu(), reason="no bf16 matrix units on this CPU"),
-        ),
+        # bf16 is the results page's setting; on a CPU without bf16 matrix units its products run
+        # as rounded float32 products (tradyn_agent.bf16).
+        pytest.param(True, id="bf16"),
     ],
 )
 def test_shipped_model_plans_held_out_tasks_to_5_cm(bf16):
