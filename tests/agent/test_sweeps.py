@@ -425,6 +425,36 @@ def test_a_job_records_the_commit_it_started_at(tmp_path, monkeypatch):
     assert json.loads((tmp_path / "result.json").read_text())["provenance"]["commit"] == "a" * 40
 
 
+def test_a_resumed_job_counts_the_cpu_time_of_every_attempt(tmp_path, monkeypatch):
+    from tradyn_agent.interrupts import JobInterrupted
+    from tradyn_agent.sweeps import jobs as jobs_module
+    from tradyn_agent.sweeps.jobs import KINDS, JobKind, run_job
+
+    clock = iter([0.0, 10.0, 100.0, 103.0, 200.0, 205.0])  # each attempt's start and end (s)
+    monkeypatch.setattr(jobs_module.time, "perf_counter", lambda: next(clock))
+    ends = iter(["stop", "fail", "done"])
+
+    def run(config, folder):
+        end = next(ends)
+        if end == "stop":
+            raise JobInterrupted(15, "stopped at step 5")
+        if end == "fail":
+            raise RuntimeError("out of disk")
+        return {}
+
+    monkeypatch.setitem(KINDS, "test-kind", JobKind("test-kind", {}, run))
+    assert run_job("test-kind", "j", {}, str(tmp_path), 2)["status"] == "stopped"
+    assert run_job("test-kind", "j", {}, str(tmp_path), 1)["status"] == "failed"
+    assert run_job("test-kind", "j", {}, str(tmp_path), 2)["status"] == "done"
+    result = json.loads((tmp_path / "result.json").read_text())
+    assert result["wall_time_s"] == 5.0
+    assert result["earlier_attempts"] == [
+        {"status": "stopped", "wall_time_s": 10.0, "threads": 2},
+        {"status": "failed", "wall_time_s": 3.0, "threads": 1},
+    ]
+    assert result["cpu_time_s"] == 5.0 * 2 + 10.0 * 2 + 3.0 * 1
+
+
 def test_jobs_option_runs_only_the_matching_jobs(tmp_path, capsys):
     plan = f'kind = "planning"\nvariant = "oracle"\nn_tasks = 1\n{TINY_PLANNER}\n'
     sweep = _write(tmp_path, "".join(f'[[job]]\nname = "{n}"\n{plan}\n' for n in ("plan-a", "plan-b", "other")))

@@ -31,7 +31,9 @@ from tradyn_agent.provenance import machine_description, run_metadata
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
-TIMING_KEYS = frozenset({"wall_time_s", "decision_time_s", "seconds"})
+ATTEMPTS_FILE = "attempts.json"
+"""Earlier attempts of a job that ended without a result (stopped or failed): their times."""
+TIMING_KEYS = frozenset({"wall_time_s", "decision_time_s", "seconds", "cpu_time_s", "earlier_attempts"})
 """Keys of ``result.json`` that hold measured times (they differ between runs of the same job)."""
 
 _REQUIRED = object()
@@ -137,8 +139,11 @@ def run_job(kind: str, name: str, config: dict[str, Any], folder: str, threads: 
     """Run one job in ``folder`` (absolute) with ``threads`` torch threads; never raises.
 
     Writes ``result.json`` (``job``, ``kind``, ``config``, ``result``, ``threads``, ``provenance``:
-    tradyn version, commit and machine as the job started, and ``wall_time_s``) on success,
-    else ``error.json`` (``type``, ``message``, ``traceback``). Returns ``{"job", "status",
+    tradyn version, commit and machine as the job started, ``wall_time_s`` of this attempt,
+    ``earlier_attempts`` and ``cpu_time_s``: threads x wall time summed over this attempt and the
+    earlier ones) on success, else ``error.json`` (``type``, ``message``, ``traceback``). An
+    attempt that stops or fails appends its status, wall time and threads to ``attempts.json``
+    (a killed process records nothing). Returns ``{"job", "status",
     "error"}`` with status ``"done"``, ``"failed"`` or ``"stopped"``: inside
     :func:`~tradyn_agent.interrupts.stop_on_signals` (the local executor's workers), a signal
     asked the job to stop and it did at its next checkpoint (``JobInterrupted``), writing neither
@@ -160,14 +165,31 @@ def run_job(kind: str, name: str, config: dict[str, Any], folder: str, threads: 
         result = KINDS[kind].run(config, path)  # a job that finishes keeps its result, stop or not
         record = {"job": name, "kind": kind, "config": config, "result": result, "threads": threads}
         record["provenance"] = provenance
-        write_json(path / RESULT_FILE, record | {"wall_time_s": time.perf_counter() - t0})
+        wall = time.perf_counter() - t0
+        earlier = _earlier_attempts(path)
+        cpu = wall * threads + sum(a["wall_time_s"] * a["threads"] for a in earlier)
+        write_json(path / RESULT_FILE, record | {"wall_time_s": wall, "earlier_attempts": earlier, "cpu_time_s": cpu})
     except JobInterrupted as exc:
+        _record_attempt(path, "stopped", time.perf_counter() - t0, threads)
         return {"job": name, "status": "stopped", "error": None, "message": exc.message}
     except Exception as exc:  # noqa: BLE001 - a failing job is recorded and must not stop the sweep
+        wall = time.perf_counter() - t0
+        _record_attempt(path, "failed", wall, threads)
         error = {"type": type(exc).__name__, "message": str(exc), "traceback": traceback.format_exc()}
-        write_json(path / ERROR_FILE, error | {"job": name, "wall_time_s": time.perf_counter() - t0})
+        write_json(path / ERROR_FILE, error | {"job": name, "wall_time_s": wall})
         return {"job": name, "status": "failed", "error": error}
     return {"job": name, "status": "done", "error": None}
+
+
+def _earlier_attempts(folder: Path) -> list[dict[str, Any]]:
+    path = folder / ATTEMPTS_FILE
+    return json.loads(path.read_text()) if path.is_file() else []
+
+
+def _record_attempt(folder: Path, status: str, wall_time_s: float, threads: int) -> None:
+    """Append an attempt that ended without a result to the job's ``attempts.json``."""
+    attempts = _earlier_attempts(folder) + [{"status": status, "wall_time_s": wall_time_s, "threads": threads}]
+    write_json(folder / ATTEMPTS_FILE, attempts)
 
 
 def strip_timings(data: Any) -> Any:

@@ -159,7 +159,13 @@ def _success(distance: Any) -> np.ndarray:
 def _cpu_seconds(records: list[dict[str, Any]]) -> float | None:
     if any("threads" not in r for r in records):
         return None
-    return float(sum(r["wall_time_s"] * r["threads"] for r in records))
+    return float(sum(_job_cpu_seconds(r) for r in records))
+
+
+def _job_cpu_seconds(record: dict[str, Any]) -> float:
+    """A job's CPU time over all its attempts (``cpu_time_s``; results written before it was
+    recorded: this attempt's wall time x threads)."""
+    return float(record.get("cpu_time_s", record["wall_time_s"] * record["threads"]))
 
 
 def _baseline(algo: str, records: list[dict[str, Any]]) -> tuple[AgentRuns, Curve, tuple[str, int, int], int]:
@@ -351,7 +357,7 @@ def load_results(out: str | Path, random: bool = True) -> SweepResults:
         job_provenance=sorted(provenance),
         threads=sorted({r["threads"] for r in records if "threads" in r}),
         presets=presets,
-        job_cpu_s={r["job"]: r["wall_time_s"] * r["threads"] if "threads" in r else None for r in records},
+        job_cpu_s={r["job"]: _job_cpu_seconds(r) if "threads" in r else None for r in records},
     )
 
 
