@@ -77,6 +77,7 @@ def main() -> None:
     parser.add_argument("--no-write", action="store_true")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    commit = short_commit()  # as the run starts: the tree may change while it runs
     load_before = Path("/proc/loadavg").read_text().split()[:3]
     rows = {}
     for what, make, repeats in (
@@ -94,7 +95,7 @@ def main() -> None:
     load_after = Path("/proc/loadavg").read_text().split()[:3]
     lines = [
         f"`python benchmarks/bench_bf16.py --repeats {args.repeats} --threads {args.threads}` at commit "
-        f"{short_commit()}; {machine_description()}, bf16 matrix units: {'yes' if native_bf16_cpu() else 'no'}, "
+        f"{commit}; {machine_description()}, bf16 matrix units: {'yes' if native_bf16_cpu() else 'no'}, "
         f"torch {torch.__version__}, {args.threads} thread(s), load average (1/5/15 min) {' / '.join(load_before)} "
         f"before and {' / '.join(load_after)} after; medians of interleaved repeats.",
         "",

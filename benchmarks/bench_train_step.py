@@ -273,12 +273,12 @@ def main() -> None:
     parser.add_argument("--section", default="bench-train-step", help="docs/performance.md section to write")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
+    commit = short_commit()  # as the run starts: the tree may change while it runs
     load_before = Path("/proc/loadavg").read_text().split()[:3]
     ds = generate_dataset(DataConfig(n_train=1000, n_val=10), progress=False)
     profiled = () if args.no_profile else ("reference",)
     results = [run(b, args.repeats, ds, args.variants, profiled) for b in args.batch]
     load_after = Path("/proc/loadavg").read_text().split()[:3]
-    commit = short_commit()
     lines = [
         f"`python benchmarks/bench_train_step.py --batch {' '.join(map(str, args.batch))} --threads {args.threads} "
         f"--repeats {args.repeats} --variants {' '.join(args.variants)}{' --no-profile' if args.no_profile else ''}` at commit {commit}; {machine_description()}, torch "
