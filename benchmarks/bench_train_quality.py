@@ -72,9 +72,10 @@ def main() -> None:
     parser.add_argument("--variants", nargs="+", default=["emulated", "float32"], choices=list(VARIANTS))
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--no-write", action="store_true")
+    parser.add_argument("--section", default="bench-train-quality", help="docs/performance.md section to write")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    commit = short_commit()
+    commit = short_commit()  # as the run starts: the tree may change while it runs
     ds = generate_dataset(DataConfig(n_train=args.settings, n_val=200), progress=False)
     results: dict[str, list[dict]] = {v: [] for v in args.variants}
     with tempfile.TemporaryDirectory() as tmp:
@@ -109,7 +110,7 @@ def main() -> None:
     body = "\n".join(lines)
     print(body)
     if not args.no_write:
-        write_section(Path(__file__).resolve().parents[1] / "docs" / "performance.md", "bench-train-quality", body)
+        write_section(Path(__file__).resolve().parents[1] / "docs" / "performance.md", args.section, body)
 
 
 if __name__ == "__main__":
