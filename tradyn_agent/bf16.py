@@ -8,7 +8,8 @@ than a float32 product, so :func:`bf16_autocast` computes the bf16 products ther
 products, rounded: every other op (gates, activations, their gradients) still runs in bf16 as
 under plain autocast. On the 2-core AMD EPYC of docs/performance.md this keeps 99.99 % of a
 product's outputs bit-identical to the bf16 kernel (the rest one bf16 unit apart) and a training
-step's gradients within 0.07 % of the bf16 kernel's (float32 training: 0.5 % away).
+step's gradients within 0.003-0.4 % of the bf16 kernel's on batches of the shipped model
+(float32: 19-31 % away; tests/agent/test_bf16.py).
 """
 
 from __future__ import annotations
