@@ -296,15 +296,18 @@ eval_tasks = 1
 """
 
 
-def _children(pid: int) -> list[int]:
-    """Pids of the live child processes of ``pid`` (Linux /proc)."""
+def _workers_of(pid: int) -> list[int]:
+    """Pids of the live spawned worker processes of ``pid`` (Linux /proc). multiprocessing's
+    resource tracker, also a child, is left out: it is no worker, and it exits on its own once
+    its parent has exited, a moment later."""
     found = []
     for stat in Path("/proc").glob("[0-9]*/stat"):
         try:
             fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes()
         except OSError:
             continue
-        if int(fields[1]) == pid and fields[0] != "Z":
+        if int(fields[1]) == pid and fields[0] != "Z" and b"multiprocessing.spawn" in cmdline:
             found.append(int(stat.parent.name))
     return found
 
@@ -339,7 +342,7 @@ def test_sigterm_stops_the_sweep_at_checkpoints_and_leaves_no_worker(tmp_path):
     )
     try:
         _wait_for(lambda: (out / "jobs" / "long" / "train").is_dir())  # the job has started
-        workers = _children(proc.pid)
+        workers = _workers_of(proc.pid)
         assert workers
         proc.send_signal(signal.SIGTERM)
         _, stderr = proc.communicate(timeout=120)
