@@ -18,9 +18,12 @@ from __future__ import annotations
 
 import argparse
 import csv
+import functools
 import json
+import multiprocessing
 import tempfile
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from unittest import mock
 
@@ -63,6 +66,19 @@ def train_once(ds, out: str, variant: str, seed: int, steps: int, batch: int) ->
     return final_row(Path(out)) | {"seed": seed, "seconds": time.time() - t}
 
 
+@functools.cache
+def _dataset(settings: int):
+    """The generated dataset of ``settings`` training settings (deterministic; once per process)."""
+    return generate_dataset(DataConfig(n_train=settings, n_val=200), progress=False)
+
+
+def _job(settings: int, variant: str, seed: int, steps: int, batch: int, threads: int) -> dict[str, float]:
+    """One run in a worker process: its own threads, the shared dataset regenerated there."""
+    torch.set_num_threads(threads)
+    with tempfile.TemporaryDirectory() as tmp:
+        return train_once(_dataset(settings), f"{tmp}/{variant}-{seed}", variant, seed, steps, batch)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--steps", type=int, default=1000)
@@ -70,25 +86,36 @@ def main() -> None:
     parser.add_argument("--settings", type=int, default=1000, help="training settings of the generated dataset")
     parser.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2])
     parser.add_argument("--variants", nargs="+", default=["emulated", "float32"], choices=list(VARIANTS))
-    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
+    parser.add_argument("--jobs", type=int, default=1, help="runs at once, each in its own process")
     parser.add_argument("--no-write", action="store_true")
     parser.add_argument("--section", default="bench-train-quality", help="docs/performance.md section to write")
     args = parser.parse_args()
-    torch.set_num_threads(args.threads)
+    if args.jobs < 1:
+        raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
     commit = short_commit()  # as the run starts: the tree may change while it runs
-    ds = generate_dataset(DataConfig(n_train=args.settings, n_val=200), progress=False)
-    results: dict[str, list[dict]] = {v: [] for v in args.variants}
-    with tempfile.TemporaryDirectory() as tmp:
-        for seed in args.seeds:
-            for name in args.variants:
-                row = train_once(ds, f"{tmp}/{name}-{seed}", name, seed, args.steps, args.batch)
-                results[name].append(row)
-                print(name, json.dumps(row), flush=True)
+    # The slowest variant first, so that the runs at once finish close together.
+    order = sorted(
+        ((v, seed) for seed in args.seeds for v in args.variants), key=lambda vs: list(VARIANTS).index(vs[0])
+    )
+    results: dict[str, dict[int, dict]] = {v: {} for v in args.variants}
+    ctx = multiprocessing.get_context("spawn")
+    with ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
+        futures = {
+            pool.submit(_job, args.settings, v, seed, args.steps, args.batch, args.threads): (v, seed)
+            for v, seed in order
+        }
+        for future, (name, seed) in futures.items():
+            row = future.result()
+            results[name][seed] = row
+            print(name, json.dumps(row), flush=True)
+    results = {v: [results[v][seed] for seed in args.seeds] for v in args.variants}
     load = Path("/proc/loadavg").read_text().split()[:3]
     lines = [
         f"`python benchmarks/bench_train_quality.py --steps {args.steps} --batch {args.batch} --settings "
-        f"{args.settings} --seeds {' '.join(map(str, args.seeds))} --variants {' '.join(args.variants)}` at commit "
-        f"{commit}; {machine_description()}, torch {torch.__version__}, {args.threads} thread(s), load average "
+        f"{args.settings} --seeds {' '.join(map(str, args.seeds))} --variants {' '.join(args.variants)} --jobs "
+        f"{args.jobs}` at commit {commit}; {machine_description()}, torch {torch.__version__}, {args.threads} "
+        f"thread(s) per run, {args.jobs} run(s) at once, load average "
         f"{' / '.join(load)} at the end. Validation on 200 held-out settings after {args.steps} steps. Per seed, "
         + " / ".join(args.variants)
         + ":",
