@@ -18,7 +18,10 @@ model part whose forward created it (backward operators through their autograd s
 and to a kind of work: matrix products, elementwise math (gates, activations, their gradients and
 reductions), precision conversions (``aten::_to_copy``), other copies and allocation. During
 training the terrain features come from the true states: the "terrain lookup" is the embedding
-``e_tau`` of those features. Writes the section ``bench-train-step`` of docs/performance.md.
+``e_tau`` of those features. It then replays the profiled step's own matrix products (same ops,
+shapes, layouts and dtypes) back to back: their time is the step's product limit, the time it
+would take if everything else were free. ``--profile`` names the variants to profile (default: the
+first). Writes the section ``bench-train-step`` of docs/performance.md.
 """
 
 from __future__ import annotations
@@ -190,8 +193,56 @@ def make_step(model, opt, cfg, ds, rng, gen, batch_size, emulate: bool = False):
     return step
 
 
+def leaf_products(events) -> list:
+    """The matrix-product events that run a kernel themselves (under ``Bf16ProductsInFloat32`` a
+    bf16 product's event holds the float32 product it runs: only the inner one counts)."""
+
+    def has_product_below(e) -> bool:
+        return any(c.name in MATMUL or has_product_below(c) for c in e.cpu_children)
+
+    return [e for e in events if e.name in MATMUL and not has_product_below(e)]
+
+
 def matmul_gflop(events, n_steps: int) -> float:
-    return sum(e.flops for e in events if e.name in MATMUL and e.flops) / 1e9 / n_steps
+    return sum(e.flops for e in leaf_products(events) if e.flops) / 1e9 / n_steps
+
+
+_DTYPES = {"float": torch.float32, "c10::BFloat16": torch.bfloat16, "double": torch.float64}
+_PRODUCT_FN = {
+    "aten::mm": torch.mm,
+    "aten::addmm": torch.addmm,
+    "aten::bmm": torch.bmm,
+    "aten::baddbmm": torch.baddbmm,
+    "aten::mv": torch.mv,
+    "aten::addmv": torch.addmv,
+    "aten::dot": torch.dot,
+}
+
+
+def _operand(shape: list[int], stride: list[int], dtype: torch.dtype) -> torch.Tensor:
+    """A random tensor of the recorded shape, strides (transposed operands stay transposed) and dtype."""
+    extent = 1 + sum((n - 1) * st for n, st in zip(shape, stride, strict=True) if n > 0)
+    return torch.randn(extent).to(dtype).as_strided(shape, stride)
+
+
+def product_limit_seconds(events, n_steps: int, repeats: int = 3) -> float:
+    """Seconds per step that the step's own matrix products (same ops, shapes, strides and dtypes)
+    take alone, back to back: the step's time if everything but its products were free."""
+    calls = []
+    for e in leaf_products(events):
+        tensors = [
+            _operand(shape, stride, _DTYPES[dt])
+            for shape, stride, dt in zip(e.input_shapes, e.structured_input_strides, e.input_dtypes, strict=False)
+            if dt in _DTYPES
+        ]
+        calls.append((_PRODUCT_FN[e.name], tensors))
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        for fn, tensors in calls:
+            fn(*tensors)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times)) / n_steps
 
 
 def run(batch_size: int, repeats: int, ds, variants: list[str], profiled: tuple[str, ...]) -> dict:
@@ -233,13 +284,17 @@ def run(batch_size: int, repeats: int, ds, variants: list[str], profiled: tuple[
             continue
         model, step = steps[name]
         handles = _scope_hooks(model)
-        with profile(activities=[ProfilerActivity.CPU], with_flops=True) as prof:
+        with profile(activities=[ProfilerActivity.CPU], with_flops=True, record_shapes=True) as prof:
             step()
             step()
         for h in handles:
             h.remove()
         events = prof.events()
-        out["profiles"][name] = {"table": attribute(events, 2), "gflop": matmul_gflop(events, 2)}
+        out["profiles"][name] = {
+            "table": attribute(events, 2),
+            "gflop": matmul_gflop(events, 2),
+            "product_limit_s": product_limit_seconds(events, 2),
+        }
     return out
 
 
@@ -262,6 +317,12 @@ def _profile_table(tables: dict[str, dict], name: str) -> list[str]:
     return lines
 
 
+def _profile_flags(args: argparse.Namespace) -> str:
+    if args.no_profile:
+        return " --no-profile"
+    return f" --profile {' '.join(args.profile)}" if args.profile else ""
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--batch", type=int, nargs="+", default=[128, 512])
@@ -269,6 +330,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=8)
     parser.add_argument("--variants", nargs="+", default=list(VARIANTS), choices=list(VARIANTS))
     parser.add_argument("--no-profile", action="store_true", help="timing only")
+    parser.add_argument("--profile", nargs="+", help="variants to profile (default: the first one)")
     parser.add_argument("--no-write", action="store_true")
     parser.add_argument("--section", default="bench-train-step", help="docs/performance.md section to write")
     args = parser.parse_args()
@@ -276,12 +338,16 @@ def main() -> None:
     commit = short_commit()  # as the run starts: the tree may change while it runs
     load_before = Path("/proc/loadavg").read_text().split()[:3]
     ds = generate_dataset(DataConfig(n_train=1000, n_val=10), progress=False)
-    profiled = () if args.no_profile else ("reference",)
+    profiled = () if args.no_profile else tuple(args.profile or args.variants[:1])
+    unknown = sorted(set(profiled) - set(args.variants))
+    if unknown:
+        raise ValueError(f"--profile names variants that are not run: {unknown} (--variants {args.variants})")
     results = [run(b, args.repeats, ds, args.variants, profiled) for b in args.batch]
     load_after = Path("/proc/loadavg").read_text().split()[:3]
     lines = [
         f"`python benchmarks/bench_train_step.py --batch {' '.join(map(str, args.batch))} --threads {args.threads} "
-        f"--repeats {args.repeats} --variants {' '.join(args.variants)}{' --no-profile' if args.no_profile else ''}` at commit {commit}; {machine_description()}, torch "
+        f"--repeats {args.repeats} --variants {' '.join(args.variants)}{_profile_flags(args)}` at commit {commit}; "
+        f"{machine_description()}, torch "
         f"{torch.__version__}, {args.threads} threads, load average (1/5/15 min) {' / '.join(load_before)} "
         f"before and {' / '.join(load_after)} after. One step = bf16-autocast loss, backward, gradient "
         "clipping and Adam; median of the interleaved repeats.",
@@ -298,9 +364,12 @@ def main() -> None:
     for r in results:
         for name, prof in r["profiles"].items():
             sec = r["seconds"][name]
+            limit = prof["product_limit_s"]
             lines.append(
                 f"Batch {r['batch']}, `{name}`: {prof['gflop']:.1f} GFLOP of matrix products per step, "
-                f"{prof['gflop'] / sec:.0f} GFLOP/s over the whole step."
+                f"{prof['gflop'] / sec:.0f} GFLOP/s over the whole step. The same products alone, back to back "
+                f"(same shapes, layouts and dtypes): {limit:.3f} s, {prof['gflop'] / limit:.0f} GFLOP/s; the step "
+                f"runs at {100 * limit / sec:.0f} % of that product limit."
             )
             lines.append("")
             lines += _profile_table(r["profiles"], name)
