@@ -64,6 +64,24 @@ def test_bf16_products_match_the_bf16_kernel_up_to_one_unit():
     assert torch.all((native - mine).abs() <= unit)
 
 
+@pytest.mark.parametrize("k", [1600, 6400])
+def test_long_sums_match_the_bf16_kernel(k):
+    # Weight gradients sum over batch x steps terms (6,400 at batch 128): the kernel must not
+    # round partial sums to bf16 either, or training would see larger errors than emulated.
+    g = torch.Generator().manual_seed(k)
+    a = torch.randn(64, k, generator=g).bfloat16()
+    b = torch.randn(k, 64, generator=g).bfloat16()
+    exact = a.double() @ b.double()
+    native = (a @ b).double()
+    with bf16.Bf16ProductsInFloat32():
+        mine = (a @ b).double()
+    # Only the order of accumulation differs: at most one bf16 unit apart, same error as a whole.
+    unit = 2.0 ** (torch.floor(torch.log2(native.abs().clamp_min(1e-30))) - 7)
+    assert torch.all((native - mine).abs() <= unit)
+    err = [((x - exact).norm() / exact.norm()).item() for x in (native, mine)]
+    assert err[0] == pytest.approx(err[1], rel=0.02), err
+
+
 def test_other_ops_and_float32_products_are_untouched():
     g = torch.Generator().manual_seed(2)
     a, c = torch.randn(30, 40, generator=g), torch.randn(40, 20, generator=g)
