@@ -20,8 +20,9 @@ reductions), precision conversions (``aten::_to_copy``), other copies and alloca
 training the terrain features come from the true states: the "terrain lookup" is the embedding
 ``e_tau`` of those features. It then replays the profiled step's own matrix products (same ops,
 shapes, layouts and dtypes) back to back: their time is the step's product limit, the time it
-would take if everything else were free. ``--profile`` names the variants to profile (default: the
-first). Writes the section ``bench-train-step`` of docs/performance.md.
+would take if everything else were free, with the largest products by replayed time.
+``--profile`` names the variants to profile (default: the first). Writes the section
+``bench-train-step`` of docs/performance.md.
 """
 
 from __future__ import annotations
@@ -225,9 +226,16 @@ def _operand(shape: list[int], stride: list[int], dtype: torch.dtype) -> torch.T
     return torch.randn(extent).to(dtype).as_strided(shape, stride)
 
 
-def product_limit_seconds(events, n_steps: int, repeats: int = 3) -> float:
+def _signature(e) -> str:
+    """A product's op and operand shapes, e.g. ``mm 6400x600 @ 600x600``."""
+    mats = ["x".join(map(str, shape)) for shape in e.input_shapes if len(shape) >= 2]
+    return f"{e.name.removeprefix('aten::')} {' @ '.join(mats)}"
+
+
+def product_limit(events, n_steps: int, repeats: int = 3) -> tuple[float, dict[str, tuple[float, float]]]:
     """Seconds per step that the step's own matrix products (same ops, shapes, strides and dtypes)
-    take alone, back to back: the step's time if everything but its products were free."""
+    take alone, back to back: the step's time if everything but its products were free. Also, per
+    product signature (:func:`_signature`), its seconds and GFLOP per step."""
     calls = []
     for e in leaf_products(events):
         tensors = [
@@ -235,14 +243,22 @@ def product_limit_seconds(events, n_steps: int, repeats: int = 3) -> float:
             for shape, stride, dt in zip(e.input_shapes, e.structured_input_strides, e.input_dtypes, strict=False)
             if dt in _DTYPES
         ]
-        calls.append((_PRODUCT_FN[e.name], tensors))
-    times = []
+        calls.append((_PRODUCT_FN[e.name], tensors, _signature(e), (e.flops or 0) / 1e9))
+    totals, per_call = [], []
     for _ in range(repeats):
-        t = time.perf_counter()
-        for fn, tensors in calls:
+        seconds = []
+        for fn, tensors, _, _ in calls:
+            t = time.perf_counter()
             fn(*tensors)
-        times.append(time.perf_counter() - t)
-    return float(np.median(times)) / n_steps
+            seconds.append(time.perf_counter() - t)
+        totals.append(sum(seconds))
+        per_call.append(seconds)
+    typical = np.median(np.array(per_call), axis=0)
+    groups: dict[str, list[float]] = collections.defaultdict(lambda: [0.0, 0.0])
+    for (_, _, sig, gflop), sec in zip(calls, typical, strict=True):
+        groups[sig][0] += sec / n_steps
+        groups[sig][1] += gflop / n_steps
+    return float(np.median(totals)) / n_steps, {k: (v[0], v[1]) for k, v in groups.items()}
 
 
 def run(batch_size: int, repeats: int, ds, variants: list[str], profiled: tuple[str, ...]) -> dict:
@@ -293,8 +309,8 @@ def run(batch_size: int, repeats: int, ds, variants: list[str], profiled: tuple[
         out["profiles"][name] = {
             "table": attribute(events, 2),
             "gflop": matmul_gflop(events, 2),
-            "product_limit_s": product_limit_seconds(events, 2),
         }
+        out["profiles"][name]["product_limit_s"], out["profiles"][name]["product_groups"] = product_limit(events, 2)
     return out
 
 
@@ -371,6 +387,15 @@ def main() -> None:
                 f"(same shapes, layouts and dtypes): {limit:.3f} s, {prof['gflop'] / limit:.0f} GFLOP/s; the step "
                 f"runs at {100 * limit / sec:.0f} % of that product limit."
             )
+            groups = sorted(prof["product_groups"].items(), key=lambda kv: -kv[1][0])[:4]
+            total = sum(g[0] for g in prof["product_groups"].values())
+            lines.append("")
+            lines.append(
+                "| largest products (op, operand shapes) | replayed s / step | share of replay | GFLOP / step |"
+            )
+            lines.append("|---|---:|---:|---:|")
+            for sig, (g_sec, g_flop) in groups:
+                lines.append(f"| `{sig}` | {g_sec:.3f} | {100 * g_sec / total:.0f} % | {g_flop:.1f} |")
             lines.append("")
             lines += _profile_table(r["profiles"], name)
             lines.append("")
