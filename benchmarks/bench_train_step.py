@@ -244,21 +244,18 @@ def product_limit(events, n_steps: int, repeats: int = 3) -> tuple[float, dict[s
             if dt in _DTYPES
         ]
         calls.append((_PRODUCT_FN[e.name], tensors, _signature(e), (e.flops or 0) / 1e9))
-    totals, per_call = [], []
-    for _ in range(repeats):
-        seconds = []
-        for fn, tensors, _, _ in calls:
+    per_call = np.zeros((repeats, len(calls)))  # seconds of each call in each repeat
+    for r in range(repeats):
+        for i, (fn, tensors, _, _) in enumerate(calls):
             t = time.perf_counter()
             fn(*tensors)
-            seconds.append(time.perf_counter() - t)
-        totals.append(sum(seconds))
-        per_call.append(seconds)
-    typical = np.median(np.array(per_call), axis=0)
+            per_call[r, i] = time.perf_counter() - t
+    typical = np.median(per_call, axis=0)
     groups: dict[str, list[float]] = collections.defaultdict(lambda: [0.0, 0.0])
     for (_, _, sig, gflop), sec in zip(calls, typical, strict=True):
         groups[sig][0] += sec / n_steps
         groups[sig][1] += gflop / n_steps
-    return float(np.median(totals)) / n_steps, {k: (v[0], v[1]) for k, v in groups.items()}
+    return float(np.median(per_call.sum(axis=1))) / n_steps, {k: (v[0], v[1]) for k, v in groups.items()}
 
 
 def run(batch_size: int, repeats: int, ds, variants: list[str], profiled: tuple[str, ...]) -> dict:
@@ -306,11 +303,13 @@ def run(batch_size: int, repeats: int, ds, variants: list[str], profiled: tuple[
         for h in handles:
             h.remove()
         events = prof.events()
+        limit_s, groups = product_limit(events, 2)
         out["profiles"][name] = {
             "table": attribute(events, 2),
             "gflop": matmul_gflop(events, 2),
+            "product_limit_s": limit_s,
+            "product_groups": groups,
         }
-        out["profiles"][name]["product_limit_s"], out["profiles"][name]["product_groups"] = product_limit(events, 2)
     return out
 
 

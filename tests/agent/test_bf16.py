@@ -36,6 +36,11 @@ def _operands(seed=0):
     return x, w, b
 
 
+def _bf16_unit(x: torch.Tensor) -> torch.Tensor:
+    """One bf16 unit (last place of the 8-bit significand) at each value of ``x``."""
+    return 2.0 ** (torch.floor(torch.log2(x.abs().clamp_min(1e-30))) - 7)
+
+
 @pytest.mark.parametrize("grad_mode", ["grad", "no_grad", "inference_mode"])
 def test_bf16_products_run_as_rounded_float32_products(grad_mode):
     x, w, b = _operands()
@@ -60,8 +65,7 @@ def test_bf16_products_match_the_bf16_kernel_up_to_one_unit():
         mine = F.linear(x, w, b).float()
     same = (native == mine).float().mean().item()
     assert same > 0.999, same
-    unit = 2.0 ** (torch.floor(torch.log2(native.abs().clamp_min(1e-30))) - 7)  # one bf16 unit at each value
-    assert torch.all((native - mine).abs() <= unit)
+    assert torch.all((native - mine).abs() <= _bf16_unit(native))
 
 
 @pytest.mark.parametrize("k", [1600, 6400])
@@ -76,8 +80,7 @@ def test_long_sums_match_the_bf16_kernel(k):
     with bf16.Bf16ProductsInFloat32():
         mine = (a @ b).double()
     # Only the order of accumulation differs: at most one bf16 unit apart, same error as a whole.
-    unit = 2.0 ** (torch.floor(torch.log2(native.abs().clamp_min(1e-30))) - 7)
-    assert torch.all((native - mine).abs() <= unit)
+    assert torch.all((native - mine).abs() <= _bf16_unit(native))
     err = [((x - exact).norm() / exact.norm()).item() for x in (native, mine)]
     assert err[0] == pytest.approx(err[1], rel=0.02), err
 
