@@ -13,10 +13,12 @@ from tradyn_agent.argtypes import nonneg_float as _nonneg_float
 from tradyn_agent.argtypes import nonneg_int as _nonneg_int
 from tradyn_agent.argtypes import positive_int as _positive_int
 from tradyn_agent.argtypes import terrain_or_png_arg as _terrain_or_png_arg
+from tradyn_agent.costs import COST_NAMES
 from tradyn_agent.data import DataConfig
 from tradyn_agent.planning import PRESETS
 from tradyn_agent.runtime import set_threads as _set_threads
 from tradyn_agent.train import TrainConfig
+from tradyn_env import REWARD_MODES
 
 
 def cmd_generate_data(args: argparse.Namespace) -> None:
@@ -175,6 +177,11 @@ def _load_models(args: argparse.Namespace) -> dict:
     return {"lookup": lookup, "no-lookup": no_lookup}
 
 
+def _reward_kwargs(args: argparse.Namespace) -> dict:
+    """The env's reward settings given on the command line (none: the env's defaults)."""
+    return {} if args.reward_mode is None else {"reward_mode": args.reward_mode}
+
+
 def _noise_kwargs(args: argparse.Namespace) -> dict:
     return {"action_noise": args.action_noise, "observation_noise": args.observation_noise, "map_noise": args.map_noise}
 
@@ -257,7 +264,9 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
         progress=not args.quiet,
         bf16=args.bf16,
         variants=args.variants,
+        cost=args.cost,
         **_noise_kwargs(args),
+        **_reward_kwargs(args),
     )
     from tradyn_agent.tables import text_table
 
@@ -629,6 +638,18 @@ def build_parser() -> argparse.ArgumentParser:
         "(e.g. --variants=-T+C,oracle; default: all); processes with disjoint sets can share one --out",
     )
     p.add_argument("--bf16", action="store_true", help="bfloat16 matrix products in planning")
+    p.add_argument(
+        "--cost",
+        default="paper",
+        choices=list(COST_NAMES),
+        help="planning cost: the paper's objective, or minus the env's return (default: %(default)s)",
+    )
+    p.add_argument(
+        "--reward-mode",
+        default=None,
+        choices=list(REWARD_MODES),
+        help="the env's reward_mode, with its default weights (default: the env's, 'distance')",
+    )
     p.add_argument(
         "--ensemble",
         action="store_true",

@@ -22,6 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 from tradyn_env.env import TerrainUnicycleEnv
+from tradyn_env.task import REWARD_SETTINGS, EnvConfig
 from tradyn_env.terrain import Terrain
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
@@ -150,6 +151,34 @@ def env_views(env) -> EnvViews:
     if isinstance(base, gym.vector.AsyncVectorEnv):
         return _remote(base.get_attr)
     raise TypeError(f"expected {NEEDS}; got {type(env).__name__}")
+
+
+def env_config(env) -> EnvConfig:
+    """The settings (``EnvConfig``) of ``env``, of any kind :func:`env_views` reads; for a vector env
+    those of its first sub-env, after checking that all of them pay the same reward.
+
+    Raises:
+        TypeError: ``env`` is none of the supported kinds.
+        ValueError: the sub-envs have different reward settings.
+    """
+    base = getattr(env, "unwrapped", None)
+    if isinstance(base, (TerrainUnicycleEnv, TerrainUnicycleVectorEnv)):
+        return base.config
+    subenvs = local_subenvs(env)
+    if subenvs is not None:
+        configs = [_base(e).config for e in subenvs]
+    elif hasattr(env, "get_attr"):  # AsyncVectorEnv, SubprocVecEnv (also wrapped)
+        configs = list(env.get_attr("config"))
+    else:
+        raise TypeError(f"expected {NEEDS}; got {type(env).__name__}")
+    if not configs or not all(isinstance(c, EnvConfig) for c in configs):
+        raise TypeError(f"expected {NEEDS}; its sub-envs hold no TerrainUnicycle config")
+    rewards = {tuple(getattr(c, k) for k in REWARD_SETTINGS) for c in configs}
+    if len(rewards) > 1:
+        raise ValueError(
+            f"the sub-envs pay different rewards {sorted(rewards)} ({REWARD_SETTINGS}); plan for each separately"
+        )
+    return configs[0]
 
 
 def local_subenvs(env) -> list[gym.Env] | None:

@@ -21,6 +21,7 @@ from scipy.stats import wilcoxon
 from tqdm.auto import tqdm
 
 from tradyn_agent.calibration import record_calibration, task_options
+from tradyn_agent.costs import resolve_cost
 from tradyn_agent.interrupts import JobInterrupted, raise_if_stopped, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset
@@ -102,6 +103,7 @@ def run_planning(
     """Run every task for ``episode_steps`` steps (no early stop) with one batched policy.
 
     Returns arrays over tasks: ``final_distance`` (m), ``energy`` (sum of throttle^2),
+    ``returns`` (the summed env rewards, under ``env_kwargs``' reward settings),
     ``positions`` (n, steps + 1, 2), executed ``actions`` (n, steps, 2), ``seconds`` (wall time),
     ``evaluations_per_step``. Inside :func:`~tradyn_agent.interrupts.stop_on_signals`, a stop
     request ends the run after the current control step with
@@ -115,6 +117,7 @@ def run_planning(
         policy.calibrate(*taskset.calibration)
     positions = [env.states[:, :2].copy()]
     executed = []
+    returns = np.zeros(n)
     start = np.ones(n, dtype=bool)
     t0 = time.time()
     for t in tqdm(range(episode_steps), desc=desc, unit="step", disable=not progress, leave=False):
@@ -122,12 +125,14 @@ def run_planning(
             raise JobInterrupted(stop_signal(), f"{desc} stopped at control step {t} of {episode_steps}")
         actions, _ = policy.predict(obs, episode_start=start)
         start[:] = False
-        obs, _, _, _, info = env.step(actions)
+        obs, reward, _, _, info = env.step(actions)
+        returns += reward
         positions.append(env.states[:, :2].copy())
         executed.append(actions)
     return {
         "final_distance": info["distance"].copy(),
         "energy": info["throttle_energy"].copy(),
+        "returns": returns,
         "positions": np.stack(positions, 1),
         "actions": np.stack(executed, 1).astype(np.float32),
         "seconds": np.array(time.time() - t0),
@@ -180,9 +185,11 @@ def model_policy_factory(
     seed: int,
     bf16: bool = False,
     online_calibration: bool = False,
+    cost: str = "paper",
 ):
     """A factory for :func:`run_planning` that plans with ``model`` on each sub-env's agent map
-    (``online_calibration``: see :class:`MPCPolicy`)."""
+    (``online_calibration``: see :class:`MPCPolicy`; ``cost``: a name of
+    :data:`~tradyn_agent.costs.COST_NAMES`, ``"reward"`` under the env's reward settings)."""
 
     def factory(env: TerrainUnicycleVectorEnv) -> MPCPolicy:
         return MPCPolicy(
@@ -193,14 +200,15 @@ def model_policy_factory(
             use_context=calibrate,
             online_calibration=online_calibration,
             bf16=bf16,
+            cost=resolve_cost(cost, env.config),
         )
 
     return factory
 
 
-def oracle_factory(preset: str | PlannerConfig, seed: int):
-    """A factory for :func:`run_planning` with the oracle planner."""
-    return lambda env: OraclePolicy.from_env(env, preset=preset, seed=seed)
+def oracle_factory(preset: str | PlannerConfig, seed: int, cost: str = "paper"):
+    """A factory for :func:`run_planning` with the oracle planner (``cost`` as for :func:`model_policy_factory`)."""
+    return lambda env: OraclePolicy.from_env(env, preset=preset, seed=seed, cost=cost)
 
 
 def evaluate_planning(
@@ -214,6 +222,7 @@ def evaluate_planning(
     progress: bool = True,
     bf16: bool = False,
     variants: Sequence[str] | None = None,
+    cost: str = "paper",
     **env_kwargs,
 ) -> dict:
     """The planning protocol for the four variants (+ oracle); resumable per (variant, model seed).
@@ -230,6 +239,9 @@ def evaluate_planning(
         n_tasks, seed, split: the task set (:func:`make_tasks`); final numbers on ``split="test"``.
         variants: plan only these (e.g. ``["+T+C", "oracle"]``; None: all); runs of the others
             already in ``out`` are still summarised, so several processes can share one folder.
+        cost: the planning cost of every variant, ``"paper"`` or ``"reward"`` (minus the return
+            under the env's reward settings, e.g. ``reward_mode="terminal"`` in ``env_kwargs``).
+        env_kwargs: the env's noise levels and reward settings.
 
     Returns:
         The summary written to ``planning.json``.
@@ -242,16 +254,17 @@ def evaluate_planning(
     (out / "runs").mkdir(parents=True, exist_ok=True)
     taskset = make_tasks(n_tasks, seed, split, **env_kwargs)
     cfg = get_preset(preset)
-    common = {**taskset.describe(), "preset": dataclasses.asdict(cfg), "env": env_kwargs}
+    resolve_cost(cost)  # an unknown name fails here, before any planning
+    common = {**taskset.describe(), "preset": dataclasses.asdict(cfg), "env": env_kwargs, "cost": cost}
     jobs: list[tuple[str, int, Callable, bool, dict]] = []
     for key, tag in (("no-lookup", "-T"), ("lookup", "+T")):
         for i, model in enumerate(models.get(key, [])):
             meta = common | {"model": model_fingerprint(model), "bf16": bf16}
             for cal in (False, True):
-                factory = model_policy_factory(model, cal, preset, seed + i, bf16)
+                factory = model_policy_factory(model, cal, preset, seed + i, bf16, cost=cost)
                 jobs.append((f"{tag}{'+' if cal else '-'}C", i, factory, cal, meta))
     if include_oracle:
-        jobs.append(("oracle", 0, oracle_factory(preset, seed), False, common))
+        jobs.append(("oracle", 0, oracle_factory(preset, seed, cost), False, common))
     results: dict[tuple[str, int], dict[str, np.ndarray]] = {}
     with stop_on_signals():
         for variant, i, factory, cal, meta in jobs:
@@ -273,7 +286,7 @@ def evaluate_planning(
                 np.savez(f, config=np.array(key), **res)
             tmp.replace(path)
             results[(variant, i)] = res
-    provenance = run_metadata(models, taskset, preset, env=env_kwargs, bf16=bf16)
+    provenance = run_metadata(models, taskset, preset, env=env_kwargs, bf16=bf16, cost=cost)
     return summarize_planning(results, out, taskset, provenance)
 
 
@@ -316,6 +329,7 @@ def summarize_planning(
             "runs": len(d),
             "failures": failure_counts(d),
             "mean_energy": float(e.mean()),
+            "mean_return": float(np.mean(np.concatenate([r["returns"] for r in runs]))),
             "median_final_distance_m": float(np.median(d)),
             "mean_final_distance_m": float(d.mean()),
             "seconds_per_run": float(np.mean([float(r["seconds"]) for r in runs])),

@@ -1,13 +1,14 @@
 """Model-predictive control with Stable-Baselines3's ``predict()`` contract.
 
 - :class:`MPCPolicy` plans with a :class:`TradynModel` (calibrated or not) on the agent's map, or
-  with an ensemble of them (the expected terminal cost over the members).
+  with an ensemble of them (the members' mean cost).
 - :class:`OraclePolicy` plans with the true simulator, robot parameters and friction: the upper
   bound any learned model can reach.
 - :func:`collect_calibration` records calibration transitions from a task's start state and puts
   the env back into the same task (paper protocol).
 
-Both policies replan every step with a receding horizon shrunk to the steps left in the episode
+Both policies minimise a planning cost (``cost=``, :mod:`tradyn_agent.costs`): the paper's
+objective by default, the env's reward (``"reward"``) or a cost of your own. Both replan every step with a receding horizon shrunk to the steps left in the episode
 (the env's time limit, 50 by default), keep per-environment state for batched observations, and
 reset it where ``episode_start`` is True or the env's clock is back at 0. What they read from an
 env (single, Gymnasium or SB3 vector) is found by :func:`tradyn_agent.envaccess.env_views`.
@@ -26,10 +27,11 @@ import torch
 
 from tradyn_agent.bf16 import bf16_autocast
 from tradyn_agent.calibration import collect_calibration  # noqa: F401 - importable from here, its former home
-from tradyn_agent.envaccess import env_views
+from tradyn_agent.costs import Cost, evaluate_cost, reads_final_only, resolve_cost
+from tradyn_agent.envaccess import env_config, env_views
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import OBS_DIM, TradynModel
-from tradyn_agent.planning import PlannerConfig, get_preset, optimize, planning_cost, shift_warm_start
+from tradyn_agent.planning import PlannerConfig, get_preset, optimize, shift_warm_start
 from tradyn_agent.runtime import resolve_device, warn_if_slow_bf16
 from tradyn_env import MAX_EPISODE_STEPS
 from tradyn_env.dynamics import exact_step_arrays
@@ -87,8 +89,11 @@ class _RecedingHorizonPolicy(abc.ABC):
         seed: int,
         device: str | torch.device,
         clock: Clock | None = None,
+        cost: str | Cost = "paper",
     ) -> None:
         self.planner = get_preset(preset)
+        self.cost = resolve_cost(cost)
+        """The planning cost (:mod:`tradyn_agent.costs`) minimised over the candidate plans."""
         if isinstance(episode_length, bool) or not isinstance(episode_length, (int, np.integer)) or episode_length < 1:
             raise ValueError(f"episode_length must be a positive integer, got {episode_length!r}")
         if clock is not None and not callable(clock):
@@ -217,6 +222,12 @@ class MPCPolicy(_RecedingHorizonPolicy):
             and decoders stay float32).
         clock: returns the env's steps since reset (an int or (n,) ints); with it the policy
             knows the steps left and notices new episodes without ``episode_start``.
+        cost: what the planner minimises (:mod:`tradyn_agent.costs`): ``"paper"`` (the paper's
+            objective, default), ``"reward"`` (minus the return under ``TerrainUnicycle-v0``'s
+            default reward; :meth:`from_pretrained` takes the given env's reward settings, or pass
+            ``RewardCost.from_env(env)``) or a callable ``cost(actions, states, goal)``. With an
+            ensemble the cost is the mean over the members (the paper cost averages the members'
+            squared terminal distances before its z-score).
         calibrate: deprecated name of ``use_context``.
 
     Example:
@@ -242,6 +253,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         episode_length: int = MAX_EPISODE_STEPS,
         bf16: bool = False,
         clock: Clock | None = None,
+        cost: str | Cost = "paper",
         *,
         calibrate: bool | None = None,
     ) -> None:
@@ -261,7 +273,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
             )
         if len({m.config.terrain_lookup for m in members}) > 1:
             raise ValueError("an ensemble must not mix models with and without terrain lookup")
-        super().__init__(preset, episode_length, seed, device, clock)
+        super().__init__(preset, episode_length, seed, device, clock, cost)
         self.models = [m.to(self.device).eval() for m in members]
         """The ensemble's members (one for a single model)."""
         self.model = self.models[0]
@@ -285,6 +297,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         use_context: bool = True,
         preset: str | PlannerConfig = "fast",
         *,
+        cost: str | Cost = "paper",
         name: str | None = None,
         calibrate: bool | None = None,
         **kwargs,
@@ -302,6 +315,8 @@ class MPCPolicy(_RecedingHorizonPolicy):
                 list of any of these (an ensemble).
             use_context: as for the constructor.
             preset: planner preset or ``PlannerConfig``.
+            cost: ``"paper"`` (default), ``"reward"`` (minus the return under ``env``'s reward
+                settings: ``reward_mode``, weights, bonus) or a callable (:mod:`tradyn_agent.costs`).
             name: deprecated name of ``model``.
             calibrate: deprecated name of ``use_context``.
             kwargs: other constructor arguments (``episode_length`` and ``clock`` default to the env's).
@@ -327,7 +342,9 @@ class MPCPolicy(_RecedingHorizonPolicy):
         kwargs.setdefault("clock", views.clock)
         if views.episode_length is not None:
             kwargs.setdefault("episode_length", views.episode_length)
-        policy = cls(resolve_models(model), views.terrain, preset=preset, use_context=use_context, **kwargs)
+        if isinstance(cost, str):
+            cost = resolve_cost(cost, env_config(env))
+        policy = cls(resolve_models(model), views.terrain, preset=preset, use_context=use_context, cost=cost, **kwargs)
         policy._maps_at_starts_only = views.remote
         policy._unnormalise = views.unnormalise
         return policy
@@ -485,6 +502,8 @@ class MPCPolicy(_RecedingHorizonPolicy):
         g = torch.as_tensor(goal, device=dev)
         ids = torch.as_tensor(self._map_ids[rows], device=dev)
         table = self._table
+        final_only = reads_final_only(self.cost)
+        current = _physical_state(x0[:, :5])  # (t, 4): index 0 of every plan
 
         def objective(cand: torch.Tensor) -> torch.Tensor:
             t, c, h, _ = cand.shape
@@ -492,9 +511,10 @@ class MPCPolicy(_RecedingHorizonPolicy):
             rows_x0 = x0[:, None].expand(t, c, OBS_DIM).reshape(t * c, OBS_DIM)
             rows_task = torch.arange(t, device=dev).repeat_interleave(c)  # each row's beta: its task's
             rows_ids = ids[rows_task]
-            finals = []  # per member: (t, c, 2)
+            start = current[:, None, None].expand(t, c, 1, 4)
+            members = []  # per member: (t, c, steps, 4), steps = 2 (final only) or h + 1
             for m, beta in zip(self.models, betas, strict=True):
-                member = []
+                chunks = []
                 for s in range(0, t * c, MAX_ROWS):
                     sl = slice(s, s + MAX_ROWS)
                     first, last = int(rows_task[sl][0]), int(rows_task[sl][-1])  # the chunk's tasks
@@ -506,14 +526,21 @@ class MPCPolicy(_RecedingHorizonPolicy):
                             table,
                             rows_ids[sl],
                             return_var=False,
-                            final_only=True,
+                            final_only=final_only,
                             beta_index=rows_task[sl] - first,
                         )
-                    member.append(mean[:, -1, :2].float())
-                finals.append((torch.cat(member) * m.state_scale[:2] + m.state_offset[:2]).reshape(t, c, 2))
-            return planning_cost(cand, torch.stack(finals), g)  # (members, t, c, 2)
+                    chunks.append(mean.float())
+                physical = torch.cat(chunks) * m.state_scale + m.state_offset
+                members.append(torch.cat([start, _physical_state(physical).reshape(t, c, -1, 4)], dim=2))
+            states = members[0] if len(members) == 1 else torch.stack(members)
+            return evaluate_cost(self.cost, cand, states, g)
 
         return objective
+
+
+def _physical_state(x: torch.Tensor) -> torch.Tensor:
+    """``[x, y, v, cos phi, sin phi]`` (..., 5) in physical units -> ``[x, y, v, phi]`` (..., 4)."""
+    return torch.cat([x[..., :3], torch.atan2(x[..., 4:5], x[..., 3:4])], dim=-1)
 
 
 def resolve_models(model: ModelSource, device: torch.device | str = "cpu") -> TradynModel | list[TradynModel]:
@@ -540,6 +567,7 @@ class OraclePolicy(_RecedingHorizonPolicy):
     Args:
         tasks: a callable returning, per env, ``(state (4,), robot params (3,), true terrain)``
             for the current true state (read at every step); see :meth:`from_env`.
+        cost: as for :class:`MPCPolicy`; the states it reads are the simulator's.
     """
 
     def __init__(
@@ -549,16 +577,24 @@ class OraclePolicy(_RecedingHorizonPolicy):
         seed: int = 0,
         episode_length: int = MAX_EPISODE_STEPS,
         clock: Clock | None = None,
+        cost: str | Cost = "paper",
     ) -> None:
-        super().__init__(preset, episode_length, seed, "cpu", clock)
+        super().__init__(preset, episode_length, seed, "cpu", clock, cost)
         self.tasks = tasks
 
     @classmethod
     def from_env(
-        cls, env: gym.Env, preset: str | PlannerConfig = "fast", seed: int = 0, episode_length: int | None = None
+        cls,
+        env: gym.Env,
+        preset: str | PlannerConfig = "fast",
+        seed: int = 0,
+        episode_length: int | None = None,
+        *,
+        cost: str | Cost = "paper",
     ) -> OraclePolicy:
         """An oracle reading the true state, robot and terrain of ``env`` (single or native vector
-        env, wrapped or not); ``episode_length`` defaults to the env's time limit."""
+        env, wrapped or not); ``episode_length`` defaults to the env's time limit, and
+        ``cost="reward"`` follows ``env``'s reward settings."""
         base = env.unwrapped
         if not isinstance(base, (TerrainUnicycleEnv, TerrainUnicycleVectorEnv)):
             raise TypeError(
@@ -574,7 +610,9 @@ class OraclePolicy(_RecedingHorizonPolicy):
         views = env_views(env)
         if episode_length is None:
             episode_length = views.episode_length or MAX_EPISODE_STEPS
-        return cls(source, preset=preset, seed=seed, episode_length=episode_length, clock=views.clock)
+        if isinstance(cost, str):
+            cost = resolve_cost(cost, base.config)
+        return cls(source, preset=preset, seed=seed, episode_length=episode_length, clock=views.clock, cost=cost)
 
     def _start(self, rows: np.ndarray) -> None:
         return None  # the oracle keeps nothing per episode besides the warm starts
@@ -591,6 +629,7 @@ class OraclePolicy(_RecedingHorizonPolicy):
         params = np.stack([truth[r][1] for r in rows])
         ids = np.array([stack.add(truth[r][2]) for r in rows])
         g = torch.as_tensor(goal)
+        final_only = reads_final_only(self.cost)
 
         def objective(cand: torch.Tensor) -> torch.Tensor:
             t, c, h, _ = cand.shape
@@ -598,9 +637,13 @@ class OraclePolicy(_RecedingHorizonPolicy):
             s = np.repeat(states, c, axis=0)
             p = np.repeat(params, c, axis=0)
             mid = np.repeat(ids, c)
+            path = [s]
             for k in range(h):
                 s = exact_step_arrays(s, u[:, k], p, stack.friction_at(s[:, :2], mid))
-            final = torch.as_tensor(s[:, :2], dtype=torch.float32).reshape(t, c, 2)
-            return planning_cost(cand, final, g)
+                if not final_only or k == h - 1:
+                    path.append(s)
+            # in the simulator's float64, so that a return near 0 keeps its relative precision
+            along = torch.as_tensor(np.stack(path, axis=1)).reshape(t, c, len(path), 4)
+            return evaluate_cost(self.cost, cand.double(), along, g.double())
 
         return objective

@@ -8,12 +8,13 @@ from gymnasium.envs.registration import register, registry
 
 from tradyn_env.dynamics import PAPER_PARAM_RANGES, RobotParams, sample_robot_params, step
 from tradyn_env.noise import colored_noise_actions
+from tradyn_env.task import EPISODE_STEPS, REWARD_MODES
 from tradyn_env.terrain import TEST_TERRAINS, TRAIN_TERRAINS, Terrain, builtin_terrain, generate_layout
 
 __version__ = "0.1.0"
 ENV_ID = "TerrainUnicycle-v0"
 GOAL_ENV_ID = "TerrainUnicycleGoal-v0"
-MAX_EPISODE_STEPS = 50
+MAX_EPISODE_STEPS = EPISODE_STEPS
 
 for _id, _env, _vector in (
     (ENV_ID, "TerrainUnicycleEnv", "TerrainUnicycleVectorEnv"),
@@ -33,6 +34,7 @@ __all__ = [
     "GOAL_ENV_ID",
     "MAX_EPISODE_STEPS",
     "PAPER_PARAM_RANGES",
+    "REWARD_MODES",
     "TEST_TERRAINS",
     "TRAIN_TERRAINS",
     "RobotParams",

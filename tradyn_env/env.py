@@ -15,6 +15,7 @@ from gymnasium.error import ResetNeeded
 from tradyn_env.dynamics import RobotParams, exact_step_scalar, step
 from tradyn_env.render import REAL_TIME_FPS, draw_frame
 from tradyn_env.task import (
+    EPISODE_STEPS,
     OBS_HIGH,
     OBS_LOW,
     PHYSICAL_DIMS,
@@ -36,25 +37,57 @@ def goal_distance(achieved, desired) -> np.ndarray:
     return np.sqrt(np.sum(diff**2, axis=-1))
 
 
-def reward_terms(distance, throttle, config: EnvConfig):
-    """Reward from the post-step distance (m) and the commanded throttle; scalars or arrays."""
-    return (
-        -config.distance_weight * distance
-        - config.energy_weight * (throttle * throttle)
-        + config.success_bonus * (distance < config.success_radius)
-    )
+def step_reward(d_before, d_after, throttle, last, config: EnvConfig):
+    """The step reward under ``config.reward_mode``; numpy scalars or arrays, or torch tensors.
+
+    Args:
+        d_before, d_after: distance to the goal before and after the step (m).
+        throttle: the commanded throttle clipped to [-1, 1].
+        last: whether the step ends the episode (bools; read by the terminal mode's bonus only).
+        config: the reward settings (``reward_mode``, weights, ``success_bonus``, ``success_radius``).
+
+    ``"distance"``: ``-distance_weight * d_after - energy_weight * u**2 + success_bonus * (d_after < r)``.
+    ``"terminal"``: ``distance_weight * (d_before - d_after) - energy_weight * u**2``, plus
+    ``success_bonus`` where ``last`` and ``d_after < r``; its episode return is
+    ``distance_weight * (d_0 - d_T) - energy_weight * sum u**2`` (+ the bonus): the terminal
+    distance as a potential-based shaping term (Ng et al. 1999).
+    """
+    energy = config.energy_weight * (throttle * throttle)
+    inside = d_after < config.success_radius
+    if config.reward_mode == "distance":
+        return -config.distance_weight * d_after - energy + config.success_bonus * inside
+    return config.distance_weight * (d_before - d_after) - energy + config.success_bonus * (inside & last)
 
 
 def goal_reward(achieved_goal, desired_goal, info, config: EnvConfig) -> np.ndarray:
-    """The step reward for goals (..., 2) in m, with the throttle from ``info["throttle"]`` (a dict
-    of scalars or arrays, or an array of dicts with the batch shape; 0 where absent)."""
+    """The step reward for goals (..., 2) in m, from the step's ``info`` (a dict of scalars or
+    arrays, or an array of dicts with the batch shape): ``throttle`` (0 where absent) and, for the
+    terminal mode, ``previous_achieved_goal`` (the position before the step) and ``last_step``."""
     d = goal_distance(achieved_goal, desired_goal)
+    terminal = config.reward_mode == "terminal"
+    throttle = _info_values(info, "throttle", d.shape, ())
+    if not terminal:
+        return step_reward(d, d, throttle, False, config)
+    before = _info_values(info, "previous_achieved_goal", d.shape, (2,))
+    last = _info_values(info, "last_step", d.shape, ()).astype(bool)
+    return step_reward(goal_distance(before, desired_goal), d, throttle, last, config)
+
+
+def _info_values(info, key: str, batch: tuple[int, ...], tail: tuple[int, ...]) -> np.ndarray:
+    """``info[key]`` as float64 of shape ``batch + tail`` (broadcast from a dict, stacked from an
+    array of dicts); a missing ``throttle`` or ``last_step`` is 0, a missing position an error."""
+    items = [info] if isinstance(info, dict) else list(np.asarray(info, dtype=object).ravel())
+    missing = [i for i, item in enumerate(items) if key not in item]
+    if missing and key == "previous_achieved_goal":
+        raise ValueError(
+            "compute_reward with reward_mode='terminal' needs info['previous_achieved_goal'] (the position "
+            f"before the step, as the env's step info holds it); missing in info entries {missing[:10]}"
+        )
     if isinstance(info, dict):
-        throttle = np.asarray(info.get("throttle", 0.0), dtype=np.float64)
-    else:
-        throttle = np.array([i.get("throttle", 0.0) for i in np.asarray(info, dtype=object).ravel()])
-        throttle = throttle.reshape(d.shape)
-    return reward_terms(d, throttle, config)
+        value = np.asarray(info.get(key, 0.0), dtype=np.float64)
+        return np.broadcast_to(value, batch + tail) if value.shape != batch + tail else value
+    values = np.array([np.broadcast_to(np.asarray(i.get(key, 0.0), np.float64), tail) for i in items])
+    return values.reshape(batch + tail)
 
 
 class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
@@ -69,9 +102,11 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
     - Actions: ``Box(-1, 1, (2,), float32)``, ``[u_throttle, u_steer]``.
     - Observations: ``Box(low, high, (10,), float32)``,
       ``[px, py, v, cos phi, sin phi, r, g, b, gx, gy]`` (``tradyn_env.task.OBS_LOW`` / ``OBS_HIGH``).
-    - Reward per step, with ``d`` the distance to the goal after the step (m) and ``u`` the
-      commanded throttle clipped to [-1, 1]:
-      ``-distance_weight * d - energy_weight * u**2 + success_bonus * (d < success_radius)``.
+    - Reward per step (:func:`step_reward`), with ``d`` the distance to the goal after the step
+      (m) and ``u`` the commanded throttle clipped to [-1, 1]: with ``reward_mode="distance"``
+      (default) ``-distance_weight * d - energy_weight * u**2 + success_bonus * (d < success_radius)``;
+      with ``"terminal"`` the decrease of the distance, ``distance_weight * (d_before - d)``,
+      minus the energy term, so the return is the terminal distance plus energy.
     - Truncated after 50 steps (the registration's ``max_episode_steps``); terminated only with
       ``terminate_on_success=True``.
     - ``info``: ``distance`` (m), ``throttle_energy`` (sum of ``u**2``), ``is_success``,
@@ -93,7 +128,9 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
         success_radius: m; ``is_success`` is ``distance < success_radius``.
         terminate_on_success: end the episode once within ``success_radius``.
         render_mode: ``"rgb_array"`` or None.
-        distance_weight, energy_weight, success_bonus: reward weights.
+        distance_weight, energy_weight, success_bonus: reward weights (None: the reward mode's
+            defaults, ``tradyn_env.task.REWARD_DEFAULTS``).
+        reward_mode: ``"distance"`` or ``"terminal"`` (see :func:`step_reward`).
         action_noise, observation_noise, map_noise: noise levels (``tradyn_env.wrappers``).
 
     Example:
@@ -137,12 +174,13 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
         success_radius: float = 0.05,
         terminate_on_success: bool = False,
         render_mode: str | None = None,
-        distance_weight: float = 1.0,
-        energy_weight: float = 0.5,
+        distance_weight: float | None = None,
+        energy_weight: float | None = None,
         success_bonus: float = 0.0,
         action_noise: float = 0.0,
         observation_noise: float = 0.0,
         map_noise: float = 0.0,
+        reward_mode: str = "distance",
     ) -> None:
         self.config = EnvConfig(
             robot=robot,
@@ -157,6 +195,7 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
             action_noise=action_noise,
             observation_noise=observation_noise,
             map_noise=map_noise,
+            reward_mode=reward_mode,
         )
         if render_mode is not None and render_mode not in self.metadata["render_modes"]:
             raise ValueError(
@@ -272,6 +311,7 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
         u_t, u_s = _check_action(action)
         px, py, v, phi = self._s
         cfg = self.config
+        d_before = self._distance()
         mu = float(self._fric[scalar_pixel_index(px, py, *self._fric.shape)])
         if cfg.action_noise > 0:
             n_t, n_s = self.np_random.normal(0.0, cfg.action_noise, size=2).tolist()
@@ -287,17 +327,22 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._energy += throttle * throttle
         self._trail.append((self._s[0], self._s[1]))
         d = self._distance()
+        terminated = bool(cfg.terminate_on_success and d < cfg.success_radius)
+        # The single env cannot see the TimeLimit wrapper around it: its episodes end at the
+        # registered 50 steps (the vector env knows its own max_episode_steps).
+        last = terminated or self.elapsed_steps >= EPISODE_STEPS
         if cfg.goal_conditioned:
             # From the float32 goals of the observation, so that compute_reward reproduces it exactly.
-            d_obs = goal_distance(np.array(self._s[:2], np.float32), np.array((self._gx, self._gy), np.float32))
-            reward = float(reward_terms(d_obs, throttle, cfg))
+            goal32 = np.array((self._gx, self._gy), np.float32)
+            before32 = np.array((px, py), np.float32)
+            d_obs = goal_distance(np.array(self._s[:2], np.float32), goal32)
+            reward = float(step_reward(goal_distance(before32, goal32), d_obs, throttle, last, cfg))
         else:
-            reward = float(reward_terms(d, throttle, cfg))
-        terminated = bool(cfg.terminate_on_success and d < cfg.success_radius)
+            reward = float(step_reward(d_before, d, throttle, last, cfg))
         if terminated:
             self._needs_reset = True
         self._last_obs = self._observe()
-        return self._last_obs, reward, terminated, False, self._info(d, throttle)
+        return self._last_obs, reward, terminated, False, self._info(d, throttle, (px, py), last)
 
     def render(self) -> np.ndarray | None:
         """The current frame, uint8 (460, 460, 3) (a fresh, writable array), or None without a render mode."""
@@ -352,7 +397,9 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
             return obs
         return {"observation": obs[:8].copy(), "achieved_goal": obs[:2].copy(), "desired_goal": obs[8:].copy()}
 
-    def _info(self, d: float, throttle: float = 0.0) -> dict[str, Any]:
+    def _info(
+        self, d: float, throttle: float = 0.0, previous: tuple[float, float] | None = None, last: bool = False
+    ) -> dict[str, Any]:
         # numpy scalars, so that readers of info values (e.g. TorchRL's) find a dtype
         info = {
             "distance": np.float64(d),
@@ -361,7 +408,11 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
             "friction": self._fric[scalar_pixel_index(self._s[0], self._s[1], *self._fric.shape)],
         }
         if self.config.goal_conditioned:
-            info["throttle"] = np.float64(throttle)  # lets compute_reward recompute the energy term under HER
+            # What compute_reward needs to recompute the step reward for relabelled goals (HER):
+            # the energy term, and for the terminal mode the position before the step and the end flag.
+            info["throttle"] = np.float64(throttle)
+            info["previous_achieved_goal"] = np.array(self._s[:2] if previous is None else previous, np.float32)
+            info["last_step"] = np.array(last)
         return info
 
 

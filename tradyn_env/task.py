@@ -27,6 +27,34 @@ OBS_HIGH = np.array([1, 1, VELOCITY_LIMIT, 1, 1, 1, 1, 1, 1, 1], dtype=np.float3
 PHYSICAL_DIMS = 5
 """The first five observation components are physical (position, velocity, heading)."""
 OPTION_KEYS = frozenset({"state", "goal", "robot", "terrain"})
+EPISODE_STEPS = 50
+"""Steps per episode: the registered time limit (``max_episode_steps``) of both env ids."""
+REWARD_MODES = ("distance", "terminal")
+"""``reward_mode`` values: ``"distance"`` pays ``-d`` every step, ``"terminal"`` the decrease of ``d``."""
+REWARD_SETTINGS = (
+    "reward_mode",
+    "distance_weight",
+    "energy_weight",
+    "success_bonus",
+    "success_radius",
+    "terminate_on_success",
+)
+"""The ``EnvConfig`` fields the step reward depends on."""
+REWARD_DEFAULTS = {
+    "distance": {"distance_weight": 1.0, "energy_weight": 0.5},
+    "terminal": {"distance_weight": 20.0, "energy_weight": 0.5},
+}
+REWARD_SETTINGS = (
+    "reward_mode",
+    "distance_weight",
+    "energy_weight",
+    "success_bonus",
+    "success_radius",
+    "terminate_on_success",
+)
+"""The ``EnvConfig`` fields the step reward depends on."""
+"""Default reward weights per ``reward_mode`` (``None`` arguments take these). The terminal mode's
+were chosen on the tuning split (docs/env.md, "Rewards")."""
 TERRAIN_SPLITS = {"train": TRAIN_TERRAINS, "test": TEST_TERRAINS}
 
 
@@ -40,12 +68,13 @@ class EnvConfig:
     goal_conditioned: bool = False
     success_radius: float = 0.05
     terminate_on_success: bool = False
-    distance_weight: float = 1.0
-    energy_weight: float = 0.5
+    distance_weight: float | None = None
+    energy_weight: float | None = None
     success_bonus: float = 0.0
     action_noise: float = 0.0
     observation_noise: float = 0.0
     map_noise: float = 0.0
+    reward_mode: str = "distance"
 
     def __post_init__(self) -> None:
         # Tuples and dicts become RobotParams, paths and arrays become Terrains (frozen: set once here).
@@ -53,6 +82,11 @@ class EnvConfig:
         object.__setattr__(self, "terrain", as_terrain(self.terrain, "terrain", allow_split=True))
         if self.integrator not in INTEGRATORS:
             raise ValueError(f"integrator must be one of {INTEGRATORS}, got {self.integrator!r}")
+        if not isinstance(self.reward_mode, str) or self.reward_mode not in REWARD_MODES:
+            raise ValueError(f"reward_mode must be one of {list(REWARD_MODES)}, got {self.reward_mode!r}")
+        for name, default in REWARD_DEFAULTS[self.reward_mode].items():
+            if getattr(self, name) is None:  # the mode's default weight (frozen: set once here)
+                object.__setattr__(self, name, default)
         for name in ("goal_conditioned", "terminate_on_success"):
             if not isinstance(getattr(self, name), bool):
                 raise TypeError(f"{name} must be a bool, got {getattr(self, name)!r}")

@@ -19,7 +19,7 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
 from tradyn_env.dynamics import RobotParams, exact_step_arrays, step
-from tradyn_env.env import TerrainUnicycleEnv, TerrainUnicycleGoalEnv, goal_distance, goal_reward, reward_terms
+from tradyn_env.env import TerrainUnicycleEnv, TerrainUnicycleGoalEnv, goal_distance, goal_reward, step_reward
 from tradyn_env.render import REAL_TIME_FPS, draw_frame
 from tradyn_env.task import (
     N_TASK_UNIFORMS,
@@ -183,7 +183,7 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         obs = self._observe(idx, flat, keep=~mask)
         info = self._info(self.distance(), mask)
         if self.config.goal_conditioned:
-            info["throttle"], info["_throttle"] = np.zeros(n), mask.copy()
+            self._add_goal_info(info, np.zeros(n), self.states[:, :2], np.zeros(n, dtype=bool), mask)
         return obs, info
 
     def step(self, actions):
@@ -212,6 +212,7 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             idx = np.flatnonzero(stepping)
         else:
             idx = slice(None)  # every sub-env steps: plain views, no gathers
+        before = self.states[:, :2].copy()
         if stepping.any():
             noise = None
             if cfg.action_noise > 0:
@@ -231,20 +232,24 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         flat = self._locate(self.states[:, :2])
         self._mu = self._true_maps.friction_flat(flat)
         d = self.distance()
-        d_reward = d
-        if cfg.goal_conditioned:  # as the single env: from the float32 goals of the observation
-            d_reward = goal_distance(self.states[:, :2].astype(np.float32), self.goals.astype(np.float32))
-        reward = np.where(stepping, reward_terms(d_reward, throttle, cfg), 0.0)
         terminated = stepping & (d < cfg.success_radius) if cfg.terminate_on_success else np.zeros(n, dtype=bool)
         truncated = stepping & (self.steps >= self.max_episode_steps)
-        self._autoreset = terminated | truncated
+        last = terminated | truncated
+        if cfg.goal_conditioned:  # as the single env: from the float32 goals of the observation
+            goals32 = self.goals.astype(np.float32)
+            d_before = goal_distance(before.astype(np.float32), goals32)
+            d_reward = goal_distance(self.states[:, :2].astype(np.float32), goals32)
+        else:
+            d_before, d_reward = goal_distance(before, self.goals), d
+        reward = np.where(stepping, step_reward(d_before, d_reward, throttle, last, cfg), 0.0)
+        self._autoreset = last
         # Every sub-env draws observation noise: stepping ones for their new state, autoreset
         # ones for their reset observation (as the single env's reset() does).
         obs = self._observe(np.arange(n), flat)
         info = self._info(d)
         if cfg.goal_conditioned:
-            info["throttle"] = np.where(stepping, throttle, 0.0)
-            info["_throttle"] = np.ones(n, dtype=bool)
+            previous = np.where(stepping[:, None], before, self.states[:, :2])
+            self._add_goal_info(info, np.where(stepping, throttle, 0.0), previous, last, np.ones(n, dtype=bool))
         if mode == AutoresetMode.SAME_STEP and self._autoreset.any():
             obs, info = self._reset_ended(obs, info)
         return obs, reward, terminated, truncated, info
@@ -260,7 +265,8 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         final_info: dict[str, np.ndarray] = {}
         for key, value in info.items():
             if not key.startswith("_"):
-                final_info[key] = np.where(ended, value, np.zeros_like(value))
+                where = ended.reshape(-1, *[1] * (np.ndim(value) - 1))  # (n, 2) entries: per row
+                final_info[key] = np.where(where, value, np.zeros_like(value))
                 final_info[f"_{key}"] = ended.copy()
         self._reset_many(idx, reseeded=np.zeros(len(idx), dtype=bool))
         self._compact_maps()
@@ -268,10 +274,13 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         flat = self._locate(self.states[:, :2])
         self._mu = self._true_maps.friction_flat(flat)
         obs = self._observe(idx, flat, keep=~ended)
-        throttle = info.get("throttle")
+        step_info = info
         info = self._info(self.distance())
-        if throttle is not None:
-            info["throttle"], info["_throttle"] = np.where(ended, 0.0, throttle), np.ones(self.num_envs, dtype=bool)
+        if self.config.goal_conditioned:  # the reset sub-envs' entries are those of a reset
+            throttle = np.where(ended, 0.0, step_info["throttle"])
+            previous = np.where(ended[:, None], self.states[:, :2], step_info["previous_achieved_goal"])
+            everywhere = np.ones(self.num_envs, dtype=bool)
+            self._add_goal_info(info, throttle, previous, np.zeros(self.num_envs, dtype=bool), everywhere)
         info.update(final_obs=final_obs, _final_obs=ended, final_info=final_info, _final_info=ended.copy())
         return obs, info
 
@@ -464,6 +473,18 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         for key in list(info):
             info[f"_{key}"] = present.copy()
         return info
+
+    @staticmethod
+    def _add_goal_info(
+        info: dict, throttle: np.ndarray, previous: np.ndarray, last: np.ndarray, present: np.ndarray
+    ) -> None:
+        """The goal env's extra entries, which ``compute_reward`` reads: the clipped ``throttle``,
+        the ``previous_achieved_goal`` (float32, (n, 2)) and ``last_step``, with their masks."""
+        info["throttle"] = throttle
+        info["previous_achieved_goal"] = previous.astype(np.float32)
+        info["last_step"] = last.copy()
+        for key in ("throttle", "previous_achieved_goal", "last_step"):
+            info[f"_{key}"] = present.copy()
 
     def close_extras(self, **kwargs: Any) -> None:
         self._true_maps = self._agent_maps = TerrainStack()

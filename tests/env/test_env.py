@@ -20,6 +20,7 @@ from PIL import Image
 import tradyn_env
 from tradyn_env import ENV_ID, GOAL_ENV_ID, MAX_EPISODE_STEPS, TEST_TERRAINS, TRAIN_TERRAINS, RobotParams, Terrain
 from tradyn_env.env import TerrainUnicycleEnv, TerrainUnicycleGoalEnv
+from tradyn_env.task import REWARD_DEFAULTS
 from tradyn_env.terrain import builtin_terrain
 
 CONFIGS = {  # env id, keyword arguments
@@ -416,6 +417,42 @@ def test_reward_weights_and_success_bonus():
     assert reward == pytest.approx(-2.0 * info["distance"] - 0.25 * 0.25)
 
 
+@pytest.mark.parametrize("bonus", [0.0, 2.0])
+def test_terminal_reward_mode_pays_the_decrease_of_the_distance(bonus):
+    env = gym.make(ENV_ID, terrain=4, reward_mode="terminal", success_bonus=bonus, success_radius=0.3)
+    cfg = env.unwrapped.config
+    assert (cfg.distance_weight, cfg.energy_weight) == (
+        REWARD_DEFAULTS["terminal"]["distance_weight"],
+        REWARD_DEFAULTS["terminal"]["energy_weight"],
+    )
+    _, info = env.reset(seed=2, options={"state": [0.5, 0.5, 0.0, 0.0], "goal": [0.6, 0.5]})
+    d0, total, rewards = float(info["distance"]), 0.0, []
+    rng = np.random.default_rng(0)
+    for t in range(50):
+        previous = float(info["distance"])
+        a = np.array([rng.uniform(0, 0.4), 0.0])
+        _, reward, term, trunc, info = env.step(a)
+        bonus_now = bonus * (t == 49 and info["distance"] < 0.3)
+        expected = cfg.distance_weight * (previous - info["distance"]) - cfg.energy_weight * a[0] ** 2 + bonus_now
+        assert reward == pytest.approx(expected, rel=1e-12, abs=1e-12)
+        rewards.append(reward)
+        total += reward
+    assert trunc and not term
+    final = float(info["distance"])
+    telescoped = cfg.distance_weight * (d0 - final) - cfg.energy_weight * float(info["throttle_energy"])
+    assert total == pytest.approx(telescoped + bonus * (final < 0.3), rel=1e-9)
+
+
+def test_reward_mode_and_weights_are_checked():
+    with pytest.raises(ValueError, match="reward_mode.*'final'"):
+        TerrainUnicycleEnv(reward_mode="final")
+    with pytest.raises(TypeError, match="distance_weight"):
+        TerrainUnicycleEnv(reward_mode="terminal", distance_weight="20")
+    env = TerrainUnicycleEnv(reward_mode="terminal", distance_weight=3.0)
+    assert (env.config.distance_weight, env.config.energy_weight) == (3.0, REWARD_DEFAULTS["terminal"]["energy_weight"])
+    assert TerrainUnicycleEnv().config.distance_weight == REWARD_DEFAULTS["distance"]["distance_weight"] == 1.0
+
+
 def test_terminate_on_success():
     opts = {"state": [0.5, 0.5, 0.0, 0.0], "goal": [0.51, 0.5]}
     env = TerrainUnicycleEnv(terminate_on_success=True)
@@ -470,6 +507,45 @@ def test_goal_conditioned_observation_and_compute_reward():
     d = np.linalg.norm(a64.reshape(5, 6, 2) - a64[::-1].reshape(5, 6, 2), axis=-1)
     np.testing.assert_allclose(relabel, -d, rtol=1e-12, atol=1e-15)
     assert base.compute_reward(desired[0], desired[0], {})[()] == 0.0
+
+
+@pytest.mark.parametrize("terminate", [False, True])
+def test_goal_env_compute_reward_follows_the_terminal_mode(terminate):
+    kwargs = {"reward_mode": "terminal", "success_bonus": 1.5, "success_radius": 0.3, "terminate_on_success": terminate}
+    env = gym.make(GOAL_ENV_ID, terrain=6, **kwargs)
+    base, cfg = env.unwrapped, env.unwrapped.config
+    obs, info = env.reset(seed=9, options={"state": [0.5, 0.5, 0.0, 0.0], "goal": [0.75, 0.5]})
+    np.testing.assert_array_equal(info["previous_achieved_goal"], obs["achieved_goal"])
+    achieved, desired, infos, rewards = [], [], [], []
+    rng = np.random.default_rng(1)
+    for _ in range(50):
+        previous = obs["achieved_goal"]
+        obs, reward, term, trunc, info = env.step(np.array([rng.uniform(0.0, 0.3), 0.0]))
+        np.testing.assert_array_equal(info["previous_achieved_goal"], previous)
+        assert bool(info["last_step"]) == (term or trunc)
+        # the step reward is what HER recomputes from the stored transition
+        assert base.compute_reward(obs["achieved_goal"], obs["desired_goal"], info) == reward
+        achieved.append(obs["achieved_goal"])
+        desired.append(obs["desired_goal"])
+        infos.append(info)
+        rewards.append(reward)
+        if term or trunc:
+            break
+    assert bool(infos[-1]["last_step"]) and (term if terminate else trunc)
+    achieved, desired = np.array(achieved), np.array(desired)
+    np.testing.assert_array_equal(base.compute_reward(achieved, desired, np.array(infos)), rewards)
+    # relabelled goals get what the env would have paid for them
+    goal = np.broadcast_to(achieved[-1], achieved.shape)
+    relabel = base.compute_reward(achieved, goal, np.array(infos))
+    before = np.array([i["previous_achieved_goal"] for i in infos], np.float64)
+    d_before = np.linalg.norm(before - goal, axis=-1)
+    d_after = np.linalg.norm(achieved.astype(np.float64) - goal, axis=-1)
+    u = np.array([i["throttle"] for i in infos])
+    last = np.array([bool(i["last_step"]) for i in infos])
+    expected = cfg.distance_weight * (d_before - d_after) - cfg.energy_weight * u**2 + 1.5 * (last & (d_after < 0.3))
+    np.testing.assert_allclose(relabel, expected, rtol=1e-12, atol=1e-12)
+    with pytest.raises(ValueError, match="previous_achieved_goal"):
+        base.compute_reward(achieved, desired, {"throttle": 0.0})
 
 
 def test_rk45_integrator_env_is_close_to_exact():

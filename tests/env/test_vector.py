@@ -18,6 +18,11 @@ EQUIVALENCE_CONFIGS = {  # env id, keyword arguments
     "default": (ENV_ID, {}),
     "noisy-test-split": (ENV_ID, {"action_noise": 0.1, "observation_noise": 0.05, "map_noise": 0.2, "terrain": "test"}),
     "goal-terminate": (GOAL_ENV_ID, {"terminate_on_success": True, "success_radius": 0.3}),
+    "terminal-bonus": (ENV_ID, {"reward_mode": "terminal", "success_bonus": 2.0, "success_radius": 0.3}),
+    "goal-terminal-terminate": (
+        GOAL_ENV_ID,
+        {"reward_mode": "terminal", "terminate_on_success": True, "success_radius": 0.3, "success_bonus": 1.0},
+    ),
     "fixed-robot-custom-map": (
         ENV_ID,
         {
@@ -213,7 +218,7 @@ def assert_native_info_dtypes(info):
             assert value.dtype != object, key
 
 
-MODE_CONFIGS = ("default", "noisy-test-split", "goal-terminate")
+MODE_CONFIGS = ("default", "noisy-test-split", "goal-terminate", "terminal-bonus", "goal-terminal-terminate")
 
 
 @pytest.mark.parametrize("mode", list(AutoresetMode))
