@@ -20,6 +20,11 @@ OMP_NUM_THREADS=1 tradyn evaluate planning "${MODELS[@]}" --split test --seed 0 
   --variants=-T+C,-T-C,oracle > results/planning-b.log 2>&1 &
 wait
 tradyn evaluate planning "${MODELS[@]}" --split test --seed 0 --out results/planning --threads 2 --bf16 --quiet > results/planning.log 2>&1
+# The paper cost against the env's return as the planning cost, both under the terminal reward.
+for COST in paper reward; do
+  tradyn evaluate planning "${MODELS[@]}" --split test --seed 0 --out results/costs/$COST --threads 2 --bf16 --quiet \
+    --variants=+T+C,oracle --cost $COST --reward-mode terminal > results/costs-$COST.log 2>&1
+done
 tradyn evaluate prediction "${MODELS[@]}" --split test --seed 0 --out results/prediction --threads 2 > results/prediction.log 2>&1
 tradyn evaluate noise --split test --seed 0 --action 0.1 --observation 0.05 --map 0.1 --bf16 --finetune-steps 250 \
   --param-weight 1000 --n-train 2000 --n-val 300 --tasks 30 --out results/noise --threads 1 --quiet > results/noise.log 2>&1

@@ -3,8 +3,8 @@
     python scripts/write_results.py --record   # before the evaluations: commit, date, machine, models
     python scripts/write_results.py            # after them: fill the tables, copy the figures
 
-Fills the markers ``<!-- results:planning -->``, ``<!-- results:prediction -->`` and
-``<!-- results:noise -->`` of docs/results.md, each table under one provenance line (models and
+Fills the markers ``<!-- results:planning -->``, ``<!-- results:costs -->``,
+``<!-- results:prediction -->`` and ``<!-- results:noise -->`` of docs/results.md, each table under one provenance line (models and
 their recipe hash, commit, preset, task split and seed, number of tasks, machine, date), and
 copies the figures to docs/img/. The task set comes from the results' JSON files; commit, date,
 machine and the models' identities from ``results/provenance.json`` (``--record``).
@@ -220,6 +220,38 @@ def noise_section(folder: Path, prov: dict) -> str:
     return "\n".join(out)
 
 
+def costs_section(folder: Path, prov: dict) -> str:
+    """+T+C and the oracle planning the paper cost and the env's reward, both under the terminal
+    reward: one table from ``folder/paper`` and ``folder/reward`` (two `tradyn evaluate planning` outputs)."""
+    runs = {cost: json.loads((folder / cost / "planning.json").read_text()) for cost in ("paper", "reward")}
+    setups = {cost: planning_setup(folder / cost, prov) for cost in runs}
+    env = {json.dumps(r["provenance"].get("env", {}), sort_keys=True) for r in runs.values()}
+    if len(env) != 1 or setups["paper"] != setups["reward"]:
+        raise ValueError(f"{folder}: the two cost runs differ in models, planner or env settings")
+    models, planner = setups["paper"]
+    settings = json.loads(env.pop())
+    out = [
+        provenance_line(
+            prov, models, planner, task_set(runs["paper"], folder / "paper" / "planning.json"), f"env {settings}"
+        ),
+        "",
+        "| variant | cost | failures > 10 cm | > 5 cm | > 1 cm | mean energy (sum u_throttle^2) "
+        "| mean return (terminal reward) | wall time (s) |",
+        "|---|---|---:|---:|---:|---:|---:|---:|",
+    ]
+    for v in ("+T+C", "oracle"):
+        for cost, p in runs.items():
+            r = p["variants"].get(v)
+            if r is None:
+                continue
+            f = r["failures"]
+            out.append(
+                f"| {v} | `{cost}` | {f['10cm']} | {f['5cm']} | {f['1cm']} | {r['mean_energy']:.3f} "
+                f"| {r['mean_return']:.3f} | {r['seconds_per_run']:.0f} |"
+            )
+    return "\n".join(out)
+
+
 def fill(path: Path, marker: str, body: str) -> None:
     """Replace the block between ``<!-- marker -->`` and ``<!-- /marker -->`` of ``path``."""
     text = path.read_text()
@@ -244,16 +276,23 @@ def main() -> None:
     prov = read_provenance(args.results)
     img = args.docs / "img"
     img.mkdir(parents=True, exist_ok=True)
-    writers = {"planning": planning_section, "prediction": prediction_section, "noise": noise_section}
+    writers = {
+        "planning": planning_section,
+        "costs": costs_section,
+        "prediction": prediction_section,
+        "noise": noise_section,
+    }
     figures = {
         "planning": ("planning_trajectories.png", "planning_comparison.png"),
         "prediction": ("prediction.png",),
         "noise": ("noise.png",),
+        "costs": (),
     }
     filled = []
     for name, writer in writers.items():
         folder = args.results / name
-        if not (folder / f"{name}.json").exists():
+        summary = folder / ("reward/planning.json" if name == "costs" else f"{name}.json")
+        if not summary.exists():
             continue
         fill(args.docs / "results.md", f"results:{name}", writer(folder, prov))
         for fig in figures[name]:

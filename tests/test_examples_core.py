@@ -17,6 +17,7 @@ EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
         ("plan_with_pretrained.py", ["--episodes", "1", "--tiny"]),
         ("custom_terrain.py", ["--tiny"]),
         ("vector_env.py", ["--num-envs", "8", "--steps", "5"]),
+        ("plan_with_cost.py", ["--tiny", "--out", "{tmp}/cost"]),
     ],
 )
 def test_example_runs(script, args, tmp_path):
@@ -26,3 +27,6 @@ def test_example_runs(script, args, tmp_path):
     assert res.stdout.strip()
     if script == "quickstart.py":
         assert (tmp_path / "q.gif").stat().st_size > 1000
+    if script == "plan_with_cost.py":
+        assert [line.split(":")[0] for line in res.stdout.splitlines()] == ["paper", "keep-out"]
+        assert all((tmp_path / "cost" / f"{name}.gif").stat().st_size > 1000 for name in ("paper", "keep-out"))

@@ -42,7 +42,7 @@ REWARD_SETTINGS = (
 """The ``EnvConfig`` fields the step reward depends on."""
 REWARD_DEFAULTS = {
     "distance": {"distance_weight": 1.0, "energy_weight": 0.5},
-    "terminal": {"distance_weight": 20.0, "energy_weight": 0.5},
+    "terminal": {"distance_weight": 25.0, "energy_weight": 0.5},
 }
 REWARD_SETTINGS = (
     "reward_mode",
