@@ -342,7 +342,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         kwargs.setdefault("clock", views.clock)
         if views.episode_length is not None:
             kwargs.setdefault("episode_length", views.episode_length)
-        if isinstance(cost, str):
+        if cost == "reward":  # only this cost reads the env's reward settings
             cost = resolve_cost(cost, env_config(env))
         policy = cls(resolve_models(model), views.terrain, preset=preset, use_context=use_context, cost=cost, **kwargs)
         policy._maps_at_starts_only = views.remote
@@ -610,7 +610,7 @@ class OraclePolicy(_RecedingHorizonPolicy):
         views = env_views(env)
         if episode_length is None:
             episode_length = views.episode_length or MAX_EPISODE_STEPS
-        if isinstance(cost, str):
+        if cost == "reward":
             cost = resolve_cost(cost, base.config)
         return cls(source, preset=preset, seed=seed, episode_length=episode_length, clock=views.clock, cost=cost)
 

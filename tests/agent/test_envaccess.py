@@ -172,3 +172,37 @@ def test_sb3_subproc_vec_env_reads_through_get_attr():
         assert list(policy.clock()) == [1, 1] and actions.shape == (2, 2)
     finally:
         venv.close()
+
+
+def test_reward_cost_reads_the_reward_settings_of_every_env_kind():
+    from stable_baselines3.common.env_util import make_vec_env
+    from stable_baselines3.common.vec_env import SubprocVecEnv, VecNormalize
+
+    kwargs = {"terrain": "test", "reward_mode": "terminal", "distance_weight": 7.0, "success_bonus": 0.5}
+    want = {"reward_mode": "terminal", "distance_weight": 7.0, "success_bonus": 0.5}
+    envs = {
+        "single": gym.make("TerrainUnicycle-v0", **kwargs),
+        "native": gym.make_vec("TerrainUnicycle-v0", num_envs=2, **kwargs),
+        "sync": gym.make_vec("TerrainUnicycle-v0", num_envs=2, vectorization_mode="sync", **kwargs),
+        "dummy": VecNormalize(make_vec_env("TerrainUnicycle-v0", n_envs=2, env_kwargs=kwargs)),
+        "subproc": make_vec_env(
+            "TerrainUnicycle-v0",
+            n_envs=2,
+            env_kwargs=kwargs,
+            vec_env_cls=SubprocVecEnv,
+            vec_env_kwargs={"start_method": "fork"},
+        ),
+    }
+    try:
+        for name, env in envs.items():
+            settings = MPCPolicy.from_pretrained(env, preset=TINY_PLANNER, cost="reward").cost.settings()
+            assert {k: settings[k] for k in want} == want, name
+    finally:
+        for env in envs.values():
+            env.close()
+    mixed = gym.vector.SyncVectorEnv(
+        [lambda: gym.make("TerrainUnicycle-v0"), lambda: gym.make("TerrainUnicycle-v0", reward_mode="terminal")]
+    )
+    with pytest.raises(ValueError, match="different rewards"):
+        MPCPolicy.from_pretrained(mixed, cost="reward")
+    assert MPCPolicy.from_pretrained(mixed).cost.__class__.__name__ == "PaperCost"  # no reward settings needed
