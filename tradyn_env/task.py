@@ -44,15 +44,6 @@ REWARD_DEFAULTS = {
     "distance": {"distance_weight": 1.0, "energy_weight": 0.5},
     "terminal": {"distance_weight": 25.0, "energy_weight": 0.5},
 }
-REWARD_SETTINGS = (
-    "reward_mode",
-    "distance_weight",
-    "energy_weight",
-    "success_bonus",
-    "success_radius",
-    "terminate_on_success",
-)
-"""The ``EnvConfig`` fields the step reward depends on."""
 """Default reward weights per ``reward_mode`` (``None`` arguments take these). The terminal mode's
 were chosen on the tuning split (docs/env.md, "Rewards")."""
 TERRAIN_SPLITS = {"train": TRAIN_TERRAINS, "test": TEST_TERRAINS}
