@@ -4,7 +4,7 @@
 DIR``): ``baseline`` jobs grouped by algorithm (one run per seed), ``planning`` shards joined per
 variant into full task sets. Every agent is scored per task of one final task set (success: final
 distance below :data:`SUCCESS_RADIUS_M`; throttle energy); :func:`summarize` aggregates the runs
-with :mod:`tradyn_agent.stats` (IQM, mean, 95 % stratified bootstrap intervals over runs, the
+with :mod:`tradyn_env.stats` (IQM, mean, 95 % stratified bootstrap intervals over runs, the
 probability that MPC +T+C improves on each agent); :func:`write_sweep_report` writes the table
 between the baselines markers of a markdown file and the learning-curve figure.
 """
@@ -34,7 +34,7 @@ from tradyn_agent.baselines import (
 )
 from tradyn_agent.pretrained import PRETRAINED
 from tradyn_agent.provenance import git_commit, machine_description, short_commit
-from tradyn_agent.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
+from tradyn_env.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
 from tradyn_agent.sweeps.jobs import RESULT_FILE
 from tradyn_agent.sweeps.runner import SWEEP_RECORD, sweep_status
 from tradyn_agent.tables import format_duration

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import mannwhitneyu
 
-from tradyn_agent.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
+from tradyn_env.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
 
 
 def test_iqm_trims_a_quarter_from_each_end():
