@@ -37,11 +37,10 @@ from gymnasium import spaces
 
 import tradyn_env  # registers TerrainUnicycle-v0
 from tradyn_agent.argtypes import add_threads_arg, positive_int
-from tradyn_agent.calibration import single_task_options
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.provenance import describe_file, git_commit, machine_description, package_version, run_metadata
 from tradyn_agent.tables import format_duration, text_table
-from tradyn_agent.tasksets import SPLITS, TaskSet, make_tasks
+from tradyn_env.tasks import SPLITS, TaskSet, make_tasks, single_task_options
 
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm

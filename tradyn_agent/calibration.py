@@ -1,13 +1,11 @@
 """Calibration: transitions from each task's start state that the context encoder turns into a belief.
 
-- :func:`collect_calibration`: from a live env (single or vector), then back into the same task.
-- :func:`record_calibration`: given actions, from a native vector env's current tasks (the
-  evaluation's protocol; :func:`tradyn_agent.tasksets.make_tasks` uses it).
+:func:`collect_calibration` records them from a live env (single or vector), then puts it back
+into the same task. The evaluation's protocol, given actions, from a native vector env's current
+tasks, is :func:`tradyn_env.tasks.record_calibration` (:func:`tradyn_env.tasks.make_tasks` uses it).
 """
 
 from __future__ import annotations
-
-from collections.abc import Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -15,30 +13,10 @@ import numpy as np
 from tradyn_agent.envaccess import local_subenvs
 from tradyn_env.env import TerrainUnicycleEnv
 from tradyn_env.noise import colored_noise_actions
-from tradyn_env.task import Task
+from tradyn_env.tasks import record_calibration, task_options
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
-__all__ = ["collect_calibration", "record_calibration", "single_task_options", "task_options"]
-
-
-def task_options(tasks: Sequence[Task]) -> dict:
-    """Vector-env reset options that reproduce ``tasks`` (one per sub-env)."""
-    return {
-        "state": np.stack([t.state for t in tasks]),
-        "goal": np.stack([t.goal for t in tasks]),
-        "robot": [t.robot for t in tasks],
-        "terrain": [t.terrain if t.terrain_index is None else t.terrain_index for t in tasks],
-    }
-
-
-def single_task_options(task: Task) -> dict:
-    """Single-env reset options that reproduce ``task``."""
-    return {
-        "state": task.state,
-        "goal": task.goal,
-        "robot": task.robot,
-        "terrain": task.terrain if task.terrain_index is None else task.terrain_index,
-    }
+__all__ = ["collect_calibration"]
 
 
 def collect_calibration(env, n: int = 10, seed: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -105,25 +83,3 @@ def _flat(obs) -> np.ndarray:
     if isinstance(obs, dict):
         return np.concatenate([obs["observation"], obs["desired_goal"]]).astype(np.float32)
     return np.asarray(obs, dtype=np.float32)
-
-
-def record_calibration(
-    env: TerrainUnicycleVectorEnv, obs: np.ndarray, actions: np.ndarray
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Apply ``actions`` (n, K, 2) from the env's current tasks, then reset it into the same tasks.
-
-    Call it right after a reset, with the observations (n, 10) that reset returned. Returns
-    ``(obs (n, K, 10), actions (n, K, 2), next_obs (n, K, 10))`` for :meth:`MPCPolicy.calibrate`
-    (the paper's protocol: calibration from the task's start).
-    """
-    if env.steps.any():
-        raise ValueError("record_calibration must be called right after reset (some robots have moved)")
-    tasks = env.tasks
-    o_list, n_list = [], []
-    for k in range(actions.shape[1]):
-        nxt, *_ = env.step(actions[:, k])
-        o_list.append(obs)
-        n_list.append(nxt)
-        obs = nxt
-    env.reset(options=task_options(tasks))
-    return np.stack(o_list, 1), actions, np.stack(n_list, 1)

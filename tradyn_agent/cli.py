@@ -393,7 +393,7 @@ def cmd_demo(args: argparse.Namespace) -> None:
 
 
 def _add_task_set_args(p: argparse.ArgumentParser) -> None:
-    from tradyn_agent.tasksets import SPLITS
+    from tradyn_env.tasks import SPLITS
 
     p.add_argument(
         "--split",

@@ -28,9 +28,9 @@ from tqdm.auto import tqdm
 import tradyn_env
 from tradyn_agent.calibration import record_calibration
 from tradyn_agent.model import ACTION_DIM, OBS_DIM
-from tradyn_agent.tasksets import N_CALIBRATION
 from tradyn_env.noise import COLORED_NOISE_SCALE, colored_noise_actions
 from tradyn_env.task import noisy_map
+from tradyn_env.tasks import N_CALIBRATION
 from tradyn_env.terrain import N_BUILTIN, TRAIN_TERRAINS, TerrainStack, builtin_terrain
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 

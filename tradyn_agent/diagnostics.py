@@ -18,15 +18,14 @@ import numpy as np
 import torch
 
 from tradyn_agent.argtypes import nonneg_int, positive_int
-from tradyn_agent.calibration import record_calibration, task_options
 from tradyn_agent.data import Split
 from tradyn_agent.evaluation import failure_counts, model_policy_factory, oracle_factory, run_planning
 from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset
-from tradyn_agent.tasksets import check_tuning_split, draw_tasks, make_tasks
 from tradyn_agent.train import validation_errors
 from tradyn_env.dynamics import RobotParams
 from tradyn_env.noise import colored_noise_actions
+from tradyn_env.tasks import check_tuning_split, draw_tasks, make_tasks, record_calibration, task_options
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
 __all__ = ["context_probe", "register_cli", "score_planner", "throttle_test", "validation_errors"]

@@ -20,22 +20,23 @@ import torch
 from scipy.stats import wilcoxon
 from tqdm.auto import tqdm
 
-from tradyn_agent.calibration import record_calibration, task_options
 from tradyn_agent.interrupts import JobInterrupted, raise_if_stopped, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset
 from tradyn_agent.policy import MPCPolicy, OraclePolicy
 from tradyn_agent.provenance import model_fingerprint, run_metadata
-from tradyn_agent.tasksets import (
+from tradyn_env import MAX_EPISODE_STEPS
+from tradyn_env.noise import colored_noise_actions
+from tradyn_env.tasks import (
     SPLITS,
     TaskSet,
     check_split,
     make_env,
     make_tasks,
+    record_calibration,
+    task_options,
     task_stream,
 )
-from tradyn_env import MAX_EPISODE_STEPS
-from tradyn_env.noise import colored_noise_actions
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
 __all__ = [

@@ -20,7 +20,7 @@ COLORS = {"-T-C": "tab:blue", "-T+C": "tab:orange", "+T-C": "tab:green", "+T+C":
 
 
 def taskset_caption(taskset, model_seeds: int | None = None) -> str:
-    """``"150 tasks (test split, seed 0), 1 model seed"`` for a :class:`~tradyn_agent.tasksets.TaskSet`."""
+    """``"150 tasks (test split, seed 0), 1 model seed"`` for a :class:`~tradyn_env.tasks.TaskSet`."""
     text = f"{len(taskset.tasks)} tasks ({taskset.split} split, seed {taskset.seed})"
     if model_seeds:
         text += f", {model_seeds} model seed{'s' if model_seeds > 1 else ''}"

@@ -174,7 +174,7 @@ def run_metadata(
     Args:
         models: TRADYN models as for :func:`describe_models`; entries that are already dicts
             (e.g. :func:`describe_file` of an SB3 model) are kept as they are.
-        taskset: a :class:`~tradyn_agent.tasksets.TaskSet` (its split, seed and task count).
+        taskset: a :class:`~tradyn_env.tasks.TaskSet` (its split, seed and task count).
         preset: planner preset name or :class:`~tradyn_agent.planning.PlannerConfig`.
         extra: further JSON-ready entries (noise levels, budgets, ...).
 

@@ -22,7 +22,7 @@ from tradyn_agent.provenance import (
     short_commit,
 )
 from tradyn_agent.tables import text_table
-from tradyn_agent.tasksets import make_tasks
+from tradyn_env.tasks import make_tasks
 
 
 def test_a_loaded_model_names_its_file_and_hash(tmp_path):

@@ -232,7 +232,7 @@ def checkpoint_budgets(total_timesteps: int, checkpoints: int | list[int]) -> li
 
 def _prepare_baseline(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
     from tradyn_agent.baselines import ALGOS, HYPERPARAMS
-    from tradyn_agent.tasksets import check_split
+    from tradyn_env.tasks import check_split
 
     if config["algo"] not in ALGOS:
         raise ValueError(f"field 'algo' must be one of {list(ALGOS)}, got {config['algo']!r}")
@@ -346,7 +346,7 @@ def _planner(config: dict[str, Any]):
 def _prepare_planning(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
     from tradyn_agent.evaluation import PLANNING_VARIANTS
     from tradyn_agent.pretrained import PRETRAINED
-    from tradyn_agent.tasksets import check_split
+    from tradyn_env.tasks import check_split
 
     variant = config["variant"]
     if variant not in PLANNING_VARIANTS:

@@ -34,10 +34,10 @@ from tradyn_agent.baselines import (
 )
 from tradyn_agent.pretrained import PRETRAINED
 from tradyn_agent.provenance import git_commit, machine_description, short_commit
-from tradyn_env.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
 from tradyn_agent.sweeps.jobs import RESULT_FILE
 from tradyn_agent.sweeps.runner import SWEEP_RECORD, sweep_status
 from tradyn_agent.tables import format_duration
+from tradyn_env.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
 from tradyn_env.task import EnvConfig
 
 SUCCESS_RADIUS_M = EnvConfig.success_radius

@@ -1,8 +1,18 @@
+"""Named task sets: disjoint streams, prefixes, the published sets bit for bit, task streams."""
+
+import hashlib
+
 import numpy as np
 import pytest
 
-from tradyn_agent.evaluation import make_tasks
-from tradyn_agent.tasksets import SPLITS, check_tuning_split, draw_tasks, task_stream
+from tradyn_env.tasks import SPLITS, TaskStream, check_tuning_split, draw_tasks, make_tasks, parse_task_set, task_stream
+
+# sha256 of the 150 tasks (start, goal, robot, layout) and calibration transitions of test/0 and
+# tuning/0 as tradyn_agent.tasksets made them before the task sets moved to tradyn_env.
+PUBLISHED = {
+    "test": (2509945883, "ee300c3c2244157fa54358f310ee5d38702b69fc473f3b933eef67f2db4a3135"),
+    "tuning": (2976687062, "70e5257778399d795745de74225d7d8254de15e34d29b0c08cfdeab3bdf62161"),
+}
 
 
 def _keys(tasks):
@@ -76,3 +86,36 @@ def test_bad_task_sets_are_refused():
     with pytest.raises(ValueError, match="held out"):
         check_tuning_split("test")
     assert check_tuning_split("tuning") == "tuning"
+
+
+@pytest.mark.parametrize("split", sorted(PUBLISHED))
+def test_the_published_sets_and_their_calibration_are_unchanged(split):
+    ts = make_tasks(150, 0, split)
+    h = hashlib.sha256()
+    for task in ts.tasks:
+        for part in (task.state, task.goal, task.robot.as_array(), np.int64(task.terrain_index)):
+            h.update(np.ascontiguousarray(part).tobytes())
+    for part in ts.calibration:
+        assert part.dtype == np.float32
+        h.update(np.ascontiguousarray(part).tobytes())
+    assert (ts.env_seed, h.hexdigest()) == PUBLISHED[split]
+
+
+def test_a_task_stream_draws_the_tasks_of_the_set_in_order():
+    stream, tasks = TaskStream("tuning/4"), draw_tasks(130, 4, "tuning")
+    assert stream.name == "tuning/4" and (stream.split, stream.seed) == ("tuning", 4)
+    for i in (129, 0, 64, 63, 65):  # beyond one chunk first, then back
+        a, b = stream[i], tasks[i]
+        assert np.array_equal(a.state, b.state) and np.array_equal(a.goal, b.goal)
+        assert a.robot == b.robot and a.terrain_index == b.terrain_index
+    with pytest.raises(IndexError, match="-1"):
+        stream[-1]
+
+
+def test_task_set_names_are_parsed_and_bad_ones_refused():
+    assert parse_task_set("test/0") == ("test", 0) and parse_task_set("tuning/12") == ("tuning", 12)
+    for bad in ("test", "test/", "train/0", "test/-1", "test/1.5", "test/0/1", "/0"):
+        with pytest.raises(ValueError, match="task_set must be"):
+            parse_task_set(bad)
+    with pytest.raises(TypeError, match="task_set must be a str"):
+        parse_task_set(("test", 0))

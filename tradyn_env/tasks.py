@@ -1,15 +1,17 @@
-"""Evaluation task sets that cannot overlap: each is named by its split and seed.
+"""Evaluation task sets that cannot overlap: each is named by its split and seed (numpy only).
 
 A task set draws its tasks from its own ``numpy.random.SeedSequence`` stream, whose entropy holds
 the split and the seed, so two sets with different names share no task whatever their sizes, and
 a set of ``n`` tasks is the first ``n`` tasks of any larger set of the same name.
 
-- ``"test"``: the held-out tasks for final numbers (seed 0 is the published test set).
+- ``"test"``: the held-out tasks for final numbers (``"test/0"`` is the published test set).
 - ``"tuning"``: tasks for every choice (presets, fine-tunes, ensemble members, diagnostics).
 
 Both splits use the test terrains (layouts 50..99) and the paper's protocol: robot parameters from
 the paper's ranges, start and goal uniform in [0.1, 0.9)^2, ``v0 = 0``, heading uniform. Each task
-comes with 10 colored-noise calibration transitions from its start state.
+comes with 10 colored-noise calibration transitions from its start state (:func:`make_tasks`).
+
+An env plays a set's tasks in order with ``gym.make("TerrainUnicycle-v0", task_set="test/0")``.
 """
 
 from __future__ import annotations
@@ -19,49 +21,59 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tradyn_agent.calibration import record_calibration, task_options
-from tradyn_env.dynamics import RobotParams
 from tradyn_env.noise import colored_noise_actions
-from tradyn_env.task import N_TASK_UNIFORMS, EnvConfig, Task, resolve_terrain, tasks_from_uniforms
+from tradyn_env.streams import (
+    SPLITS,
+    TaskStream,
+    check_split,
+    check_tuning_split,
+    draw_tasks,
+    parse_task_set,
+    task_stream,
+)
+from tradyn_env.task import Task
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
-SPLITS = ("test", "tuning")
-"""Task-set splits; both on the test terrains."""
+__all__ = [
+    "N_CALIBRATION",
+    "SPLITS",
+    "TaskSet",
+    "TaskStream",
+    "check_split",
+    "check_tuning_split",
+    "draw_tasks",
+    "env_seed",
+    "make_env",
+    "make_tasks",
+    "parse_task_set",
+    "record_calibration",
+    "single_task_options",
+    "task_options",
+    "task_stream",
+]
+
 N_CALIBRATION = 10
 """Calibration transitions per task (paper protocol)."""
 
-_STREAM_TAG = 0x7A5C5E7  # keeps task streams apart from any other use of small integer seeds
-_SPLIT_KEYS = {"test": 0, "tuning": 1}
-_PURPOSES = {"tasks": 0, "calibration": 1, "env": 2, "prediction": 3}
+
+def task_options(tasks: Sequence[Task]) -> dict:
+    """Vector-env reset options that reproduce ``tasks`` (one per sub-env)."""
+    return {
+        "state": np.stack([t.state for t in tasks]),
+        "goal": np.stack([t.goal for t in tasks]),
+        "robot": [t.robot for t in tasks],
+        "terrain": [t.terrain if t.terrain_index is None else t.terrain_index for t in tasks],
+    }
 
 
-def check_split(split: object) -> str:
-    """Validate a split name and return it."""
-    if not isinstance(split, str):
-        raise TypeError(f"split must be a str, one of {list(SPLITS)}, got {split!r}")
-    if split not in SPLITS:
-        raise ValueError(f"split must be one of {list(SPLITS)}, got {split!r}")
-    return split
-
-
-def check_tuning_split(split: str) -> str:
-    """``split`` if it is a tuning split; the test split is refused (it is for final numbers only)."""
-    if check_split(split) == "test":
-        raise ValueError("the test split is held out for final numbers; tune and diagnose on split='tuning'")
-    return split
-
-
-def _check_seed(seed: object) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise TypeError(f"seed must be an integer, got {seed!r}")
-    if seed < 0:
-        raise ValueError(f"seed must be >= 0, got {seed}")
-    return int(seed)
-
-
-def task_stream(split: str, seed: int, purpose: str = "tasks") -> np.random.SeedSequence:
-    """The seed sequence of one purpose (``tasks``, ``calibration``, ``env``, ``prediction``) of a set."""
-    return np.random.SeedSequence([_STREAM_TAG, _SPLIT_KEYS[check_split(split)], _check_seed(seed), _PURPOSES[purpose]])
+def single_task_options(task: Task) -> dict:
+    """Single-env reset options that reproduce ``task``."""
+    return {
+        "state": task.state,
+        "goal": task.goal,
+        "robot": task.robot,
+        "terrain": task.terrain if task.terrain_index is None else task.terrain_index,
+    }
 
 
 @dataclass
@@ -106,24 +118,36 @@ class TaskSet:
         return {"split": self.split, "seed": self.seed, "n_tasks": len(self.tasks)}
 
 
+def env_seed(split: str, seed: int) -> int:
+    """Seed of the evaluation env's noise streams for the set ``split``/``seed``."""
+    return int(task_stream(split, seed, "env").generate_state(1)[0])
+
+
 def make_env(n: int, **env_kwargs) -> TerrainUnicycleVectorEnv:
     """A vector env of ``n`` test-terrain tasks (extra kwargs: noise levels, ``max_episode_steps``)."""
     return TerrainUnicycleVectorEnv(num_envs=n, terrain="test", **env_kwargs)
 
 
-def draw_tasks(n_tasks: int, seed: int = 0, split: str = "test") -> list[Task]:
-    """The first ``n_tasks`` tasks of the set ``split``/``seed`` (no calibration, no env)."""
-    if isinstance(n_tasks, bool) or not isinstance(n_tasks, (int, np.integer)) or n_tasks < 1:
-        raise ValueError(f"n_tasks must be a positive integer, got {n_tasks!r}")
-    uniforms = np.random.default_rng(task_stream(split, seed)).random((int(n_tasks), N_TASK_UNIFORMS))
-    states, goals, params, index = tasks_from_uniforms(uniforms, EnvConfig(terrain="test"))
-    tasks = []
-    for state, goal, p, i in zip(states, goals, params, index, strict=True):
-        terrain, terrain_index = resolve_terrain(int(i))
-        tasks.append(
-            Task(state=state, goal=goal, robot=RobotParams(*p.tolist()), terrain=terrain, terrain_index=terrain_index)
-        )
-    return tasks
+def record_calibration(
+    env: TerrainUnicycleVectorEnv, obs: np.ndarray, actions: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Apply ``actions`` (n, K, 2) from the env's current tasks, then reset it into the same tasks.
+
+    Call it right after a reset, with the observations (n, 10) that reset returned. Returns
+    ``(obs (n, K, 10), actions (n, K, 2), next_obs (n, K, 10))`` (the paper's protocol:
+    calibration from the task's start).
+    """
+    if env.steps.any():
+        raise ValueError("record_calibration must be called right after reset (some robots have moved)")
+    tasks = env.tasks
+    o_list, n_list = [], []
+    for k in range(actions.shape[1]):
+        nxt, *_ = env.step(actions[:, k])
+        o_list.append(obs)
+        n_list.append(nxt)
+        obs = nxt
+    env.reset(options=task_options(tasks))
+    return np.stack(o_list, 1), actions, np.stack(n_list, 1)
 
 
 def make_tasks(
@@ -141,11 +165,11 @@ def make_tasks(
     tasks = draw_tasks(n_tasks, seed, split)
     if isinstance(n_calibration, bool) or not isinstance(n_calibration, (int, np.integer)) or n_calibration < 1:
         raise ValueError(f"n_calibration must be a positive integer, got {n_calibration!r}")
-    env_seed = int(task_stream(split, seed, "env").generate_state(1)[0])
+    seed_env = env_seed(split, seed)
     env = make_env(len(tasks), **env_kwargs)
-    obs, _ = env.reset(seed=env_seed, options=task_options(tasks))
+    obs, _ = env.reset(seed=seed_env, options=task_options(tasks))
     rng = np.random.default_rng(task_stream(split, seed, "calibration"))
     actions = colored_noise_actions(rng, int(n_calibration), (len(tasks),)).astype(np.float32)
     calibration = record_calibration(env, obs, actions)
     env.close()
-    return TaskSet(tasks=tasks, calibration=calibration, split=split, seed=int(seed), env_seed=env_seed)
+    return TaskSet(tasks=tasks, calibration=calibration, split=split, seed=int(seed), env_seed=seed_env)
