@@ -14,6 +14,7 @@ from gymnasium.error import ResetNeeded
 
 from tradyn_env.dynamics import RobotParams, exact_step_scalar, step
 from tradyn_env.render import REAL_TIME_FPS, draw_frame
+from tradyn_env.streams import TaskStream, single_task_options
 from tradyn_env.task import (
     OBS_HIGH,
     OBS_LOW,
@@ -86,7 +87,7 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
             None to draw one at every reset.
         terrain: a built-in index (0..99), a ``Terrain``, a path to a PNG (``Terrain.from_png``),
             an (H, W, 3) array (``Terrain(array)``), or ``"train"`` / ``"test"`` to draw a layout
-            from that split at every reset.
+            from that split at every reset; None: ``"train"`` (``"test"`` with ``task_set``).
         integrator: ``"exact"`` (closed form) or ``"rk45"`` (scipy, as in the paper; slow).
         goal_conditioned: deprecated, use ``TerrainUnicycleGoal-v0``; True builds a
             ``TerrainUnicycleGoalEnv`` with a ``DeprecationWarning``.
@@ -95,6 +96,10 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
         render_mode: ``"rgb_array"`` or None.
         distance_weight, energy_weight, success_bonus: reward weights.
         action_noise, observation_noise, map_noise: noise levels (``tradyn_env.wrappers``).
+        task_set: a task-set name ``"<split>/<seed>"`` (``tradyn_env.tasks``), e.g. ``"test/0"``:
+            episode ``i`` plays task ``i`` of the set (start, goal, robot, layout); a reset with a
+            seed restarts the set at task 0, a reset with task options plays those instead (and
+            does not advance the set). Needs ``robot`` and ``terrain`` unset.
 
     Example:
 
@@ -131,7 +136,7 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
     def __init__(
         self,
         robot: RobotParams | tuple[float, float, float] | dict[str, float] | None = None,
-        terrain: int | Terrain | str | os.PathLike | np.ndarray = "train",
+        terrain: int | Terrain | str | os.PathLike | np.ndarray | None = None,
         integrator: str = "exact",
         goal_conditioned: bool = False,
         success_radius: float = 0.05,
@@ -143,10 +148,17 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
         action_noise: float = 0.0,
         observation_noise: float = 0.0,
         map_noise: float = 0.0,
+        task_set: str | None = None,
     ) -> None:
+        self.task_set = None if task_set is None else TaskStream(task_set)
+        if self.task_set is not None and (robot is not None or terrain is not None):
+            raise ValueError(
+                f"task_set={task_set!r} plays the set's robots and test layouts: leave robot and terrain unset, "
+                f"got robot={robot!r}, terrain={terrain!r}"
+            )
         self.config = EnvConfig(
             robot=robot,
-            terrain=terrain,
+            terrain=("train" if self.task_set is None else "test") if terrain is None else terrain,
             integrator=integrator,
             goal_conditioned=goal_conditioned,
             success_radius=success_radius,
@@ -180,6 +192,8 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._map_key: int | None = None
         self._map_cache: dict[int, Terrain] = {}
         self._needs_reset = True
+        self._next_task = 0
+        self._task_index: int | None = None
 
     # -- public attributes ---------------------------------------------------------------------
     @property
@@ -211,6 +225,12 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
         """Built-in index of this episode's layout, or None for a custom ``Terrain``."""
         self._check_reset()
         return self._task.terrain_index
+
+    @property
+    def task_index(self) -> int | None:
+        """Index of this episode's task in ``task_set``; None without a task set or after a reset with task options."""
+        self._check_reset()
+        return self._task_index
 
     @property
     def agent_terrain(self) -> Terrain:
@@ -252,6 +272,12 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         opts = check_options(options)
         super().reset(seed=seed)
+        self._task_index = None
+        if self.task_set is not None and not opts:
+            if seed is not None:
+                self._next_task = 0
+            self._task_index, self._next_task = self._next_task, self._next_task + 1
+            opts = single_task_options(self.task_set[self._task_index])
         task = sample_task(self.np_random, self.config, opts)
         self._task = task
         self._s = tuple(float(x) for x in task.state)

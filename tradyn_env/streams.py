@@ -6,6 +6,8 @@ set (``task_set="test/0"``) without importing the vector env.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 
 from tradyn_env.dynamics import RobotParams
@@ -63,6 +65,26 @@ def task_stream(split: str, seed: int, purpose: str = "tasks") -> np.random.Seed
     if purpose not in _PURPOSES:
         raise ValueError(f"purpose must be one of {list(_PURPOSES)}, got {purpose!r}")
     return np.random.SeedSequence([_STREAM_TAG, _SPLIT_KEYS[check_split(split)], check_seed(seed), _PURPOSES[purpose]])
+
+
+def task_options(tasks: Sequence[Task]) -> dict:
+    """Vector-env reset options that reproduce ``tasks`` (one per sub-env)."""
+    return {
+        "state": np.stack([t.state for t in tasks]),
+        "goal": np.stack([t.goal for t in tasks]),
+        "robot": [t.robot for t in tasks],
+        "terrain": [t.terrain if t.terrain_index is None else t.terrain_index for t in tasks],
+    }
+
+
+def single_task_options(task: Task) -> dict:
+    """Single-env reset options that reproduce ``task``."""
+    return {
+        "state": task.state,
+        "goal": task.goal,
+        "robot": task.robot,
+        "terrain": task.terrain if task.terrain_index is None else task.terrain_index,
+    }
 
 
 def _tasks(uniforms: np.ndarray) -> list[Task]:

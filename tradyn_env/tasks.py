@@ -29,6 +29,8 @@ from tradyn_env.streams import (
     check_tuning_split,
     draw_tasks,
     parse_task_set,
+    single_task_options,
+    task_options,
     task_stream,
 )
 from tradyn_env.task import Task
@@ -54,26 +56,6 @@ __all__ = [
 
 N_CALIBRATION = 10
 """Calibration transitions per task (paper protocol)."""
-
-
-def task_options(tasks: Sequence[Task]) -> dict:
-    """Vector-env reset options that reproduce ``tasks`` (one per sub-env)."""
-    return {
-        "state": np.stack([t.state for t in tasks]),
-        "goal": np.stack([t.goal for t in tasks]),
-        "robot": [t.robot for t in tasks],
-        "terrain": [t.terrain if t.terrain_index is None else t.terrain_index for t in tasks],
-    }
-
-
-def single_task_options(task: Task) -> dict:
-    """Single-env reset options that reproduce ``task``."""
-    return {
-        "state": task.state,
-        "goal": task.goal,
-        "robot": task.robot,
-        "terrain": task.terrain if task.terrain_index is None else task.terrain_index,
-    }
 
 
 @dataclass

@@ -21,6 +21,7 @@ from gymnasium.vector.utils import batch_space
 from tradyn_env.dynamics import RobotParams, exact_step_arrays, step
 from tradyn_env.env import TerrainUnicycleEnv, TerrainUnicycleGoalEnv, goal_distance, goal_reward, reward_terms
 from tradyn_env.render import REAL_TIME_FPS, draw_frame
+from tradyn_env.streams import single_task_options
 from tradyn_env.task import (
     N_TASK_UNIFORMS,
     OBS_HIGH,
@@ -70,6 +71,11 @@ class TerrainUnicycleVectorEnv(VectorEnv):
     ``reset(options=...)`` takes the single env's keys with a value for all sub-envs or a sequence
     of ``num_envs`` values (arrays with a leading ``num_envs`` axis), and ``reset_mask`` (bool,
     (num_envs,)) to reset only some sub-envs; the info of a masked reset holds only those.
+
+    With ``task_set="<split>/<seed>"`` the episodes play the set's tasks in the order they start
+    (sub-env ``j`` gets task ``j`` at the first reset, then each reset or autoreset, in sub-env
+    order, the next task); a reset of every sub-env with a seed restarts the set at task 0, and a
+    reset with task options plays those instead.
     """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP, "render_fps": REAL_TIME_FPS}
@@ -102,6 +108,8 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         # The single env validates every keyword and provides the spaces.
         proto = self._single_env(render_mode=render_mode, **kwargs)
         self.config: EnvConfig = proto.config
+        self.task_set = proto.task_set
+        self._next_task = 0
         self.render_mode = render_mode
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps)
@@ -127,6 +135,7 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         self._true_id = np.zeros(n, dtype=np.int64)
         self._agent_id = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=bool)
+        self._task_idx = np.full(n, -1, dtype=np.int64)
         self._trails: list[list[np.ndarray]] = [[] for _ in range(n)]
         self._started = False
         # True maps (friction) and agent maps (features); one stack when the agent sees the truth.
@@ -150,6 +159,13 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         ]
 
     @property
+    def task_indices(self) -> np.ndarray:
+        """Index of each sub-env's task in ``task_set``, int64 (num_envs,); -1 without a task set
+        or after a reset with task options."""
+        self._check_started()
+        return self._task_idx.copy()
+
+    @property
     def agent_terrains(self) -> list[Terrain]:
         """Each sub-env's agent map (noisy under map noise)."""
         self._check_started()
@@ -166,6 +182,8 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             raise ValueError("the first reset must reset every sub-env (reset_mask all True)")
         seeds = self._seeds(seed)
         idx = np.flatnonzero(mask)
+        if seed is not None and mask.all():
+            self._next_task = 0  # a seeded reset restarts the task set
         for i in idx:
             if seeds[i] is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
@@ -173,6 +191,7 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             per_env = self._split_options(options)
             for i in idx:
                 self._reset_one(int(i), check_options(per_env[i]), reseeded=seeds[i] is not None)
+                self._task_idx[i] = -1
         else:
             self._reset_many(idx, reseeded=np.array([seeds[i] is not None for i in idx], dtype=bool))
         self._started = True
@@ -387,7 +406,13 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             self._agent_maps, self._agent_id = self._true_maps, self._true_id.copy()
 
     def _reset_many(self, idx: np.ndarray, reseeded: np.ndarray) -> None:
-        """Reset sub-envs ``idx`` without options: one batched mapping of their uniforms."""
+        """Reset sub-envs ``idx`` without options: one batched mapping of their uniforms (with a
+        task set: the set's next tasks, in sub-env order)."""
+        if self.task_set is not None:
+            for i, r in zip(idx, reseeded, strict=True):
+                self._task_idx[i], self._next_task = self._next_task, self._next_task + 1
+                self._reset_one(int(i), single_task_options(self.task_set[int(self._task_idx[i])]), reseeded=bool(r))
+            return
         if self.config.map_noise > 0:
             for i, r in zip(idx, reseeded, strict=True):
                 self._reset_one(int(i), {}, reseeded=bool(r))
