@@ -75,8 +75,8 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
       ``-distance_weight * d - energy_weight * u**2 + success_bonus * (d < success_radius)``.
     - Truncated after 50 steps (the registration's ``max_episode_steps``); terminated only with
       ``terminate_on_success=True``.
-    - ``info``: ``distance`` (m), ``throttle_energy`` (sum of ``u**2``), ``is_success``,
-      ``friction`` (``mu`` at the robot), as numpy scalars.
+    - ``info``: ``distance`` (m), ``throttle_energy`` (sum of ``u**2``), ``friction`` (``mu`` at
+      the robot) as numpy scalars, and ``is_success`` as a 0-d bool array.
 
     The tables of the spaces, the reset options and every argument are in the environment
     reference (``docs/env.md``). The goal-conditioned variant (dict observations and
@@ -379,11 +379,12 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
         return {"observation": obs[:8].copy(), "achieved_goal": obs[:2].copy(), "desired_goal": obs[8:].copy()}
 
     def _info(self, d: float, throttle: float = 0.0) -> dict[str, Any]:
-        # numpy scalars, so that readers of info values (e.g. TorchRL's) find a dtype
+        # numpy scalars and a 0-d bool array, so that readers of info values (TorchRL) find a dtype and
+        # Gymnasium's vector info merge makes bool arrays (it makes object arrays of np.bool_ scalars)
         info = {
             "distance": np.float64(d),
             "throttle_energy": np.float64(self._energy),
-            "is_success": np.bool_(d < self.config.success_radius),
+            "is_success": np.array(d < self.config.success_radius),
             "friction": self._fric[scalar_pixel_index(self._s[0], self._s[1], *self._fric.shape)],
         }
         if self.config.goal_conditioned:

@@ -10,7 +10,7 @@ default; ``SAME_STEP`` and ``DISABLED`` behave as Gymnasium's ``SyncVectorEnv`` 
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -51,6 +51,14 @@ def _one_value_for_all(key: str, value: Any) -> bool:
     if key == "terrain" and isinstance(value, np.ndarray):
         return value.ndim == 3  # an image; a 1-D array holds one index per sub-env
     return not isinstance(value, Sequence) or isinstance(value, str)
+
+
+def _equal(a: Any, b: Any) -> bool:
+    """Whether two attribute values are equal (arrays element-wise)."""
+    try:
+        return bool(np.all(a == b))
+    except (TypeError, ValueError):
+        return False
 
 
 class TerrainUnicycleVectorEnv(VectorEnv):
@@ -294,24 +302,82 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         info.update(final_obs=final_obs, _final_obs=ended, final_info=final_info, _final_info=ended.copy())
         return obs, info
 
-    def render(self):
-        """Frames of every sub-env, uint8 (num_envs, H, W, 3), or None without a render mode."""
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """Frames of every sub-env, a tuple of ``num_envs`` uint8 (H, W, 3) arrays (as Gymnasium's
+        ``VectorEnv.render``), or None without a render mode."""
         if self.render_mode is None:
             return None
         self._check_started()
         radius = self.config.success_radius
-        return np.stack(
-            [
-                draw_frame(
-                    self._agent_maps[self._agent_id[i]],
-                    self.states[i],
-                    self.goals[i],
-                    np.array(self._trails[i]),
-                    radius,
-                )
-                for i in range(self.num_envs)
-            ]
+        return tuple(
+            draw_frame(
+                self._agent_maps[self._agent_id[i]], self.states[i], self.goals[i], np.array(self._trails[i]), radius
+            )
+            for i in range(self.num_envs)
         )
+
+    # Attributes of the single env that differ between sub-envs, as one sequence of num_envs values each.
+    _PER_ENV_ATTRS: dict[str, Callable[[TerrainUnicycleVectorEnv], Sequence[Any]]] = {
+        "state": lambda self: list(self.states.copy()),
+        "start": lambda self: list(self._starts.copy()),
+        "goal": lambda self: list(self.goals.copy()),
+        "robot": lambda self: [t.robot for t in self.tasks],
+        "terrain": lambda self: [t.terrain for t in self.tasks],
+        "terrain_index": lambda self: [t.terrain_index for t in self.tasks],
+        "agent_terrain": lambda self: self.agent_terrains,
+        "task_index": lambda self: [None if k < 0 else int(k) for k in self.task_indices],
+        "elapsed_steps": lambda self: [int(s) for s in self.steps],
+        "np_random": lambda self: list(self._rngs),
+        "observation_space": lambda self: [self.single_observation_space] * self.num_envs,
+        "action_space": lambda self: [self.single_action_space] * self.num_envs,
+    }
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """What ``SyncVectorEnv.call`` gives for ``render`` and attributes: each sub-env's value, a
+        tuple of ``num_envs`` values.
+
+        ``render`` gives each sub-env's frame; the single env's per-episode attributes (``state``,
+        ``start``, ``goal``, ``robot``, ``terrain``, ``terrain_index``, ``agent_terrain``,
+        ``task_index``, ``elapsed_steps``, ``np_random``, and the single spaces) each sub-env's
+        value; any other attribute of this env is shared by every sub-env. Other methods are refused
+        (the sub-envs have no methods of their own).
+        """
+        if name == "render":
+            frames = self.render(*args, **kwargs)
+            return (None,) * self.num_envs if frames is None else frames
+        if name in self._PER_ENV_ATTRS:
+            return tuple(self._PER_ENV_ATTRS[name](self))
+        if not isinstance(name, str) or not hasattr(self, name):
+            raise AttributeError(f"the sub-envs of {type(self).__name__} have no attribute {name!r}")
+        value = getattr(self, name)
+        if callable(value):
+            raise AttributeError(
+                f"{type(self).__name__} steps its sub-envs together: call its method {name!r} on it directly "
+                "(call() gives render and attributes)"
+            )
+        return (value,) * self.num_envs
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """Each sub-env's attribute ``name`` (``call(name)``), a tuple of ``num_envs`` values."""
+        return self.call(name)
+
+    def set_attr(self, name: str, values: Any) -> None:
+        """Set an attribute that every sub-env shares (``values``: one value, or a list or tuple of
+        ``num_envs`` equal values, as ``SyncVectorEnv.set_attr`` takes them).
+
+        Per-episode attributes are set through ``reset(options=...)`` and refused here.
+        """
+        if name in self._PER_ENV_ATTRS or name == "render":
+            raise ValueError(f"{name!r} is set per episode: pass it as reset(options=...), not set_attr")
+        if not isinstance(values, (list, tuple)):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(f"set_attr needs one value or {self.num_envs} values for {name!r}, got {len(values)}")
+        if any(v is not values[0] and not _equal(v, values[0]) for v in values[1:]):
+            raise ValueError(
+                f"the sub-envs of {type(self).__name__} share {name!r}: set_attr needs equal values, got {list(values)!r}"
+            )
+        setattr(self, name, values[0])
 
     def distance(self) -> np.ndarray:
         """Distance of each robot to its goal in m, shape (num_envs,)."""

@@ -356,9 +356,13 @@ def test_step_return_types():
     assert sorted(info) == ["distance", "friction", "is_success", "throttle_energy"]
     # numpy scalars (a dtype for readers such as TorchRL's); the floats are also Python floats
     assert type(info["distance"]) is np.float64 and type(info["throttle_energy"]) is np.float64
-    assert type(info["is_success"]) is np.bool_ and type(info["friction"]) is np.float64
+    assert type(info["friction"]) is np.float64
+    # a 0-d bool array: Gymnasium's vector info merge batches it into a bool array
+    assert (
+        type(info["is_success"]) is np.ndarray and info["is_success"].shape == () and info["is_success"].dtype == bool
+    )
     _, reset_info = env.reset(seed=1)
-    assert {type(v) for v in reset_info.values()} == {np.float64, np.bool_}
+    assert {type(v) for v in reset_info.values()} == {np.float64, np.ndarray}
     goal_env = gym.make(GOAL_ENV_ID)
     goal_env.reset(seed=0)
     assert type(goal_env.step([0.5, 0.0])[4]["throttle"]) is np.float64

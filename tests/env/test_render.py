@@ -74,7 +74,7 @@ def test_frames_are_writable_arrays():
     assert env.render().any()
     venv = TerrainUnicycleVectorEnv(num_envs=2, render_mode="rgb_array")
     venv.reset(seed=0)
-    assert venv.render().flags.writeable
+    assert all(f.flags.writeable for f in venv.render())
 
 
 def test_render_fps_is_real_time():
@@ -143,8 +143,9 @@ def test_vector_render_matches_single_env_frames():
         venv.step(a)
         for i, e in enumerate(singles):
             e.step(a[i])
-    frames = venv.render()
-    assert frames.shape == (n, 460, 460, 3) and frames.dtype == np.uint8
+    frames = venv.render()  # a tuple of frames, as Gymnasium's VectorEnv.render
+    assert type(frames) is tuple and len(frames) == n
+    assert all(f.shape == (460, 460, 3) and f.dtype == np.uint8 for f in frames)
     for i, e in enumerate(singles):
         np.testing.assert_array_equal(frames[i], e.render())
     assert TerrainUnicycleVectorEnv(num_envs=2).render() is None
