@@ -681,12 +681,14 @@ def build_parser() -> argparse.ArgumentParser:
     from tradyn_agent.baselines import register_cli as register_baselines
     from tradyn_agent.benchmarking import register_cli as register_benchmark
     from tradyn_agent.diagnostics import register_cli as register_diagnose
+    from tradyn_agent.package_data import register_cli as register_package_data
     from tradyn_agent.sweeps.cli import register_cli as register_sweep
 
     register_benchmark(sub)
     register_baselines(sub)
     register_diagnose(sub)
     register_sweep(sub)
+    register_package_data(sub)
     return parser
 
 

@@ -110,3 +110,49 @@ def stratified_bootstrap_ci(
     alpha = 100.0 * (1.0 - confidence) / 2.0
     low, high = np.percentile(values, [alpha, 100.0 - alpha])
     return float(aggregate(*mats)), float(low), float(high)
+
+
+Interval = tuple[float, float, float]
+"""``(point, low, high)``."""
+
+
+def score_summary(
+    success: object,
+    energy: object,
+    reference: tuple[object, object] | None = None,
+    reps: int = 2000,
+    seed: int = 0,
+) -> dict[str, Interval]:
+    """The benchmark table's aggregates of one agent: IQM and mean of success and energy with 95 %
+    stratified bootstrap intervals over runs, and the probability that ``reference`` improves on
+    the agent (success: higher is better; energy: lower is better, so both are negated).
+
+    Args:
+        success, energy: ``(runs, tasks)`` scores (success 0/1, energy as sum of squared throttle).
+        reference: ``(success, energy)`` of the reference agent, ``(runs, tasks)`` each, or None.
+        reps, seed: bootstrap replicates and the resampling seed.
+
+    Returns:
+        ``success_iqm``, ``success_mean``, ``energy_iqm``, ``energy_mean`` and, with a
+        ``reference``, ``p_success`` and ``p_energy``.
+    """
+    out = {}
+    for metric, scores in (("success", success), ("energy", energy)):
+        for name, aggregate in (("iqm", iqm), ("mean", mean)):
+            out[f"{metric}_{name}"] = stratified_bootstrap_ci(aggregate, scores, reps=reps, seed=seed)
+    if reference is not None:
+        ref_success, ref_energy = (np.asarray(r, dtype=float) for r in reference)
+        pairs = (
+            ("p_success", ref_success, success),
+            ("p_energy", -ref_energy, -np.asarray(energy, dtype=float)),
+        )
+        for key, x, y in pairs:
+            out[key] = stratified_bootstrap_ci(probability_of_improvement, x, y, reps=reps, seed=seed)
+    return out
+
+
+def format_interval(value: Interval, runs: int, scale: float = 1.0, digits: int = 2, unit: str = "") -> str:
+    """``"point [low, high]"`` of ``value`` scaled by ``scale``; the point alone for one run."""
+    point, low, high = (scale * v for v in value)
+    text = f"{point:.{digits}f}{unit}"
+    return text if runs < 2 else f"{text} [{low:.{digits}f}, {high:.{digits}f}]"

@@ -37,7 +37,8 @@ from tradyn_agent.provenance import git_commit, machine_description, short_commi
 from tradyn_agent.sweeps.jobs import RESULT_FILE
 from tradyn_agent.sweeps.runner import SWEEP_RECORD, sweep_status
 from tradyn_agent.tables import format_duration
-from tradyn_env.stats import iqm, mean, probability_of_improvement, stratified_bootstrap_ci
+from tradyn_env.published import score_cells, table_header
+from tradyn_env.stats import Interval, iqm, score_summary, stratified_bootstrap_ci
 from tradyn_env.task import EnvConfig
 
 SUCCESS_RADIUS_M = EnvConfig.success_radius
@@ -365,42 +366,18 @@ def load_results(out: str | Path, random: bool = True) -> SweepResults:
 # Aggregates
 # ---------------------------------------------------------------------------------------------
 
-Interval = tuple[float, float, float]
-"""``(point, low, high)``."""
-
 
 def summarize(agent: AgentRuns, reference: AgentRuns | None, reps: int = 2000, seed: int = 0) -> dict[str, Interval]:
-    """IQM and mean of success and energy with 95 % stratified bootstrap intervals over runs, and
-    the probability that ``reference`` improves on ``agent`` (success: higher is better; energy:
-    lower is better, so both are negated), with its interval.
-
-    Keys: ``success_iqm``, ``success_mean``, ``energy_iqm``, ``energy_mean`` and, when a
-    ``reference`` other than ``agent`` is given, ``p_success`` and ``p_energy``.
-    """
-    out = {}
-    for metric, scores in (("success", agent.success), ("energy", agent.energy)):
-        for name, aggregate in (("iqm", iqm), ("mean", mean)):
-            out[f"{metric}_{name}"] = stratified_bootstrap_ci(aggregate, scores, reps=reps, seed=seed)
-    if reference is not None and reference is not agent:
-        pairs = (("p_success", reference.success, agent.success), ("p_energy", -reference.energy, -agent.energy))
-        for key, x, y in pairs:
-            out[key] = stratified_bootstrap_ci(probability_of_improvement, x, y, reps=reps, seed=seed)
-    return out
+    """:func:`tradyn_env.stats.score_summary` of ``agent``: IQM and mean of success and energy
+    with 95 % stratified bootstrap intervals over runs, and the probability that ``reference``
+    (when given and not ``agent``) improves on it (keys ``p_success``, ``p_energy``)."""
+    ref = None if reference is None or reference is agent else (reference.success, reference.energy)
+    return score_summary(agent.success, agent.energy, ref, reps=reps, seed=seed)
 
 
 # ---------------------------------------------------------------------------------------------
 # Table
 # ---------------------------------------------------------------------------------------------
-
-
-def _fmt_interval(value: Interval, runs: int, scale: float = 1.0, digits: int = 2, unit: str = "") -> str:
-    point, low, high = (scale * v for v in value)
-    text = f"{point:.{digits}f}{unit}"
-    return text if runs < 2 else f"{text} [{low:.{digits}f}, {high:.{digits}f}]"
-
-
-def _fmt_p(value: Interval | None, runs: int) -> str:
-    return "-" if value is None else _fmt_interval(value, runs)
 
 
 def _fmt_steps(agent: AgentRuns) -> str:
@@ -410,26 +387,23 @@ def _fmt_steps(agent: AgentRuns) -> str:
     return "-" if agent.dataset_env_steps is None else f"{agent.dataset_env_steps:,} (dataset)"
 
 
-def _row(agent: AgentRuns, s: dict[str, Interval]) -> str:
-    runs = agent.success.shape[0]
+def cost_cells(agent: AgentRuns) -> list[str]:
+    """The table's cells of ``agent`` before the scores: runs, env steps, training wall time,
+    CPU-hours and decision time per step."""
     wall = format_duration(float(np.mean(agent.train_wall_time_s)) if agent.train_wall_time_s else None)
     cpu = "-" if agent.cpu_seconds is None else f"{agent.cpu_seconds / 3600:.2f}"
     decision = "-" if agent.decision_time_s is None else f"{1000 * agent.decision_time_s:.2f} ms"
-    cells = [
-        agent.name,
-        str(runs),
+    return [
+        str(agent.success.shape[0]),
         _fmt_steps(agent),
         wall,
         cpu,
         decision + (" (batched)" if agent.batched else ""),
-        _fmt_interval(s["success_iqm"], runs, 100, 1, " %"),
-        _fmt_interval(s["success_mean"], runs, 100, 1, " %"),
-        _fmt_interval(s["energy_iqm"], runs),
-        _fmt_interval(s["energy_mean"], runs),
-        _fmt_p(s.get("p_success"), runs),
-        _fmt_p(s.get("p_energy"), runs),
     ]
-    return "| " + " | ".join(cells) + " |"
+
+
+def _row(agent: AgentRuns, s: dict[str, Interval]) -> str:
+    return "| " + " | ".join([agent.name, *cost_cells(agent), *score_cells(s, agent.success.shape[0])]) + " |"
 
 
 def _provenance(results: SweepResults, commit: str | None = None) -> str:
@@ -479,10 +453,7 @@ def report_markdown(
         MARKER_START,
         _provenance(results, commit),
         "",
-        "| agent | runs | env steps | training wall time | CPU-hours | decision time/step "
-        "| success@5cm IQM | success@5cm mean | energy IQM | energy mean "
-        f"| P({REFERENCE} better): success | P({REFERENCE} better): energy |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        *table_header(REFERENCE),
     ]
     lines += [_row(agent, summarize(agent, reference, reps)) for agent in results.agents.values()]
     notes = [

@@ -1,0 +1,94 @@
+"""The benchmark data that ships in ``tradyn_env/data/`` (``tradyn package-data published|references``).
+
+- :func:`published_data`: the published table of docs/benchmarks.md as data: every agent's
+  per-task success and energy from a baselines sweep's output folder, its cost cells and the
+  docs' provenance line (:mod:`tradyn_env.published` reads it).
+- :func:`reference_returns`: per-task returns of a random policy (and, with a planner cost
+  ``"reward"``, the oracle planner) on a task set, for :func:`tradyn_env.benchmark.normalized_score`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+from typing import Any
+
+from tradyn_agent.baselines import MARKER_START
+from tradyn_agent.provenance import git_commit, machine_description
+from tradyn_agent.sweeps.report import REFERENCE, SUCCESS_RADIUS_M, cost_cells, load_results
+from tradyn_env.published import FORMAT, PUBLISHED_FILE, check_published
+
+PACKAGE_DATA = Path(__file__).resolve().parents[1] / "tradyn_env" / "data"
+"""Where the package data is written by default (this checkout's ``tradyn_env/data``)."""
+
+
+def docs_provenance_line(docs: str | Path) -> str:
+    """The provenance line of the benchmark table in ``docs`` (the line after the start marker)."""
+    lines = Path(docs).read_text().splitlines()
+    if MARKER_START not in lines:
+        raise ValueError(f"{docs} has no benchmark table (no {MARKER_START} line)")
+    return lines[lines.index(MARKER_START) + 1]
+
+
+def published_data(sweep: str | Path, docs: str | Path, reps: int = 2000) -> dict[str, Any]:
+    """The published table's data from the sweep output folder ``sweep`` and the page ``docs``.
+
+    Scores are those the sweep report tabulates (:func:`tradyn_agent.sweeps.report.load_results`,
+    a random policy included); the score columns are left to :mod:`tradyn_env.published`.
+    """
+    results = load_results(sweep)
+    split, seed, n_tasks = results.tasks
+    try:
+        source = Path(sweep).resolve().relative_to(Path.cwd()).as_posix()
+    except ValueError:
+        source = Path(sweep).name
+    data = {
+        "format": FORMAT,
+        "task_set": {"split": split, "seed": seed, "n_tasks": n_tasks},
+        "reference": REFERENCE,
+        "success_radius_m": SUCCESS_RADIUS_M,
+        "reps": reps,
+        "bootstrap_seed": 0,
+        "provenance": {
+            "docs_line": docs_provenance_line(docs),
+            "note": (
+                f"the table of docs/benchmarks.md, recomputed from the per-task results of the sweep output "
+                f"{source} (sweep sha256 {str(results.sweep.get('sha256', '?'))[:12]}), packaged by "
+                f"`tradyn package-data published` at commit {git_commit() or 'unknown'}, {machine_description()}."
+            ),
+            "jobs": sorted(job for agent in results.agents.values() for job in agent.jobs),
+        },
+        "agents": [
+            {
+                "name": agent.name,
+                "cells": cost_cells(agent),
+                "success": agent.success.astype(int).tolist(),
+                "energy": agent.energy.tolist(),
+            }
+            for agent in results.agents.values()
+        ],
+    }
+    return check_published(data)
+
+
+def _write(data: dict[str, Any], path: Path) -> Path:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(json.dumps(data, separators=(",", ":")) + "\n")
+    return path
+
+
+def _cmd_published(args: argparse.Namespace) -> None:
+    path = _write(published_data(args.sweep, args.docs), Path(args.out))
+    print(f"wrote {path}")
+
+
+def register_cli(subparsers: argparse._SubParsersAction) -> None:
+    """Add ``package-data published`` and ``package-data references`` to an argparse ``add_subparsers()``."""
+    p = subparsers.add_parser("package-data", help="make the benchmark data that ships in tradyn_env/data")
+    sub = p.add_subparsers(dest="package_data_command", metavar="WHAT", required=True)
+    pub = sub.add_parser("published", help="the published benchmark table from a baselines sweep's results")
+    pub.add_argument("--sweep", default="benchmarks/sweeps/results/baselines", help="sweep output folder")
+    pub.add_argument("--docs", default="docs/benchmarks.md", help="page with the published table")
+    pub.add_argument("--out", default=str(PACKAGE_DATA / PUBLISHED_FILE), help="output JSON (default: %(default)s)")
+    pub.set_defaults(func=_cmd_published)

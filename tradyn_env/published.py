@@ -1,0 +1,152 @@
+"""The published benchmark table (docs/benchmarks.md) as package data, and a new agent's row beside it.
+
+``tradyn_env/data/published.json`` holds, for every agent of the table, its per-task success at
+5 cm and throttle energy on the test/0 set (runs x tasks) and its cost cells, taken from the
+shipped sweep results (``benchmarks/sweeps/results/baselines``) by ``tradyn package-data
+published``, with the provenance line of docs/benchmarks.md. The score columns are recomputed
+from the per-task data with :func:`tradyn_env.stats.score_summary`, the same function as the
+sweep report's, so they equal the published ones.
+"""
+
+from __future__ import annotations
+
+import functools
+import json
+from importlib import resources
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from tradyn_env.stats import Interval, format_interval, score_summary
+
+if TYPE_CHECKING:
+    from tradyn_env.benchmark import Evaluation
+
+PUBLISHED_FILE = "published.json"
+"""The table's data, in ``tradyn_env/data/``."""
+FORMAT = 1
+
+
+def table_header(reference: str) -> list[str]:
+    """The header and alignment lines of the benchmark table, with ``reference``'s P columns."""
+    return [
+        "| agent | runs | env steps | training wall time | CPU-hours | decision time/step "
+        "| success@5cm IQM | success@5cm mean | energy IQM | energy mean "
+        f"| P({reference} better): success | P({reference} better): energy |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+
+
+def score_cells(summary: dict[str, Interval], runs: int, p_runs: int | None = None) -> list[str]:
+    """The table's six score cells from :func:`~tradyn_env.stats.score_summary`'s ``summary``:
+    intervals shown for ``runs >= 2``, those of the P columns for ``p_runs`` (default ``runs``) >= 2."""
+    p_runs = runs if p_runs is None else p_runs
+
+    def p(key: str) -> str:
+        return "-" if key not in summary else format_interval(summary[key], p_runs)
+
+    return [
+        format_interval(summary["success_iqm"], runs, 100, 1, " %"),
+        format_interval(summary["success_mean"], runs, 100, 1, " %"),
+        format_interval(summary["energy_iqm"], runs),
+        format_interval(summary["energy_mean"], runs),
+        p("p_success"),
+        p("p_energy"),
+    ]
+
+
+def check_published(data: Any) -> dict[str, Any]:
+    """Validate the published table's data (a dict as in ``published.json``) and return it."""
+    if not isinstance(data, dict) or data.get("format") != FORMAT:
+        raise ValueError(f"published table data must be a dict of format {FORMAT}, got {str(data)[:80]!r}")
+    names = [a["name"] for a in data["agents"]]
+    if data["reference"] not in names:
+        raise ValueError(f"the reference agent {data['reference']!r} is not among the agents {names}")
+    n = data["task_set"]["n_tasks"]
+    for agent in data["agents"]:
+        for key in ("success", "energy"):
+            shape = np.shape(agent[key])
+            if len(shape) != 2 or shape[1] != n:
+                raise ValueError(f"agent {agent['name']!r}: {key} must be (runs, {n}), got shape {shape}")
+    return data
+
+
+@functools.cache
+def load_published() -> dict[str, Any]:
+    """The published table's data (``tradyn_env/data/published.json``), validated."""
+    text = resources.files("tradyn_env").joinpath("data", PUBLISHED_FILE).read_text()
+    return check_published(json.loads(text))
+
+
+def _scores(agent: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
+    return np.asarray(agent["success"], dtype=float), np.asarray(agent["energy"], dtype=float)
+
+
+def published_rows(data: dict[str, Any] | None = None) -> list[str]:
+    """The published table's rows, recomputed from the per-task data (default: the package's)."""
+    data = load_published() if data is None else data
+    ref = next(_scores(a) for a in data["agents"] if a["name"] == data["reference"])
+    rows = []
+    for agent in data["agents"]:
+        success, energy = _scores(agent)
+        is_ref = agent["name"] == data["reference"]
+        summary = score_summary(
+            success, energy, None if is_ref else ref, reps=data["reps"], seed=data["bootstrap_seed"]
+        )
+        rows.append("| " + " | ".join([agent["name"], *agent["cells"], *score_cells(summary, len(success))]) + " |")
+    return rows
+
+
+def _check_comparable(evaluation: Evaluation, data: dict[str, Any]) -> None:
+    ts = data["task_set"]
+    name = f"{ts['split']}/{ts['seed']}"
+    if evaluation.task_set != name or evaluation.n_tasks != ts["n_tasks"]:
+        raise ValueError(
+            f"the published table is on the {ts['n_tasks']} tasks of {name}; this evaluation ran "
+            f"{evaluation.n_tasks} tasks of {evaluation.task_set}: evaluate(policy) with the defaults"
+        )
+    cfg = evaluation.config
+    changed = {
+        k: getattr(cfg, k)
+        for k in ("action_noise", "observation_noise", "map_noise", "terminate_on_success")
+        if getattr(cfg, k)
+    }
+    if changed or cfg.integrator != "exact":
+        raise ValueError(
+            f"the published table is without noise, early termination or rk45; this evaluation ran with "
+            f"{ {**changed, 'integrator': cfg.integrator} }"
+        )
+
+
+def report(evaluation: Evaluation, name: str = "your agent", data: dict[str, Any] | None = None) -> str:
+    """The published table (markdown) with ``evaluation`` as the row ``name``, and the provenance.
+
+    The new row is one run: its IQM and mean intervals are 95 % bootstrap intervals over tasks,
+    and P(reference better) compares it with the reference's per-task results of the table.
+    """
+    data = load_published() if data is None else data
+    _check_comparable(evaluation, data)
+    radius = data["success_radius_m"]
+    ref = next(_scores(a) for a in data["agents"] if a["name"] == data["reference"])
+    success, energy = evaluation.success(radius).astype(float), evaluation.energy
+    summary = score_summary(success[None], energy[None], ref, reps=data["reps"], seed=data["bootstrap_seed"])
+    over_tasks = {f"success@{100 * radius:.0f}cm": "success", "energy": "energy"}
+    for metric, key in over_tasks.items():
+        for agg in ("iqm", "mean"):
+            summary[f"{key}_{agg}"] = evaluation.aggregates[metric][agg]
+    cells = ["1", "-", "-", "-", f"{1000 * evaluation.decision_time_s:.2f} ms"]
+    row = "| " + " | ".join([f"**{name}**", *cells, *score_cells(summary, runs=2, p_runs=1)]) + " |"
+    prov = data["provenance"]
+    return "\n".join(
+        [
+            prov["docs_line"],
+            "",
+            *table_header(data["reference"]),
+            *published_rows(data),
+            row,
+            "",
+            f"**{name}**: one run on the same {evaluation.n_tasks} tasks; its IQM and mean intervals are 95 % "
+            f"bootstrap intervals over tasks ({data['reps']} replicates), its P({data['reference']} better) "
+            f"compares it with {data['reference']}'s per-task results. Published rows: {prov['note']}",
+        ]
+    )
