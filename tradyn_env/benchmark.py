@@ -11,6 +11,7 @@ policy scores 0 and the oracle planner 100, as D4RL does.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
@@ -19,11 +20,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
-from tradyn_env.env import reward_terms
+from tradyn_env.env import step_reward
 from tradyn_env.published import report
 from tradyn_env.stats import iqm, mean, stratified_bootstrap_ci
 from tradyn_env.streams import check_seed, check_split
-from tradyn_env.task import EnvConfig
+from tradyn_env.task import REWARD_DEFAULTS, REWARD_MODES, EnvConfig
 from tradyn_env.tasks import env_seed
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
@@ -118,23 +119,39 @@ class _Actor:
         return np.stack(rows)
 
 
+def mode_config(config: EnvConfig, mode: str) -> EnvConfig:
+    """``config`` under the reward mode ``mode``: its own weights for its own mode, the defaults
+    (``REWARD_DEFAULTS``) of ``mode`` otherwise; bonus, radius and termination kept."""
+    if mode == config.reward_mode:
+        return config
+    if mode not in REWARD_MODES:
+        raise ValueError(f"mode must be one of {list(REWARD_MODES)}, got {mode!r}")
+    return dataclasses.replace(config, reward_mode=mode, **REWARD_DEFAULTS[mode])
+
+
 def episode_returns(
     distances: np.ndarray, throttles: np.ndarray, steps: np.ndarray, config: EnvConfig
 ) -> dict[str, np.ndarray]:
-    """Undiscounted returns (n,) under each reward mode, from the env's own reward function.
+    """Undiscounted returns (n,) under each reward mode, from the env's step reward
+    (:func:`tradyn_env.env.step_reward`) with :func:`mode_config`'s weights.
 
     Args:
         distances: (n, T + 1) distance to the goal at the start and after each step, m.
         throttles: (n, T) clipped throttle of each step.
-        steps: (n,) steps each episode ran (later columns are ignored).
-        config: the env's arguments (reward weights).
+        steps: (n,) steps each episode ran (its last step ends it; later columns are ignored).
+        config: the env's arguments (reward mode and weights).
 
     Returns:
-        mode -> (n,) returns, as ``TerrainUnicycle-v0`` pays them (float64 distances).
+        mode -> (n,) returns, as ``TerrainUnicycle-v0`` with that mode pays them (float64 distances).
     """
-    live = np.arange(throttles.shape[1])[None, :] < np.asarray(steps)[:, None]
-    rewards = reward_terms(distances[:, 1:], throttles, config)
-    return {"distance": np.where(live, rewards, 0.0).sum(axis=1)}
+    t = np.arange(throttles.shape[1])[None, :]
+    steps = np.asarray(steps)[:, None]
+    live, last = t < steps, t == steps - 1
+    out = {}
+    for mode in REWARD_MODES:
+        rewards = step_reward(distances[:, :-1], distances[:, 1:], throttles, last, mode_config(config, mode))
+        out[mode] = np.where(live, rewards, 0.0).sum(axis=1)
+    return out
 
 
 def _aggregate(values: np.ndarray, reps: int) -> dict[str, Interval]:

@@ -11,6 +11,7 @@ import pytest
 from tradyn_env import ENV_ID
 from tradyn_env.benchmark import SUCCESS_RADII_M, evaluate, make_env
 from tradyn_env.published import load_published, published_rows
+from tradyn_env.task import REWARD_MODES
 from tradyn_env.tasks import draw_tasks, env_seed, single_task_options
 
 ROOT = Path(__file__).resolve().parents[2]
@@ -55,24 +56,36 @@ def single_rollouts(policy, n, **kwargs):
     return [np.array(v) for v in zip(*out, strict=True)]
 
 
-@pytest.mark.parametrize("kwargs", [{}, {"action_noise": 0.05, "observation_noise": 0.02, "success_bonus": 2.0}])
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {},
+        {"action_noise": 0.05, "observation_noise": 0.02, "success_bonus": 2.0},
+        {"reward_mode": "terminal", "distance_weight": 3.0, "success_bonus": 1.0},
+    ],
+)
 def test_per_task_scores_and_returns_equal_what_the_single_env_pays(kwargs):
     res = evaluate(heuristic, n_tasks=12, reps=50, **kwargs)
-    distance, energy, total, steps = single_rollouts(heuristic, 12, **kwargs)
-    np.testing.assert_array_equal(res.final_distance, distance)
-    np.testing.assert_array_equal(res.energy, energy)
-    np.testing.assert_allclose(res.returns["distance"], total, rtol=0, atol=1e-12)
     assert (res.steps == 50).all() and res.task_set == "test/0" and res.n_tasks == 12
+    own = kwargs.get("reward_mode", "distance")
+    for mode in REWARD_MODES:
+        # the env's own weights for its own mode, the defaults of the other mode
+        weights = {k: v for k, v in kwargs.items() if k != "distance_weight" or mode == own}
+        distance, energy, total, steps = single_rollouts(heuristic, 12, **{**weights, "reward_mode": mode})
+        np.testing.assert_array_equal(res.final_distance, distance)
+        np.testing.assert_array_equal(res.energy, energy)
+        np.testing.assert_allclose(res.returns[mode], total, rtol=0, atol=1e-12)
 
 
-def test_early_termination_ends_each_task_at_its_own_step():
-    kwargs = {"terminate_on_success": True, "success_radius": 0.1, "success_bonus": 1.0}
+@pytest.mark.parametrize("mode", REWARD_MODES)
+def test_early_termination_ends_each_task_at_its_own_step(mode):
+    kwargs = {"terminate_on_success": True, "success_radius": 0.1, "success_bonus": 1.0, "reward_mode": mode}
     res = evaluate(heuristic, n_tasks=10, reps=50, **kwargs)
     distance, energy, total, steps = single_rollouts(heuristic, 10, **kwargs)
     assert steps.min() < 50
     np.testing.assert_array_equal(res.steps, steps)
     np.testing.assert_array_equal(res.final_distance, distance)
-    np.testing.assert_allclose(res.returns["distance"], total, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(res.returns[mode], total, rtol=0, atol=1e-12)
 
 
 def test_every_kind_of_policy_gives_the_same_scores():
@@ -90,6 +103,7 @@ def test_aggregates_are_bootstrap_intervals_over_tasks():
         "energy",
         "final_distance",
         "return/distance",
+        "return/terminal",
     }
     point, low, high = res.aggregates["energy"]["mean"]
     assert point == pytest.approx(res.energy.mean()) and low < point < high
