@@ -6,7 +6,7 @@ per task the final distance, success at 10 / 5 / 1 cm, the throttle energy and t
 each reward mode, with IQM and mean and their 95 % bootstrap intervals over tasks
 (:mod:`tradyn_env.stats`). :meth:`Evaluation.report` puts the policy as a row beside the published
 table (:mod:`tradyn_env.published`); :func:`normalized_score` scales returns so that a random
-policy scores 0 and the oracle planner 100, as D4RL does.
+policy scores 0 and the oracle planner 100, as D4RL does, under ``reward_mode="terminal"``.
 """
 
 from __future__ import annotations
@@ -21,7 +21,7 @@ import gymnasium as gym
 import numpy as np
 
 from tradyn_env.env import step_reward
-from tradyn_env.published import report
+from tradyn_env.published import REFERENCE_MODE, load_references, report, reward_weights
 from tradyn_env.stats import iqm, mean, stratified_bootstrap_ci
 from tradyn_env.streams import check_seed, check_split
 from tradyn_env.task import REWARD_DEFAULTS, REWARD_MODES, EnvConfig
@@ -297,3 +297,49 @@ def evaluate(
     metrics |= {f"return/{mode}": r for mode, r in result.returns.items()}
     result.aggregates.update({metric: _aggregate(v, reps) for metric, v in metrics.items()})
     return result
+
+
+def normalized_score(
+    returns: Evaluation | np.ndarray, split: str = "test", seed: int = 0, data: dict[str, Any] | None = None
+) -> float:
+    """D4RL's normalised score: ``100 * (R - R_random) / (R_oracle - R_random)``, with ``R`` the
+    mean return over the first ``n`` tasks of ``split``/``seed`` and the references' means over
+    the same tasks (0: a random policy, 100: the oracle planner).
+
+    Args:
+        returns: an :class:`Evaluation` (its ``"terminal"`` returns, with its weights checked), or
+            per-task returns (n,) under ``reward_mode="terminal"`` with the env's default weights,
+            of the first ``n`` tasks of the set.
+        split, seed: the task set.
+        data: reference returns as in the package's ``reference_returns.json`` (default: those).
+
+    Raises ValueError where the references were made with other reward weights than the returns
+    (or than the env's defaults now), or do not cover the set or its ``n`` tasks.
+    """
+    data = load_references() if data is None else data
+    name = f"{check_split(split)}/{check_seed(seed)}"
+    if isinstance(returns, Evaluation):
+        if returns.task_set != name:
+            raise ValueError(f"the evaluation ran on {returns.task_set}, normalized_score was asked for {name}")
+        weights = reward_weights(mode_config(returns.config, REFERENCE_MODE))
+        values = returns.returns[REFERENCE_MODE]
+    else:
+        weights = reward_weights()
+        values = np.asarray(returns, dtype=float)
+        if values.ndim != 1 or values.size < 1 or not np.all(np.isfinite(values)):
+            raise ValueError(f"returns must be finite per-task returns of shape (n,), got shape {values.shape}")
+    if data["weights"] != weights:
+        raise ValueError(
+            f"the reference returns were made with the reward settings {data['weights']}, these returns with "
+            f"{weights}: normalised scores need the same ones (remake the references with "
+            "`tradyn package-data references` if the env's defaults changed)"
+        )
+    refs = data["sets"].get(name, {})
+    missing = [p for p in ("random", "oracle") if p not in refs]
+    if missing:
+        raise ValueError(f"no {missing} reference returns for {name}; sets with references: {sorted(data['sets'])}")
+    n = len(values)
+    if n > len(refs["random"]):
+        raise ValueError(f"{n} returns, but the references of {name} cover {len(refs['random'])} tasks")
+    low, high = float(np.mean(refs["random"][:n])), float(np.mean(refs["oracle"][:n]))
+    return 100.0 * (float(values.mean()) - low) / (high - low)

@@ -1,4 +1,5 @@
-"""The published benchmark table (docs/benchmarks.md) as package data, and a new agent's row beside it.
+"""The benchmark's package data: the published table (docs/benchmarks.md) with a new agent's row
+beside it, and the reference returns of :func:`tradyn_env.benchmark.normalized_score`.
 
 ``tradyn_env/data/published.json`` holds, for every agent of the table, its per-task success at
 5 cm and throttle energy on the test/0 set (runs x tasks) and its cost cells, taken from the
@@ -6,6 +7,10 @@ shipped sweep results (``benchmarks/sweeps/results/baselines``) by ``tradyn pack
 published``, with the provenance line of docs/benchmarks.md. The score columns are recomputed
 from the per-task data with :func:`tradyn_env.stats.score_summary`, the same function as the
 sweep report's, so they equal the published ones.
+
+``tradyn_env/data/reference_returns.json`` holds per-task returns of a random policy and of the
+oracle planner on the sets test/0 and tuning/0 under ``reward_mode="terminal"`` with the env's
+default weights (recorded with the data), made by ``tradyn package-data references``.
 """
 
 from __future__ import annotations
@@ -18,13 +23,32 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from tradyn_env.stats import Interval, format_interval, score_summary
+from tradyn_env.task import REWARD_SETTINGS, EnvConfig
 
 if TYPE_CHECKING:
     from tradyn_env.benchmark import Evaluation
 
 PUBLISHED_FILE = "published.json"
 """The table's data, in ``tradyn_env/data/``."""
+REFERENCES_FILE = "reference_returns.json"
+"""The reference returns, in ``tradyn_env/data/``."""
 FORMAT = 1
+REFERENCE_MODE = "terminal"
+"""The reward mode of the reference returns and of normalised scores."""
+REFERENCE_POLICIES = {
+    "random": "uniform random actions in [-1, 1]^2 (tradyn_agent.baselines.RandomPolicy, seed 0)",
+    "oracle": "OraclePolicy.from_env(env, preset='fast', cost='reward'): the planner on the true simulator",
+}
+"""Score 0 and score 100 of a normalised score."""
+
+
+def reward_weights(config: EnvConfig | None = None) -> dict[str, Any]:
+    """The reward settings of ``config`` under :data:`REFERENCE_MODE` (default: the env's defaults)."""
+    if config is None:
+        config = EnvConfig(reward_mode=REFERENCE_MODE)
+    elif config.reward_mode != REFERENCE_MODE:
+        raise ValueError(f"reward weights of the {REFERENCE_MODE!r} mode asked of a {config.reward_mode!r} config")
+    return {name: getattr(config, name) for name in REWARD_SETTINGS}
 
 
 def table_header(reference: str) -> list[str]:
@@ -71,11 +95,35 @@ def check_published(data: Any) -> dict[str, Any]:
     return data
 
 
+def check_references(data: Any) -> dict[str, Any]:
+    """Validate reference-return data (a dict as in ``reference_returns.json``) and return it."""
+    if not isinstance(data, dict) or data.get("format") != FORMAT or data.get("reward_mode") != REFERENCE_MODE:
+        raise ValueError(
+            f"reference returns must be a dict of format {FORMAT} under reward_mode {REFERENCE_MODE!r}, "
+            f"got {str(data)[:80]!r}"
+        )
+    for name, policies in data["sets"].items():
+        unknown = set(policies) - set(REFERENCE_POLICIES)
+        lengths = {len(v) for v in policies.values()}
+        if unknown or len(lengths) != 1:
+            raise ValueError(f"reference returns of {name}: policies {sorted(policies)}, task counts {sorted(lengths)}")
+    return data
+
+
+def _load(filename: str) -> Any:
+    return json.loads(resources.files("tradyn_env").joinpath("data", filename).read_text())
+
+
+@functools.cache
+def load_references() -> dict[str, Any]:
+    """The reference returns (``tradyn_env/data/reference_returns.json``), validated."""
+    return check_references(_load(REFERENCES_FILE))
+
+
 @functools.cache
 def load_published() -> dict[str, Any]:
     """The published table's data (``tradyn_env/data/published.json``), validated."""
-    text = resources.files("tradyn_env").joinpath("data", PUBLISHED_FILE).read_text()
-    return check_published(json.loads(text))
+    return check_published(_load(PUBLISHED_FILE))
 
 
 def _scores(agent: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:

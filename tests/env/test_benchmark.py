@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from tradyn_env import ENV_ID
-from tradyn_env.benchmark import SUCCESS_RADII_M, evaluate, make_env
-from tradyn_env.published import load_published, published_rows
+from tradyn_env.benchmark import SUCCESS_RADII_M, evaluate, make_env, normalized_score
+from tradyn_env.published import load_published, load_references, published_rows
 from tradyn_env.task import REWARD_MODES
 from tradyn_env.tasks import draw_tasks, env_seed, single_task_options
 
@@ -165,3 +165,31 @@ def test_a_policy_built_on_the_env():
 def test_bad_arguments_raise(call, exc, match):
     with pytest.raises(exc, match=match):
         call()
+
+
+def test_normalized_score_is_0_for_random_and_100_for_the_oracle():
+    refs = load_references()
+    for name, sets in refs["sets"].items():
+        split, seed = name.split("/")
+        assert normalized_score(np.array(sets["random"]), split, int(seed)) == pytest.approx(0.0, abs=1e-9)
+        assert normalized_score(np.array(sets["oracle"]), split, int(seed)) == pytest.approx(100.0)
+        assert normalized_score(np.array(sets["oracle"][:10]), split, int(seed)) == pytest.approx(100.0)
+    res = evaluate(heuristic, n_tasks=20, reps=10)  # a distance-mode env: its terminal returns score
+    assert normalized_score(res) == normalized_score(res.returns["terminal"])
+
+
+def test_normalized_score_refuses_other_weights_and_missing_references():
+    refs = load_references()
+    with pytest.raises(ValueError, match="reward settings"):
+        normalized_score(evaluate(heuristic, n_tasks=3, reps=10, reward_mode="terminal", energy_weight=1.0))
+    other = {**refs, "weights": {**refs["weights"], "distance_weight": 1.0}}
+    with pytest.raises(ValueError, match="reward settings.*'distance_weight': 1.0"):
+        normalized_score(np.zeros(3), data=other)
+    with pytest.raises(ValueError, match="no \\['random', 'oracle'\\] reference returns for test/1"):
+        normalized_score(np.zeros(3), "test", 1)
+    with pytest.raises(ValueError, match="cover 150 tasks"):
+        normalized_score(np.zeros(151))
+    with pytest.raises(ValueError, match="ran on test/0"):
+        normalized_score(evaluate(heuristic, n_tasks=3, reps=10), "tuning", 0)
+    with pytest.raises(ValueError, match="shape"):
+        normalized_score(np.zeros((2, 3)))
