@@ -40,6 +40,7 @@ from tradyn_agent.argtypes import add_threads_arg, positive_int
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.provenance import describe_file, git_commit, machine_description, package_version, run_metadata
 from tradyn_agent.tables import format_duration, text_table
+from tradyn_env.published import beside_published, load_published
 from tradyn_env.tasks import SPLITS, TaskSet, make_tasks, single_task_options
 
 if TYPE_CHECKING:
@@ -515,12 +516,14 @@ def oracle_agent(preset: str | PlannerConfig = "fast") -> Agent:
 
 
 _MODEL_FILE = re.compile(rf"({'|'.join(re.escape(a) for a in ALGOS)})_seed(-?\d+)\.zip")
+_CHECKPOINT_FILE = re.compile(rf"({'|'.join(re.escape(a) for a in ALGOS)})_seed(-?\d+)_\d+_steps\.zip")
 
 
 def load_sb3_agents(folder: str | Path, device: str = "cpu") -> dict[str, Agent]:
     """The final models ``<algo>_seed<seed>.zip`` of :func:`train_baseline` in ``folder``, keyed by stem.
 
-    Checkpoints (``*_steps.zip``) are skipped; training steps and wall time come from the JSON record.
+    Checkpoints (``<algo>_seed<N>_<steps>_steps.zip``) are skipped; every other ``.zip`` is skipped
+    with a warning that names it. Training steps and wall time come from the JSON record.
     """
     folder = Path(folder)
     if not folder.is_dir():
@@ -529,6 +532,12 @@ def load_sb3_agents(folder: str | Path, device: str = "cpu") -> dict[str, Agent]
     for path in sorted(folder.glob("*.zip")):
         match = _MODEL_FILE.fullmatch(path.name)
         if match is None:
+            if not _CHECKPOINT_FILE.fullmatch(path.name):
+                warnings.warn(
+                    f"{path} is not evaluated: model files are named <algo>_seed<N>.zip with algo one of "
+                    f"{list(ALGOS)} (checkpoints <algo>_seed<N>_<steps>_steps.zip are skipped)",
+                    stacklevel=2,
+                )
             continue
         algo = match[1]
         record = _read_record(path.with_suffix(".json")) or {}
@@ -555,11 +564,29 @@ def _sb3_loader(algo: str, path: Path, device: str) -> Callable[[gym.Env], Polic
 # ---------------------------------------------------------------------------------------------
 
 
-def _as_agent(name: str, agent: Agent | PolicyLike) -> Agent:
+class CallablePolicy:
+    """A plain callable ``obs -> action`` with SB3's ``predict`` contract (``state`` returned unchanged)."""
+
+    def __init__(self, function: Callable[[Any], Any]) -> None:
+        if not callable(function):
+            raise TypeError(f"function must be callable obs -> action, got {type(function).__name__}")
+        self.function = function
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """``(function(observation), state)``."""
+        return np.asarray(self.function(observation)), state
+
+
+def _as_agent(name: str, agent: Agent | PolicyLike | Callable[[Any], Any]) -> Agent:
     if isinstance(agent, Agent):
         return agent
     if not callable(getattr(agent, "predict", None)):
-        raise TypeError(f"agent {name!r} must be an Agent or have a predict() method, got {type(agent).__name__}")
+        if not callable(agent):
+            raise TypeError(
+                f"agent {name!r} must be an Agent, have a predict() method or be a callable obs -> action, "
+                f"got {type(agent).__name__}"
+            )
+        agent = CallablePolicy(agent)
     goal_conditioned = isinstance(getattr(agent, "observation_space", None), spaces.Dict)
     return Agent(make=lambda env: agent, goal_conditioned=goal_conditioned)
 
@@ -602,7 +629,7 @@ def _run_agent(agent: Agent, taskset: TaskSet) -> dict[str, Any]:
 
 
 def evaluate_agents(
-    agents: Mapping[str, Agent | PolicyLike], n_episodes: int, seed: int = 0, split: str = "test"
+    agents: Mapping[str, Agent | PolicyLike | Callable[[Any], Any]], n_episodes: int, seed: int = 0, split: str = "test"
 ) -> dict[str, dict[str, Any]]:
     """Run every agent on the same tasks: the first ``n_episodes`` tasks of the task set
     ``split``/``seed`` (:func:`tradyn_agent.evaluation.make_tasks`, the planning evaluation's
@@ -610,8 +637,8 @@ def evaluate_agents(
 
     Args:
         agents: name -> a policy-like object (SB3 model, :class:`RandomPolicy`; SB3 models with a
-            dict observation space get the goal-conditioned env) or an :class:`Agent` (see
-            :func:`mpc_agent`, :func:`oracle_agent`, :func:`load_sb3_agents`).
+            dict observation space get the goal-conditioned env), a plain callable ``obs -> action``
+            or an :class:`Agent` (see :func:`mpc_agent`, :func:`oracle_agent`, :func:`load_sb3_agents`).
         n_episodes: episodes (tasks) per agent.
         seed, split: the task set.
 
@@ -786,7 +813,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
     from tradyn_agent.runtime import set_threads
 
     set_threads(args.threads, "single")  # one episode at a time: single-task planning
-    agents: dict[str, Agent | PolicyLike] = dict(load_sb3_agents(args.agents_dir))
+    sb3 = load_sb3_agents(args.agents_dir)
+    agents: dict[str, Agent | PolicyLike] = dict(sb3)
     if not args.no_mpc:
         agents["mpc (calibrated)"] = mpc_agent(calibrate=True, preset=args.preset)
         agents["mpc (uncalibrated)"] = mpc_agent(calibrate=False, preset=args.preset)
@@ -811,9 +839,35 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
     )
     raw.write_text(json.dumps({**results, "provenance": provenance}, indent=2) + "\n")
     written.append(raw)
+    beside = _beside_published({name: results[name] for name in sb3}, args)
+    if beside is not None:
+        path = out / "beside-published.md"
+        path.write_text(beside + "\n")
+        written.append(path)
     print(f"{args.episodes} tasks per agent ({args.split} split, seed {args.seed}), {EPISODE_STEPS} steps each:")
     print(results_table(results))
     print("wrote " + ", ".join(str(p) for p in written))
+
+
+def _beside_published(results: Mapping[str, Mapping[str, Any]], args: argparse.Namespace) -> str | None:
+    """The SB3 agents' rows beside the published table, in its format, when they ran its tasks."""
+    ts = load_published()["task_set"]
+    if not results:
+        return None
+    if (args.split, args.seed, args.episodes) != (ts["split"], ts["seed"], ts["n_tasks"]):
+        print(
+            f"(rows beside the published table need its tasks: --split {ts['split']} --seed {ts['seed']} "
+            f"--episodes {ts['n_tasks']})"
+        )
+        return None
+    table = beside_published(
+        {
+            name: (np.array(m["per_episode"]["success"]), np.array(m["per_episode"]["energy"]), m["decision_time_s"])
+            for name, m in results.items()
+        }
+    )
+    print(table)
+    return table
 
 
 def results_table(results: Mapping[str, Mapping[str, Any]]) -> str:

@@ -21,8 +21,8 @@ import gymnasium as gym
 import numpy as np
 
 from tradyn_env.env import step_reward
-from tradyn_env.published import REFERENCE_MODE, load_references, report, reward_weights
-from tradyn_env.stats import iqm, mean, stratified_bootstrap_ci
+from tradyn_env.published import REFERENCE_MODE, beside_published, check_comparable, load_references, reward_weights
+from tradyn_env.stats import over_tasks
 from tradyn_env.streams import check_seed, check_split
 from tradyn_env.task import REWARD_DEFAULTS, REWARD_MODES, EnvConfig
 from tradyn_env.tasks import env_seed
@@ -154,14 +154,6 @@ def episode_returns(
     return out
 
 
-def _aggregate(values: np.ndarray, reps: int) -> dict[str, Interval]:
-    """IQM and mean of per-task ``values`` (n,) with 95 % bootstrap intervals over tasks."""
-    tasks_as_runs = np.asarray(values, dtype=float)[:, None]  # resampling "runs" of one column: the tasks
-    return {
-        name: stratified_bootstrap_ci(agg, tasks_as_runs, reps=reps) for name, agg in (("iqm", iqm), ("mean", mean))
-    }
-
-
 @dataclass(frozen=True)
 class Evaluation:
     """Per-task scores of one policy on a task set, and their aggregates.
@@ -216,7 +208,8 @@ class Evaluation:
 
     def report(self, name: str = "your agent") -> str:
         """The published benchmark table with this evaluation as a row ``name``, and its provenance."""
-        return report(self, name)
+        check_comparable(self.task_set, self.n_tasks, self.config)
+        return beside_published({name: (self.success(0.05), self.energy, self.decision_time_s)})
 
 
 def evaluate(
@@ -295,7 +288,7 @@ def evaluate(
     metrics: dict[str, np.ndarray] = {f"success@{100 * r:.0f}cm": result.success(r) for r in SUCCESS_RADII_M}
     metrics |= {"energy": energy, "final_distance": final_distance}
     metrics |= {f"return/{mode}": r for mode, r in result.returns.items()}
-    result.aggregates.update({metric: _aggregate(v, reps) for metric, v in metrics.items()})
+    result.aggregates.update({metric: over_tasks(v, reps) for metric, v in metrics.items()})
     return result
 
 

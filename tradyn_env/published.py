@@ -18,15 +18,12 @@ from __future__ import annotations
 import functools
 import json
 from importlib import resources
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
-from tradyn_env.stats import Interval, format_interval, score_summary
+from tradyn_env.stats import Interval, format_interval, over_tasks, score_summary
 from tradyn_env.task import REWARD_SETTINGS, EnvConfig
-
-if TYPE_CHECKING:
-    from tradyn_env.benchmark import Evaluation
 
 PUBLISHED_FILE = "published.json"
 """The table's data, in ``tradyn_env/data/``."""
@@ -145,56 +142,72 @@ def published_rows(data: dict[str, Any] | None = None) -> list[str]:
     return rows
 
 
-def _check_comparable(evaluation: Evaluation, data: dict[str, Any]) -> None:
+def check_comparable(task_set: str, n_tasks: int, config: EnvConfig, data: dict[str, Any] | None = None) -> None:
+    """Refuse an evaluation that is not on the published table's tasks and settings (ValueError)."""
+    data = load_published() if data is None else data
     ts = data["task_set"]
     name = f"{ts['split']}/{ts['seed']}"
-    if evaluation.task_set != name or evaluation.n_tasks != ts["n_tasks"]:
+    if task_set != name or n_tasks != ts["n_tasks"]:
         raise ValueError(
             f"the published table is on the {ts['n_tasks']} tasks of {name}; this evaluation ran "
-            f"{evaluation.n_tasks} tasks of {evaluation.task_set}: evaluate(policy) with the defaults"
+            f"{n_tasks} tasks of {task_set}: evaluate(policy) with the defaults"
         )
-    cfg = evaluation.config
     changed = {
-        k: getattr(cfg, k)
+        k: getattr(config, k)
         for k in ("action_noise", "observation_noise", "map_noise", "terminate_on_success")
-        if getattr(cfg, k)
+        if getattr(config, k)
     }
-    if changed or cfg.integrator != "exact":
+    if changed or config.integrator != "exact":
         raise ValueError(
             f"the published table is without noise, early termination or rk45; this evaluation ran with "
-            f"{ {**changed, 'integrator': cfg.integrator} }"
+            f"{ {**changed, 'integrator': config.integrator} }"
         )
 
 
-def report(evaluation: Evaluation, name: str = "your agent", data: dict[str, Any] | None = None) -> str:
-    """The published table (markdown) with ``evaluation`` as the row ``name``, and the provenance.
+def beside_published(
+    agents: dict[str, tuple[np.ndarray, np.ndarray, float | None]], data: dict[str, Any] | None = None
+) -> str:
+    """The published table (markdown) with a row per new agent, and the provenance.
 
-    The new row is one run: its IQM and mean intervals are 95 % bootstrap intervals over tasks,
-    and P(reference better) compares it with the reference's per-task results of the table.
+    Args:
+        agents: name -> ``(success (n,), energy (n,), decision time per step in s or None)`` of one
+            run on the table's ``n`` tasks (success at the table's 5 cm; energy: sum of u**2).
+        data: the table's data (default: the package's).
+
+    A new row is one run: its IQM and mean intervals are 95 % bootstrap intervals over tasks
+    (:func:`tradyn_env.stats.over_tasks`), and P(reference better) compares it with the
+    reference's per-task results of the table.
     """
     data = load_published() if data is None else data
-    _check_comparable(evaluation, data)
-    radius = data["success_radius_m"]
+    n, reps, seed = data["task_set"]["n_tasks"], data["reps"], data["bootstrap_seed"]
     ref = next(_scores(a) for a in data["agents"] if a["name"] == data["reference"])
-    success, energy = evaluation.success(radius).astype(float), evaluation.energy
-    summary = score_summary(success[None], energy[None], ref, reps=data["reps"], seed=data["bootstrap_seed"])
-    over_tasks = {f"success@{100 * radius:.0f}cm": "success", "energy": "energy"}
-    for metric, key in over_tasks.items():
-        for agg in ("iqm", "mean"):
-            summary[f"{key}_{agg}"] = evaluation.aggregates[metric][agg]
-    cells = ["1", "-", "-", "-", f"{1000 * evaluation.decision_time_s:.2f} ms"]
-    row = "| " + " | ".join([f"**{name}**", *cells, *score_cells(summary, runs=2, p_runs=1)]) + " |"
+    rows = []
+    for name, (success, energy, decision_s) in agents.items():
+        success, energy = np.asarray(success, dtype=float), np.asarray(energy, dtype=float)
+        if success.shape != (n,) or energy.shape != (n,):
+            raise ValueError(
+                f"agent {name!r}: success and energy must be per-task ({n},), got {success.shape}, {energy.shape}"
+            )
+        summary = score_summary(success[None], energy[None], ref, reps=reps, seed=seed)
+        for key, values in (("success", success), ("energy", energy)):
+            for agg, interval in over_tasks(values, reps, seed).items():
+                summary[f"{key}_{agg}"] = interval
+        decision = "-" if decision_s is None else f"{1000 * decision_s:.2f} ms"
+        rows.append(
+            "| " + " | ".join([f"**{name}**", "1", "-", "-", "-", decision, *score_cells(summary, 2, 1)]) + " |"
+        )
     prov = data["provenance"]
+    names = ", ".join(f"**{name}**" for name in agents)
     return "\n".join(
         [
             prov["docs_line"],
             "",
             *table_header(data["reference"]),
             *published_rows(data),
-            row,
+            *rows,
             "",
-            f"**{name}**: one run on the same {evaluation.n_tasks} tasks; its IQM and mean intervals are 95 % "
-            f"bootstrap intervals over tasks ({data['reps']} replicates), its P({data['reference']} better) "
-            f"compares it with {data['reference']}'s per-task results. Published rows: {prov['note']}",
+            f"{names}: one run each on the same {n} tasks; IQM and mean intervals: 95 % bootstrap intervals "
+            f"over tasks ({reps} replicates); P({data['reference']} better) against {data['reference']}'s "
+            f"per-task results. Published rows: {prov['note']}",
         ]
     )

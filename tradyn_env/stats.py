@@ -156,3 +156,12 @@ def format_interval(value: Interval, runs: int, scale: float = 1.0, digits: int 
     point, low, high = (scale * v for v in value)
     text = f"{point:.{digits}f}{unit}"
     return text if runs < 2 else f"{text} [{low:.{digits}f}, {high:.{digits}f}]"
+
+
+def over_tasks(values: object, reps: int = 2000, seed: int = 0) -> dict[str, Interval]:
+    """IQM and mean of one run's per-task ``values`` (tasks,) with 95 % bootstrap intervals over
+    tasks: :func:`stratified_bootstrap_ci` of the ``(tasks, 1)`` matrix, whose "runs" are the tasks."""
+    column = np.asarray(values, dtype=float).reshape(-1, 1)
+    return {
+        name: stratified_bootstrap_ci(agg, column, reps=reps, seed=seed) for name, agg in (("iqm", iqm), ("mean", mean))
+    }

@@ -28,6 +28,7 @@ from tradyn_agent.baselines import (  # noqa: E402
     MARKER_START,
     Agent,
     RandomPolicy,
+    _beside_published,  # noqa: E402
     calibrate_on_reset,
     evaluate_agents,
     load_sb3_agents,
@@ -265,6 +266,41 @@ def test_evaluate_runs_the_mpc_agents():
     for m in results.values():
         _check_metrics(m, 1)
         assert m["train_env_steps"] is None
+
+
+def test_evaluate_takes_a_plain_callable():
+    def forward(obs):
+        return np.array([0.3, 0.0], dtype=np.float32)
+
+    class Forward:
+        def predict(self, observation, state=None, episode_start=None, deterministic=True):
+            return forward(observation), state
+
+    results = evaluate_agents({"callable": forward, "predict": Forward()}, 2)
+    assert results["callable"]["per_episode"] == results["predict"]["per_episode"]
+
+
+def test_model_files_it_does_not_take_are_named_in_a_warning(tiny_sac, tmp_path):
+    for name in ("sac_seed0.zip", "sac_seed0_100_steps.zip", "my_model.zip", "ppo-seed1.zip"):
+        (tmp_path / name).write_bytes(tiny_sac.read_bytes())
+    with pytest.warns(UserWarning) as caught:
+        agents = load_sb3_agents(tmp_path)
+    assert list(agents) == ["sac_seed0"]
+    named = sorted(Path(str(w.message).split(" is not evaluated")[0]).name for w in caught)
+    assert named == ["my_model.zip", "ppo-seed1.zip"]  # the checkpoint is skipped silently
+
+
+def test_rows_beside_the_published_table(capsys):
+    rng = np.random.default_rng(0)
+    per_episode = {"success": (rng.random(150) < 0.9).tolist(), "energy": rng.uniform(0.5, 2, 150).tolist()}
+    results = {"sac_seed7": {"per_episode": per_episode, "decision_time_s": 4e-4}}
+    args = argparse.Namespace(split="test", seed=0, episodes=150)
+    table = _beside_published(results, args)
+    (row,) = [line for line in table.splitlines() if line.startswith("| **sac_seed7**")]
+    assert f"| {100 * np.mean(per_episode['success']):.1f} % [" in row and "| 0.40 ms |" in row
+    assert "| MPC +T+C |" in table and "one run each on the same 150 tasks" in table
+    assert _beside_published(results, argparse.Namespace(split="test", seed=0, episodes=50)) is None
+    assert "--episodes 150" in capsys.readouterr().out
 
 
 def test_evaluate_rejects_bad_agents():
