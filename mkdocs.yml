@@ -18,6 +18,7 @@ nav:
   - Research log: research-log.md
   - Performance: performance.md
   - Benchmarks: benchmarks.md
+  - Benchmark your agent: benchmark-your-agent.md
   - Sweeps: sweeps.md
 # The figure script lives next to the pages; it is not part of the site.
 exclude_docs: |

@@ -1,7 +1,8 @@
 """Train SAC briefly on TerrainUnicycle-v0 and compare it with TRADYN's MPC through SB3's ``evaluate_policy``.
 
-Both agents (and a random policy) run on the same test tasks: the evaluation env is reseeded before
-each agent, and nothing but ``reset`` draws from its random generator. The MPC policy calibrates
+Every agent (and a random policy) runs on the benchmark's tasks, the first ``--episodes`` tasks of
+the published test set test/0: the evaluation env plays that task set (``task_set="test/0"``),
+and the seeded first reset before each agent restarts it at task 0. The MPC policy calibrates
 online from its own transitions (``MPCPolicy.from_pretrained(env)``); for the
 paper's per-episode calibration see ``tradyn baselines evaluate``.
 
@@ -27,9 +28,9 @@ from tradyn_agent.baselines import RandomPolicy, train_baseline
 
 def evaluate(make_policy, episodes: int, seed: int) -> dict[str, float]:
     """Mean return, success rate (5 cm), throttle energy, final distance (m) and seconds per step."""
-    venv = DummyVecEnv([lambda: Monitor(gym.make("TerrainUnicycle-v0", terrain="test"))])
+    venv = DummyVecEnv([lambda: Monitor(gym.make("TerrainUnicycle-v0", task_set="test/0"))])
     policy = make_policy(venv.envs[0])
-    venv.seed(seed)  # the first reset draws task `seed`; the following ones continue that stream
+    venv.seed(seed)  # a seeded reset restarts the task set: episode i plays task i of test/0
     finals = []
 
     def record_final_info(locals_: dict, globals_: dict) -> None:

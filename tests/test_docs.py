@@ -70,3 +70,15 @@ def test_page_snippets_run(page, tmp_path):
     assert blocks, f"docs/{page} has no python blocks"
     res = run_python("\n\n".join(blocks), tmp_path, timeout=300)
     assert res.returncode == 0, f"docs/{page} snippets failed:\n{res.stderr}"
+
+
+def test_benchmark_your_agent_page_runs_with_sb3_ppo_at_a_tiny_budget(tmp_path):
+    """Its heuristic and its SB3 PPO block, in order; PPO at one rollout (the page's 50,000 steps cut)."""
+    pytest.importorskip("stable_baselines3")
+    blocks = python_blocks(ROOT / "docs" / "benchmark-your-agent.md")
+    code = "\n\n".join(blocks)
+    assert "TIMESTEPS = 50_000" in code
+    res = run_python(code.replace("TIMESTEPS = 50_000", "TIMESTEPS = 64"), tmp_path, timeout=300)
+    assert res.returncode == 0, res.stderr
+    assert "| **heuristic** | 1 |" in res.stdout and "| **ppo (mine)** | 1 |" in res.stdout
+    assert "normalised score:" in res.stdout and "success@1cm: iqm" in res.stdout

@@ -862,7 +862,12 @@ def _beside_published(results: Mapping[str, Mapping[str, Any]], args: argparse.N
         return None
     table = beside_published(
         {
-            name: (np.array(m["per_episode"]["success"]), np.array(m["per_episode"]["energy"]), m["decision_time_s"])
+            name: (
+                np.array(m["per_episode"]["success"]),
+                np.array(m["per_episode"]["energy"]),
+                m["decision_time_s"],
+                False,
+            )
             for name, m in results.items()
         }
     )

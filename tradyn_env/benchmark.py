@@ -78,7 +78,7 @@ class _Actor:
                 f"deterministic), got {type(policy).__name__}"
             )
         self._n = n
-        self._batched: bool | None = None
+        self.batched: bool | None = None
         self._state: Any = None
 
     def _predict(self, obs: Any, start: np.ndarray, state: Any) -> tuple[Any, Any]:
@@ -87,23 +87,23 @@ class _Actor:
     def __call__(self, obs: Any, start: np.ndarray) -> np.ndarray:
         """Actions (n, 2) for observations (n, ...) and episode starts (n,)."""
         n = self._n
-        if self._batched is not False:
+        if self.batched is not False:
             try:
                 action, state = self._call(obs, start, self._state)
                 actions = np.asarray(action, dtype=np.float64)
                 ok = actions.shape == (n, 2)
             except Exception:  # an unbatched policy may fail on a batch: try one observation at a time
-                if self._batched:
+                if self.batched:
                     raise
                 ok = False
             if ok:
-                self._batched, self._state = True, state
+                self.batched, self._state = True, state
                 return actions
-            if self._batched:
+            if self.batched:
                 raise ValueError(
                     f"the policy returned actions of shape {actions.shape} for {n} observations, not ({n}, 2)"
                 )
-        self._batched = False
+        self.batched = False
         if not isinstance(self._state, list):
             self._state = [None] * n
         rows = []
@@ -166,7 +166,8 @@ class Evaluation:
         steps: (n,) steps each episode ran (50 unless it terminated on success).
         config: the env's validated arguments (reward weights, noise levels).
         seconds: wall time of the evaluation, s.
-        decision_time_s: mean time of one policy call per step (for all tasks at once when batched), s.
+        decision_time_s: mean policy time per task and step, s (a batched call's time / tasks).
+        batched: whether the policy was called with all tasks' observations at once.
         aggregates: metric -> ``{"iqm": (point, low, high), "mean": ...}`` with 95 % bootstrap
             intervals over tasks; metrics ``success@10cm``, ``success@5cm``, ``success@1cm``
             (fractions), ``energy``, ``final_distance`` and ``return/<mode>``.
@@ -180,6 +181,7 @@ class Evaluation:
     config: EnvConfig
     seconds: float
     decision_time_s: float
+    batched: bool
     aggregates: dict[str, dict[str, Interval]] = field(default_factory=dict)
 
     @property
@@ -209,7 +211,7 @@ class Evaluation:
     def report(self, name: str = "your agent") -> str:
         """The published benchmark table with this evaluation as a row ``name``, and its provenance."""
         check_comparable(self.task_set, self.n_tasks, self.config)
-        return beside_published({name: (self.success(0.05), self.energy, self.decision_time_s)})
+        return beside_published({name: (self.success(0.05), self.energy, self.decision_time_s, self.batched)})
 
 
 def evaluate(
@@ -283,7 +285,8 @@ def evaluate(
         steps=steps,
         config=base.config,
         seconds=time.perf_counter() - t_start,
-        decision_time_s=decide / max(int(steps.max()), 1),
+        decision_time_s=decide / (n * max(int(steps.max()), 1)),
+        batched=bool(actor.batched),
     )
     metrics: dict[str, np.ndarray] = {f"success@{100 * r:.0f}cm": result.success(r) for r in SUCCESS_RADII_M}
     metrics |= {"energy": energy, "final_distance": final_distance}

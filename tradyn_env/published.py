@@ -165,13 +165,14 @@ def check_comparable(task_set: str, n_tasks: int, config: EnvConfig, data: dict[
 
 
 def beside_published(
-    agents: dict[str, tuple[np.ndarray, np.ndarray, float | None]], data: dict[str, Any] | None = None
+    agents: dict[str, tuple[np.ndarray, np.ndarray, float | None, bool]], data: dict[str, Any] | None = None
 ) -> str:
     """The published table (markdown) with a row per new agent, and the provenance.
 
     Args:
-        agents: name -> ``(success (n,), energy (n,), decision time per step in s or None)`` of one
-            run on the table's ``n`` tasks (success at the table's 5 cm; energy: sum of u**2).
+        agents: name -> ``(success (n,), energy (n,), decision time per task and step in s or None,
+            batched)`` of one run on the table's ``n`` tasks (success at the table's 5 cm; energy:
+            sum of u**2; batched: the tasks were decided in one call).
         data: the table's data (default: the package's).
 
     A new row is one run: its IQM and mean intervals are 95 % bootstrap intervals over tasks
@@ -182,7 +183,7 @@ def beside_published(
     n, reps, seed = data["task_set"]["n_tasks"], data["reps"], data["bootstrap_seed"]
     ref = next(_scores(a) for a in data["agents"] if a["name"] == data["reference"])
     rows = []
-    for name, (success, energy, decision_s) in agents.items():
+    for name, (success, energy, decision_s, batched) in agents.items():
         success, energy = np.asarray(success, dtype=float), np.asarray(energy, dtype=float)
         if success.shape != (n,) or energy.shape != (n,):
             raise ValueError(
@@ -192,7 +193,7 @@ def beside_published(
         for key, values in (("success", success), ("energy", energy)):
             for agg, interval in over_tasks(values, reps, seed).items():
                 summary[f"{key}_{agg}"] = interval
-        decision = "-" if decision_s is None else f"{1000 * decision_s:.2f} ms"
+        decision = "-" if decision_s is None else f"{1000 * decision_s:.2f} ms" + (" (batched)" if batched else "")
         rows.append(
             "| " + " | ".join([f"**{name}**", "1", "-", "-", "-", decision, *score_cells(summary, 2, 1)]) + " |"
         )

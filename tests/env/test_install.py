@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import ast
 import os
+import re
 import subprocess
 import sys
 import venv
@@ -111,3 +112,10 @@ def test_base_install_in_a_fresh_venv(tmp_path):
     assert run.stdout.strip() == "(10,) [True, True, True]"
     agent = subprocess.run([python, "-c", "import tradyn_agent"], cwd=tmp_path, capture_output=True, text=True)
     assert 'pip install "tradyn[agent]"' in agent.stderr
+    # docs/benchmark-your-agent.md's torch-free path: a heuristic beside the published table
+    page = (ROOT / "docs" / "benchmark-your-agent.md").read_text()
+    (code,) = [b for b in re.findall(r"^```python\n(.*?)^```", page, re.MULTILINE | re.DOTALL) if "def heuristic" in b]
+    bench = subprocess.run([python, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=300)
+    assert bench.returncode == 0, bench.stderr
+    assert "| **heuristic** | 1 |" in bench.stdout and "| MPC +T+C | 1 |" in bench.stdout
+    assert "normalised score:" in bench.stdout
