@@ -193,3 +193,16 @@ def test_normalized_score_refuses_other_weights_and_missing_references():
         normalized_score(evaluate(heuristic, n_tasks=3, reps=10), "tuning", 0)
     with pytest.raises(ValueError, match="shape"):
         normalized_score(np.zeros((2, 3)))
+
+
+def test_sb3_evaluate_policy_on_an_env_playing_the_set_gives_the_benchmark_returns():
+    pytest.importorskip("stable_baselines3")
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    n = 10
+    returns, lengths = evaluate_policy(
+        Batched(), gym.make(ENV_ID, task_set="test/0"), n_eval_episodes=n, return_episode_rewards=True, warn=False
+    )
+    res = evaluate(heuristic, n_tasks=n, reps=10)
+    assert lengths == [50] * n
+    np.testing.assert_allclose(returns, res.returns["distance"], rtol=1e-5)
