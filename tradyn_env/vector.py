@@ -582,8 +582,11 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         self._noisy_cache.clear()
 
 
-class TerrainUnicycleGoalVectorEnv(TerrainUnicycleVectorEnv):
+class TerrainUnicycleGoalVectorEnv(TerrainUnicycleVectorEnv, VectorEnv):
     """``num_envs`` copies of ``TerrainUnicycleGoalEnv`` (``gym.make_vec("TerrainUnicycleGoal-v0")``).
+
+    ``VectorEnv`` is named among its direct bases for clients that recognise vector envs by them
+    (skrl's ``wrap_env``).
 
     Dict observations of ``(num_envs, ...)`` arrays; ``info["throttle"]`` is each sub-env's clipped throttle.
     """

@@ -91,3 +91,13 @@ def test_call_get_attr_and_set_attr_as_sync_vector_env():
         native.call("no_such")
     with pytest.raises(AttributeError, match="'reset'"):
         native.call("reset")
+
+
+def test_both_vector_envs_name_vector_env_among_their_direct_bases():
+    from gymnasium.vector import VectorEnv
+
+    from tradyn_env.vector import TerrainUnicycleGoalVectorEnv, TerrainUnicycleVectorEnv
+
+    for cls in (TerrainUnicycleVectorEnv, TerrainUnicycleGoalVectorEnv):
+        assert VectorEnv in cls.__bases__  # what skrl's wrap_env inspects
+    assert TerrainUnicycleGoalVectorEnv.__mro__[1] is TerrainUnicycleVectorEnv
