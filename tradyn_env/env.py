@@ -14,6 +14,7 @@ from gymnasium.error import ResetNeeded
 
 from tradyn_env.dynamics import RobotParams, exact_step_scalar, step
 from tradyn_env.render import REAL_TIME_FPS, draw_frame
+from tradyn_env.streams import TaskStream, single_task_options
 from tradyn_env.task import (
     EPISODE_STEPS,
     OBS_HIGH,
@@ -109,8 +110,8 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
       minus the energy term, so the return is the terminal distance plus energy.
     - Truncated after 50 steps (the registration's ``max_episode_steps``); terminated only with
       ``terminate_on_success=True``.
-    - ``info``: ``distance`` (m), ``throttle_energy`` (sum of ``u**2``), ``is_success``,
-      ``friction`` (``mu`` at the robot), as numpy scalars.
+    - ``info``: ``distance`` (m), ``throttle_energy`` (sum of ``u**2``), ``friction`` (``mu`` at
+      the robot) as numpy scalars, and ``is_success`` as a 0-d bool array.
 
     The tables of the spaces, the reset options and every argument are in the environment
     reference (``docs/env.md``). The goal-conditioned variant (dict observations and
@@ -121,7 +122,7 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
             None to draw one at every reset.
         terrain: a built-in index (0..99), a ``Terrain``, a path to a PNG (``Terrain.from_png``),
             an (H, W, 3) array (``Terrain(array)``), or ``"train"`` / ``"test"`` to draw a layout
-            from that split at every reset.
+            from that split at every reset; None: ``"train"`` (``"test"`` with ``task_set``).
         integrator: ``"exact"`` (closed form) or ``"rk45"`` (scipy, as in the paper; slow).
         goal_conditioned: deprecated, use ``TerrainUnicycleGoal-v0``; True builds a
             ``TerrainUnicycleGoalEnv`` with a ``DeprecationWarning``.
@@ -132,6 +133,10 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
             defaults, ``tradyn_env.task.REWARD_DEFAULTS``).
         reward_mode: ``"distance"`` or ``"terminal"`` (see :func:`step_reward`).
         action_noise, observation_noise, map_noise: noise levels (``tradyn_env.wrappers``).
+        task_set: a task-set name ``"<split>/<seed>"`` (``tradyn_env.tasks``), e.g. ``"test/0"``:
+            episode ``i`` plays task ``i`` of the set (start, goal, robot, layout); a reset with a
+            seed restarts the set at task 0, a reset with task options plays those instead (and
+            does not advance the set). Needs ``robot`` and ``terrain`` unset.
 
     Example:
 
@@ -168,7 +173,7 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
     def __init__(
         self,
         robot: RobotParams | tuple[float, float, float] | dict[str, float] | None = None,
-        terrain: int | Terrain | str | os.PathLike | np.ndarray = "train",
+        terrain: int | Terrain | str | os.PathLike | np.ndarray | None = None,
         integrator: str = "exact",
         goal_conditioned: bool = False,
         success_radius: float = 0.05,
@@ -181,10 +186,17 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
         observation_noise: float = 0.0,
         map_noise: float = 0.0,
         reward_mode: str = "distance",
+        task_set: str | None = None,
     ) -> None:
+        self.task_set = None if task_set is None else TaskStream(task_set)
+        if self.task_set is not None and (robot is not None or terrain is not None):
+            raise ValueError(
+                f"task_set={task_set!r} plays the set's robots and test layouts: leave robot and terrain unset, "
+                f"got robot={robot!r}, terrain={terrain!r}"
+            )
         self.config = EnvConfig(
             robot=robot,
-            terrain=terrain,
+            terrain=("train" if self.task_set is None else "test") if terrain is None else terrain,
             integrator=integrator,
             goal_conditioned=goal_conditioned,
             success_radius=success_radius,
@@ -219,6 +231,8 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
         self._map_key: int | None = None
         self._map_cache: dict[int, Terrain] = {}
         self._needs_reset = True
+        self._next_task = 0
+        self._task_index: int | None = None
 
     # -- public attributes ---------------------------------------------------------------------
     @property
@@ -250,6 +264,12 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
         """Built-in index of this episode's layout, or None for a custom ``Terrain``."""
         self._check_reset()
         return self._task.terrain_index
+
+    @property
+    def task_index(self) -> int | None:
+        """Index of this episode's task in ``task_set``; None without a task set or after a reset with task options."""
+        self._check_reset()
+        return self._task_index
 
     @property
     def agent_terrain(self) -> Terrain:
@@ -291,6 +311,12 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None) -> tuple[Any, dict[str, Any]]:
         opts = check_options(options)
         super().reset(seed=seed)
+        self._task_index = None
+        if self.task_set is not None and not opts:
+            if seed is not None:
+                self._next_task = 0
+            self._task_index, self._next_task = self._next_task, self._next_task + 1
+            opts = single_task_options(self.task_set[self._task_index])
         task = sample_task(self.np_random, self.config, opts)
         self._task = task
         self._s = tuple(float(x) for x in task.state)
@@ -400,11 +426,12 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
     def _info(
         self, d: float, throttle: float = 0.0, previous: tuple[float, float] | None = None, last: bool = False
     ) -> dict[str, Any]:
-        # numpy scalars, so that readers of info values (e.g. TorchRL's) find a dtype
+        # numpy scalars and a 0-d bool array, so that readers of info values (TorchRL) find a dtype and
+        # Gymnasium's vector info merge makes bool arrays (it makes object arrays of np.bool_ scalars)
         info = {
             "distance": np.float64(d),
             "throttle_energy": np.float64(self._energy),
-            "is_success": np.bool_(d < self.config.success_radius),
+            "is_success": np.array(d < self.config.success_radius),
             "friction": self._fric[scalar_pixel_index(self._s[0], self._s[1], *self._fric.shape)],
         }
         if self.config.goal_conditioned:

@@ -10,7 +10,7 @@ default; ``SAME_STEP`` and ``DISABLED`` behave as Gymnasium's ``SyncVectorEnv`` 
 from __future__ import annotations
 
 from collections import OrderedDict
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import numpy as np
@@ -21,6 +21,7 @@ from gymnasium.vector.utils import batch_space
 from tradyn_env.dynamics import RobotParams, exact_step_arrays, step
 from tradyn_env.env import TerrainUnicycleEnv, TerrainUnicycleGoalEnv, goal_distance, goal_reward, step_reward
 from tradyn_env.render import REAL_TIME_FPS, draw_frame
+from tradyn_env.streams import single_task_options
 from tradyn_env.task import (
     N_TASK_UNIFORMS,
     OBS_HIGH,
@@ -52,6 +53,14 @@ def _one_value_for_all(key: str, value: Any) -> bool:
     return not isinstance(value, Sequence) or isinstance(value, str)
 
 
+def _equal(a: Any, b: Any) -> bool:
+    """Whether two attribute values are equal (arrays element-wise)."""
+    try:
+        return bool(np.all(a == b))
+    except (TypeError, ValueError):
+        return False
+
+
 class TerrainUnicycleVectorEnv(VectorEnv):
     """``num_envs`` copies of ``TerrainUnicycleEnv`` stepped together with numpy.
 
@@ -70,6 +79,11 @@ class TerrainUnicycleVectorEnv(VectorEnv):
     ``reset(options=...)`` takes the single env's keys with a value for all sub-envs or a sequence
     of ``num_envs`` values (arrays with a leading ``num_envs`` axis), and ``reset_mask`` (bool,
     (num_envs,)) to reset only some sub-envs; the info of a masked reset holds only those.
+
+    With ``task_set="<split>/<seed>"`` the episodes play the set's tasks in the order they start
+    (sub-env ``j`` gets task ``j`` at the first reset, then each reset or autoreset, in sub-env
+    order, the next task); a reset of every sub-env with a seed restarts the set at task 0, and a
+    reset with task options plays those instead.
     """
 
     metadata = {"render_modes": ["rgb_array"], "autoreset_mode": AutoresetMode.NEXT_STEP, "render_fps": REAL_TIME_FPS}
@@ -102,6 +116,8 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         # The single env validates every keyword and provides the spaces.
         proto = self._single_env(render_mode=render_mode, **kwargs)
         self.config: EnvConfig = proto.config
+        self.task_set = proto.task_set
+        self._next_task = 0
         self.render_mode = render_mode
         self.num_envs = int(num_envs)
         self.max_episode_steps = int(max_episode_steps)
@@ -127,6 +143,7 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         self._true_id = np.zeros(n, dtype=np.int64)
         self._agent_id = np.zeros(n, dtype=np.int64)
         self._autoreset = np.zeros(n, dtype=bool)
+        self._task_idx = np.full(n, -1, dtype=np.int64)
         self._trails: list[list[np.ndarray]] = [[] for _ in range(n)]
         self._started = False
         # True maps (friction) and agent maps (features); one stack when the agent sees the truth.
@@ -150,6 +167,13 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         ]
 
     @property
+    def task_indices(self) -> np.ndarray:
+        """Index of each sub-env's task in ``task_set``, int64 (num_envs,); -1 without a task set
+        or after a reset with task options."""
+        self._check_started()
+        return self._task_idx.copy()
+
+    @property
     def agent_terrains(self) -> list[Terrain]:
         """Each sub-env's agent map (noisy under map noise)."""
         self._check_started()
@@ -166,6 +190,8 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             raise ValueError("the first reset must reset every sub-env (reset_mask all True)")
         seeds = self._seeds(seed)
         idx = np.flatnonzero(mask)
+        if seed is not None and mask.all():
+            self._next_task = 0  # a seeded reset restarts the task set
         for i in idx:
             if seeds[i] is not None or self._rngs[i] is None:
                 self._rngs[i], _ = seeding.np_random(seeds[i])
@@ -173,6 +199,7 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             per_env = self._split_options(options)
             for i in idx:
                 self._reset_one(int(i), check_options(per_env[i]), reseeded=seeds[i] is not None)
+                self._task_idx[i] = -1
         else:
             self._reset_many(idx, reseeded=np.array([seeds[i] is not None for i in idx], dtype=bool))
         self._started = True
@@ -284,24 +311,82 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         info.update(final_obs=final_obs, _final_obs=ended, final_info=final_info, _final_info=ended.copy())
         return obs, info
 
-    def render(self):
-        """Frames of every sub-env, uint8 (num_envs, H, W, 3), or None without a render mode."""
+    def render(self) -> tuple[np.ndarray, ...] | None:
+        """Frames of every sub-env, a tuple of ``num_envs`` uint8 (H, W, 3) arrays (as Gymnasium's
+        ``VectorEnv.render``), or None without a render mode."""
         if self.render_mode is None:
             return None
         self._check_started()
         radius = self.config.success_radius
-        return np.stack(
-            [
-                draw_frame(
-                    self._agent_maps[self._agent_id[i]],
-                    self.states[i],
-                    self.goals[i],
-                    np.array(self._trails[i]),
-                    radius,
-                )
-                for i in range(self.num_envs)
-            ]
+        return tuple(
+            draw_frame(
+                self._agent_maps[self._agent_id[i]], self.states[i], self.goals[i], np.array(self._trails[i]), radius
+            )
+            for i in range(self.num_envs)
         )
+
+    # Attributes of the single env that differ between sub-envs, as one sequence of num_envs values each.
+    _PER_ENV_ATTRS: dict[str, Callable[[TerrainUnicycleVectorEnv], Sequence[Any]]] = {
+        "state": lambda self: list(self.states.copy()),
+        "start": lambda self: list(self._starts.copy()),
+        "goal": lambda self: list(self.goals.copy()),
+        "robot": lambda self: [t.robot for t in self.tasks],
+        "terrain": lambda self: [t.terrain for t in self.tasks],
+        "terrain_index": lambda self: [t.terrain_index for t in self.tasks],
+        "agent_terrain": lambda self: self.agent_terrains,
+        "task_index": lambda self: [None if k < 0 else int(k) for k in self.task_indices],
+        "elapsed_steps": lambda self: [int(s) for s in self.steps],
+        "np_random": lambda self: list(self._rngs),
+        "observation_space": lambda self: [self.single_observation_space] * self.num_envs,
+        "action_space": lambda self: [self.single_action_space] * self.num_envs,
+    }
+
+    def call(self, name: str, *args: Any, **kwargs: Any) -> tuple[Any, ...]:
+        """What ``SyncVectorEnv.call`` gives for ``render`` and attributes: each sub-env's value, a
+        tuple of ``num_envs`` values.
+
+        ``render`` gives each sub-env's frame; the single env's per-episode attributes (``state``,
+        ``start``, ``goal``, ``robot``, ``terrain``, ``terrain_index``, ``agent_terrain``,
+        ``task_index``, ``elapsed_steps``, ``np_random``, and the single spaces) each sub-env's
+        value; any other attribute of this env is shared by every sub-env. Other methods are refused
+        (the sub-envs have no methods of their own).
+        """
+        if name == "render":
+            frames = self.render(*args, **kwargs)
+            return (None,) * self.num_envs if frames is None else frames
+        if name in self._PER_ENV_ATTRS:
+            return tuple(self._PER_ENV_ATTRS[name](self))
+        if not isinstance(name, str) or not hasattr(self, name):
+            raise AttributeError(f"the sub-envs of {type(self).__name__} have no attribute {name!r}")
+        value = getattr(self, name)
+        if callable(value):
+            raise AttributeError(
+                f"{type(self).__name__} steps its sub-envs together: call its method {name!r} on it directly "
+                "(call() gives render and attributes)"
+            )
+        return (value,) * self.num_envs
+
+    def get_attr(self, name: str) -> tuple[Any, ...]:
+        """Each sub-env's attribute ``name`` (``call(name)``), a tuple of ``num_envs`` values."""
+        return self.call(name)
+
+    def set_attr(self, name: str, values: Any) -> None:
+        """Set an attribute that every sub-env shares (``values``: one value, or a list or tuple of
+        ``num_envs`` equal values, as ``SyncVectorEnv.set_attr`` takes them).
+
+        Per-episode attributes are set through ``reset(options=...)`` and refused here.
+        """
+        if name in self._PER_ENV_ATTRS or name == "render":
+            raise ValueError(f"{name!r} is set per episode: pass it as reset(options=...), not set_attr")
+        if not isinstance(values, (list, tuple)):
+            values = [values] * self.num_envs
+        if len(values) != self.num_envs:
+            raise ValueError(f"set_attr needs one value or {self.num_envs} values for {name!r}, got {len(values)}")
+        if any(v is not values[0] and not _equal(v, values[0]) for v in values[1:]):
+            raise ValueError(
+                f"the sub-envs of {type(self).__name__} share {name!r}: set_attr needs equal values, got {list(values)!r}"
+            )
+        setattr(self, name, values[0])
 
     def distance(self) -> np.ndarray:
         """Distance of each robot to its goal in m, shape (num_envs,)."""
@@ -396,7 +481,13 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             self._agent_maps, self._agent_id = self._true_maps, self._true_id.copy()
 
     def _reset_many(self, idx: np.ndarray, reseeded: np.ndarray) -> None:
-        """Reset sub-envs ``idx`` without options: one batched mapping of their uniforms."""
+        """Reset sub-envs ``idx`` without options: one batched mapping of their uniforms (with a
+        task set: the set's next tasks, in sub-env order)."""
+        if self.task_set is not None:
+            for i, r in zip(idx, reseeded, strict=True):
+                self._task_idx[i], self._next_task = self._next_task, self._next_task + 1
+                self._reset_one(int(i), single_task_options(self.task_set[int(self._task_idx[i])]), reseeded=bool(r))
+            return
         if self.config.map_noise > 0:
             for i, r in zip(idx, reseeded, strict=True):
                 self._reset_one(int(i), {}, reseeded=bool(r))
@@ -491,8 +582,11 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         self._noisy_cache.clear()
 
 
-class TerrainUnicycleGoalVectorEnv(TerrainUnicycleVectorEnv):
+class TerrainUnicycleGoalVectorEnv(TerrainUnicycleVectorEnv, VectorEnv):
     """``num_envs`` copies of ``TerrainUnicycleGoalEnv`` (``gym.make_vec("TerrainUnicycleGoal-v0")``).
+
+    ``VectorEnv`` is named among its direct bases for clients that recognise vector envs by them
+    (skrl's ``wrap_env``).
 
     Dict observations of ``(num_envs, ...)`` arrays; ``info["throttle"]`` is each sub-env's clipped throttle.
     """
