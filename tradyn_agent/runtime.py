@@ -72,7 +72,7 @@ def native_bf16_cpu() -> bool:
 
 BF16_SLOW_HINT = (
     "this CPU has no bfloat16 matrix units (AVX-512 or AMX), so bf16 matrix products run as float32 "
-    "products rounded to bf16 (tradyn_agent.bf16), with bf16 conversions on top: about 2x slower than float32 here"
+    "products rounded to bf16 (tradyn_agent.bf16), with bf16 conversions on top: slower than float32 here (1.2-1.5x in docs/performance.md)"
 )
 
 
