@@ -52,7 +52,8 @@ def worker(cost: str, tasks: int, steps: int, threads: int) -> list[float]:
         from plan_with_cost import CENTRE, RADIUS, KeepOut
 
         extra["cost"] = KeepOut(CENTRE, RADIUS)
-    policy = MPCPolicy.from_pretrained(env, **extra)  # "paper" passes no cost: older commits have none
+    # "paper" passes no cost (older commits have none); float32 on every CPU, as the table says
+    policy = MPCPolicy.from_pretrained(env, bf16=False, **extra)
     obs, _ = env.reset(seed=0)
     times = []
     for i in range(steps + 1):
