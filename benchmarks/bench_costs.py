@@ -81,7 +81,7 @@ def main() -> None:
     parser.add_argument("--worker", nargs=4, metavar=("COST", "TASKS", "STEPS", "THREADS"), help=argparse.SUPPRESS)
     parser.add_argument("--baseline", default=None, help="also time the paper cost at this commit (A/B)")
     parser.add_argument("--tasks", type=int, nargs="+", default=[1, 150], help="tasks planned at once")
-    parser.add_argument("--rounds", type=int, default=3)
+    parser.add_argument("--rounds", type=int, default=10)
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--write-docs", action="store_true")
     args = parser.parse_args()
@@ -118,15 +118,18 @@ def main() -> None:
         f"*`fast` preset, shipped `tradyn` model, float32, {args.threads} thread(s), {args.rounds} interleaved rounds "
         f"(one process per measurement) · commit {short_commit()} · {machine_description()}.*",
         "",
-        "| cost | " + " | ".join(f"{t} task{'s' if t > 1 else ''}: ms per step (ratio)" for t in args.tasks) + " |",
+        "| cost | "
+        + " | ".join(f"{t} task{'s' if t > 1 else ''}: ms per step (ratio) [quartiles over rounds]" for t in args.tasks)
+        + " |",
         "|---|" + "---:|" * len(args.tasks),
     ]
     for name in trees:
         cells = []
         for tasks in args.tasks:
-            ms = statistics.median(results[(name, tasks)])
-            ref = statistics.median(results[("paper", tasks)])
-            cells.append(f"{ms:.1f} ({ms / ref:.2f})")
+            rounds = results[(name, tasks)]
+            ms, ref = statistics.median(rounds), statistics.median(results[("paper", tasks)])
+            q1, _, q3 = statistics.quantiles(rounds, n=4) if len(rounds) > 1 else (ms, ms, ms)
+            cells.append(f"{ms:.1f} ({ms / ref:.2f}) [{q1:.0f}-{q3:.0f}]")
         label = f"the paper cost at commit {name.split('@ ')[1]}" if name.startswith("paper @") else COSTS[name]
         lines.append(f"| {label} | " + " | ".join(cells) + " |")
     table = "\n".join(lines)

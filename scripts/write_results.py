@@ -230,10 +230,9 @@ def costs_section(folder: Path, prov: dict) -> str:
         raise ValueError(f"{folder}: the two cost runs differ in models, planner or env settings")
     models, planner = setups["paper"]
     settings = json.loads(env.pop())
+    env_text = "env " + ", ".join(f"{k}={v}" for k, v in settings.items() if v)  # noise levels of 0 left out
     out = [
-        provenance_line(
-            prov, models, planner, task_set(runs["paper"], folder / "paper" / "planning.json"), f"env {settings}"
-        ),
+        provenance_line(prov, models, planner, task_set(runs["paper"], folder / "paper" / "planning.json"), env_text),
         "",
         "| variant | cost | failures > 10 cm | > 5 cm | > 1 cm | mean energy (sum u_throttle^2) "
         "| mean return (terminal reward) | wall time (s) |",
