@@ -19,8 +19,8 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-from collections.abc import Sequence
-from dataclasses import asdict, dataclass
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, replace
 from os import PathLike
 from pathlib import Path
 
@@ -43,6 +43,8 @@ ACTION_GATE_BYTES = 64 * 2**20
 """Memory for the action gates that :meth:`TradynModel.predict_normalised` precomputes per block of steps."""
 STATIC_GATE_BYTES = 64 * 2**20
 """Largest (beta rows x palette) gate table that :meth:`TradynModel.predict_normalised` builds per rollout."""
+ROW_BLOCK = 256
+"""Rows that :meth:`TradynModel.predict_normalised` rolls out together (larger batches run in blocks)."""
 
 
 @dataclass(frozen=True)
@@ -115,6 +117,29 @@ def _as_tensor(x, device, name: str, shape_tail: tuple[int, ...], ndim: int) -> 
     if not torch.isfinite(t).all():
         raise ValueError(f"{name} holds non-finite values")
     return t
+
+
+@dataclass
+class _Gates:
+    """The input-gate terms of a rollout that do not depend on the hidden state."""
+
+    static: torch.Tensor
+    """(B, 3H): each row's beta-dependent gates with the biases."""
+    w_u: torch.Tensor
+    w_tau: torch.Tensor | None
+    features: torch.Tensor | None = None
+    """(P, 3) palette colours, embedded per step when there are too many to tabulate."""
+    palette: torch.Tensor | None = None
+    """(P, 3H) gates of every palette colour."""
+    table: torch.Tensor | None = None
+    """(G * P, 3H) gates of every (beta, colour) pair."""
+    row_base: torch.Tensor | None = None
+    """(B,) each row's first entry in ``table``."""
+
+    def rows(self, start: int, stop: int) -> _Gates:
+        """The terms of rows ``start:stop``."""
+        base = None if self.row_base is None else self.row_base[start:stop]
+        return replace(self, static=self.static[start:stop], row_base=base)
 
 
 class TradynModel(nn.Module):
@@ -323,7 +348,7 @@ class TradynModel(nn.Module):
         c = self.config
         if final_only and return_var:
             raise ValueError("final_only needs return_var=False")
-        b, n_steps = u.shape[0], u.shape[1]
+        b = u.shape[0]
         if beta_index is None:
             beta_index = torch.arange(beta.shape[0], device=beta.device)
         if beta_index.shape != (b,):
@@ -337,37 +362,29 @@ class TradynModel(nn.Module):
         # are plain sums and join them; its n part is scaled by r and stays with the product.
         b_rz = torch.cat([b_hh[: 2 * hdim], torch.zeros_like(b_hh[2 * hdim :])])
         const = (F.linear(self.e_beta(beta), parts[-1], b_ih) + b_rz).float()  # (G, 3H)
-        w_u = parts[-2]
-        static = const[beta_index]  # (B, 3H): the terrain-free gates of each row
-        gx = static
+        gates = _Gates(static=const[beta_index], w_u=parts[-2], w_tau=parts[0] if c.terrain_lookup else None)
         if c.terrain_lookup:
-            w_tau = parts[0]
+            gates.features = table.palette
             n_pal = table.palette.shape[0]
             # Embed the palette once when it is small (8-bit maps), else the looked-up colours
             # per step: a float map's palette has a row per pixel, too many for (P, 3H) gates.
-            small = n_pal <= max(PALETTE_EMBED_MAX, b)
-            palette_gates = F.linear(self.e_tau(table.palette), w_tau).float() if small else None  # (P, 3H)
-            # Few betas (planning) and a small palette: one table of every (beta, colour) sum, so
-            # a step gathers one row instead of gathering and adding.
-            tabulated = small and const.shape[0] * n_pal * 3 * hdim * 4 <= STATIC_GATE_BYTES
-            gate_table = (const[:, None] + palette_gates[None]).reshape(-1, 3 * hdim) if tabulated else None
-            row_base = beta_index * n_pal
-            # The first step uses the given observation's feature, the rest the map at predictions.
-            gx = static + F.linear(self.e_tau(x0[:, STATE_DIM:OBS_DIM]), w_tau).float()
-            locate = table.locator(map_ids)
-        h = self.encode_state(x0).float()
+            if n_pal <= max(PALETTE_EMBED_MAX, b):
+                gates.palette = F.linear(self.e_tau(table.palette), gates.w_tau).float()  # (P, 3H)
+                # Few betas (planning) and a small palette: one table of every (beta, colour) sum,
+                # so a step gathers one row instead of gathering and adding.
+                if const.shape[0] * n_pal * 3 * hdim * 4 <= STATIC_GATE_BYTES:
+                    gates.table = (const[:, None] + gates.palette[None]).reshape(-1, 3 * hdim)
+                    gates.row_base = beta_index * n_pal
         # One product per step: h -> [recurrent gates (3H) | decoder hidden layers], since the
         # decoders read the same h that the next step's recurrent gates do.
         decode_every_step = c.terrain_lookup or not final_only
-        d_m1, d_m2 = self.d_mean[0], self.d_mean[2]
         w_rows, b_rows = [w_hh], [torch.cat([torch.zeros_like(b_hh[: 2 * hdim]), b_hh[2 * hdim :]])]
         if decode_every_step:
-            w_rows.append(d_m1.weight)
-            b_rows.append(d_m1.bias)
+            w_rows.append(self.d_mean[0].weight)
+            b_rows.append(self.d_mean[0].bias)
         if return_var:
-            d_v1, d_v2 = self.d_var[0], self.d_var[2]
-            w_rows.append(d_v1.weight)
-            b_rows.append(d_v1.bias)
+            w_rows.append(self.d_var[0].weight)
+            b_rows.append(self.d_var[0].bias)
         # Under autocast, only the matrix products run in low precision and with explicit casts:
         # the fused weights are cast once (not on every step), the gates and h stay float32 so
         # that rounding does not accumulate along the rollout, and the decoders' output layers
@@ -377,49 +394,97 @@ class TradynModel(nn.Module):
         w_cat, b_cat = torch.cat(w_rows), torch.cat(b_rows)
         if low is not None:
             w_cat, b_cat = w_cat.to(low), b_cat.to(low)
-        e_dim = c.embed_dim
+        fused = (w_cat, b_cat, low, decode_every_step)
+        # Rows are independent: blocks of ROW_BLOCK rows run the whole rollout in turn, so that a
+        # step's gates and hidden states stay in the CPU's caches instead of streaming through
+        # memory once per op (large batches: many tasks at once).
+        blocks = [
+            self._rollout_rows(x0[s : s + ROW_BLOCK], u[s : s + ROW_BLOCK], gates.rows(s, s + ROW_BLOCK),
+                               table.locator(map_ids[s : s + ROW_BLOCK]) if c.terrain_lookup else None,
+                               fused, return_var, final_only)
+            for s in range(0, b, ROW_BLOCK)
+        ]  # fmt: skip
+        if len(blocks) == 1:
+            return blocks[0]
+        mean = torch.cat([m for m, _ in blocks])
+        return mean, (torch.cat([v for _, v in blocks]) if return_var else None)
+
+    def _rollout_rows(
+        self,
+        x0: torch.Tensor,
+        u: torch.Tensor,
+        gates: _Gates,
+        locate: Callable[[torch.Tensor], torch.Tensor] | None,
+        fused: tuple[torch.Tensor, torch.Tensor, torch.dtype | None, bool],
+        return_var: bool,
+        final_only: bool,
+    ) -> tuple[torch.Tensor, torch.Tensor | None]:
+        """:meth:`predict_normalised` for one block of rows (R, ...), its per-row gates in ``gates``."""
+        c = self.config
+        hdim, e_dim = c.hidden_dim, c.embed_dim
+        w_cat, b_cat, low, decode_every_step = fused
+        b, n_steps = u.shape[0], u.shape[1]
+        dev_type = x0.device.type
+        static = gates.static
+        gx = static
+        if locate is not None:
+            # The first step uses the given observation's feature, the rest the map at predictions.
+            gx = static + F.linear(self.e_tau(x0[:, STATE_DIM:OBS_DIM]), gates.w_tau).float()
+        h = self.encode_state(x0).float()
+        d_m2 = self.d_mean[2]
+        d_v2 = self.d_var[2]
         means, variances = [], []
         scale, offset = self.state_scale, self.state_offset
         # The action gates do not depend on h: compute them for blocks of steps at once (larger
-        # matrix products, fewer ops), with blocks sized to keep memory at ~64 MB whatever B is.
+        # matrix products, fewer ops), step-major so that each step's gates are one contiguous
+        # block, and few enough steps per block to stay in the caches.
         block = max(1, ACTION_GATE_BYTES // (4 * 3 * hdim * b))
+        u_steps = u.transpose(0, 1).contiguous()  # (T, R, 2); bf16 products of strided rows round differently
         with torch.autocast(device_type=dev_type, enabled=False):
-            prod = F.linear(h if low is None else h.to(low), w_cat, b_cat)
+            # Products in low precision convert to float32 once, not in each mixed-dtype op.
+            prod = F.linear(h if low is None else h.to(low), w_cat, b_cat).float()
             for t in range(n_steps):
                 if t % block == 0:
                     with torch.autocast(device_type=dev_type, dtype=low or torch.bfloat16, enabled=low is not None):
-                        u_gates = F.linear(self.e_u(u[:, t : t + block]), w_u)  # (B, block, 3H), maybe bf16
-                gx = u_gates[:, t % block] + gx  # float32: the sum promotes
+                        u_gates = F.linear(self.e_u(u_steps[t : t + block]), gates.w_u).float()  # (block, R, 3H)
+                gx = u_gates[t % block] + gx
                 rz = torch.sigmoid(gx[:, : 2 * hdim] + prod[:, : 2 * hdim])
                 r, z = rz[:, :hdim], rz[:, hdim:]
-                n = torch.tanh(torch.addcmul(gx[:, 2 * hdim :], r, prod[:, 2 * hdim : 3 * hdim]))
+                pre_n = torch.addcmul(gx[:, 2 * hdim :], r, prod[:, 2 * hdim : 3 * hdim])
+                if low is None:
+                    n = torch.tanh(pre_n)
+                else:
+                    # tanh(x) = 2 sigmoid(2x) - 1: on CPUs torch's float32 tanh ran 3-6x slower
+                    # than its sigmoid (measured); the identity's rounding (~1e-7) is far below
+                    # that of the bf16 products (~4e-3).
+                    n = torch.sigmoid(pre_n.mul_(2)).mul_(2).sub_(1)
                 h = torch.lerp(n, h, z)  # (1 - z) * n + z * h in one op
-                prod = F.linear(h if low is None else h.to(low), w_cat, b_cat)
+                prod = F.linear(h if low is None else h.to(low), w_cat, b_cat).float()
                 last = t + 1 == n_steps
-                if final_only and not (last or c.terrain_lookup):
+                if final_only and not (last or locate is not None):
                     gx = static
                     continue  # without lookup, intermediate positions are not needed
                 col = 3 * hdim
                 if decode_every_step:
-                    m = F.linear(torch.relu(prod[:, col : col + e_dim]).float(), d_m2.weight, d_m2.bias)
+                    m = F.linear(torch.relu(prod[:, col : col + e_dim]), d_m2.weight, d_m2.bias)
                     col += e_dim
                 else:
                     m = self.d_mean(h)
                 if not final_only or last:
                     means.append(m)
                 if return_var:
-                    v = F.softplus(F.linear(torch.relu(prod[:, col : col + e_dim]).float(), d_v2.weight, d_v2.bias))
+                    v = F.softplus(F.linear(torch.relu(prod[:, col : col + e_dim]), d_v2.weight, d_v2.bias))
                     variances.append(v + c.var_floor)
-                if not c.terrain_lookup:
+                if locate is None:
                     gx = static
                 elif not last:
                     code = locate(torch.addcmul(offset[:2], m[:, :2], scale[:2]))
-                    if gate_table is not None:
-                        gx = gate_table.index_select(0, row_base + code)  # ~3x faster than [] here (measured)
-                    elif palette_gates is not None:
-                        gx = static + palette_gates.index_select(0, code)
+                    if gates.table is not None:
+                        gx = gates.table.index_select(0, gates.row_base + code)  # ~3x faster than [] here (measured)
+                    elif gates.palette is not None:
+                        gx = static + gates.palette.index_select(0, code)
                     else:
-                        gx = static + F.linear(self.e_tau(table.palette[code]), w_tau).float()
+                        gx = static + F.linear(self.e_tau(gates.features[code]), gates.w_tau).float()
         mean = torch.stack(means, dim=1)
         return mean, (torch.stack(variances, dim=1) if return_var else None)
 
