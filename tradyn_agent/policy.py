@@ -32,7 +32,7 @@ from tradyn_agent.envaccess import env_config, env_views
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset, optimize, shift_warm_start
-from tradyn_agent.runtime import resolve_device, warn_if_slow_bf16
+from tradyn_agent.runtime import native_bf16_cpu, resolve_device, warn_if_slow_bf16
 from tradyn_env import MAX_EPISODE_STEPS
 from tradyn_env.dynamics import exact_step_arrays
 from tradyn_env.env import TerrainUnicycleEnv
@@ -218,8 +218,10 @@ class MPCPolicy(_RecedingHorizonPolicy):
             (empty context, :meth:`calibrate` has no effect).
         online_calibration: add the transitions observed during an episode to the context.
         episode_length: steps per episode (the horizon shrinks to the steps left).
-        bf16: bfloat16 for the GRU's matrix products (faster on CPUs with AMX; gates, hidden state
-            and decoders stay float32).
+        bf16: bfloat16 for the GRU's matrix products (gates, hidden state and decoders stay
+            float32); None (default): bf16 where the device is a CPU with bf16 matrix units
+            (:func:`~tradyn_agent.runtime.native_bf16_cpu`: AVX-512 bf16 or AMX, where the
+            planner runs about 1.7x faster than in float32), float32 elsewhere.
         clock: returns the env's steps since reset (an int or (n,) ints); with it the policy
             knows the steps left and notices new episodes without ``episode_start``.
         cost: what the planner minimises (:mod:`tradyn_agent.costs`): ``"paper"`` (the paper's
@@ -251,7 +253,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         use_context: bool = True,
         online_calibration: bool = ONLINE_CALIBRATION,
         episode_length: int = MAX_EPISODE_STEPS,
-        bf16: bool = False,
+        bf16: bool | None = None,
         clock: Clock | None = None,
         cost: str | Cost = "paper",
         *,
@@ -280,8 +282,9 @@ class MPCPolicy(_RecedingHorizonPolicy):
         self.terrain_source = terrain
         self.use_context = bool(use_context)
         self.online_calibration = bool(online_calibration) and self.use_context
-        self.bf16 = bool(bf16)
-        if self.bf16:
+        self.bf16 = default_bf16(self.device) if bf16 is None else bool(bf16)
+        """Whether the rollouts' matrix products run in bfloat16."""
+        if bf16:
             warn_if_slow_bf16(self.device, "MPCPolicy(bf16=True)", "bf16=False plans in float32")
         self._calibration: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None
         self._maps: list[Terrain] = []
@@ -536,6 +539,12 @@ class MPCPolicy(_RecedingHorizonPolicy):
             return evaluate_cost(self.cost, cand, states, g)
 
         return objective
+
+
+def default_bf16(device: torch.device | str) -> bool:
+    """``MPCPolicy``'s default precision on ``device``: bf16 on CPUs with bf16 matrix units
+    (:func:`~tradyn_agent.runtime.native_bf16_cpu`), float32 on other CPUs and other devices."""
+    return torch.device(device).type == "cpu" and native_bf16_cpu()
 
 
 def _physical_state(x: torch.Tensor) -> torch.Tensor:
