@@ -8,7 +8,7 @@ transitions, online calibration on): one task on the test terrain, or ``--tasks`
 tuning set in one native vector env. Variants, each with its own env and policy, timed
 interleaved in one process (in every repeat each variant plans and steps its env in turn; medians):
 
-- ``baseline``: ``TradynModel.predict_normalised`` of ``--baseline`` (a commit), float32;
+- ``baseline``: the ``TradynModel`` methods (the rollout) of ``--baseline`` (a commit), float32;
 - ``baseline_bf16``: the same under bf16 autocast;
 - ``float32``: this tree's rollout, ``bf16=False``;
 - ``default``: this tree's ``MPCPolicy`` as it is built by default (bf16 where
@@ -54,8 +54,9 @@ ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = ("baseline", "baseline_bf16", "float32", "default")
 
 
-def baseline_rollout(commit: str) -> Callable:
-    """``TradynModel.predict_normalised`` as ``tradyn_agent/model.py`` of ``commit`` defines it."""
+def baseline_class(commit: str) -> type[TradynModel]:
+    """``TradynModel`` with the methods (``predict_normalised`` and its helpers) that
+    ``tradyn_agent/model.py`` of ``commit`` defines; they read that file's module constants."""
     src = subprocess.run(
         ["git", "show", f"{commit}:tradyn_agent/model.py"], cwd=ROOT, capture_output=True, text=True, check=True
     ).stdout
@@ -63,14 +64,15 @@ def baseline_rollout(commit: str) -> Callable:
     module = importlib.util.module_from_spec(importlib.util.spec_from_loader(name, loader=None))
     sys.modules[name] = module  # dataclasses look their module up
     exec(compile(src, f"{commit}:tradyn_agent/model.py", "exec"), module.__dict__)
-    return module.TradynModel.predict_normalised
+    methods = {k: v for k, v in vars(module.TradynModel).items() if isinstance(v, types.FunctionType)}
+    return type(f"TradynModel_{commit}", (TradynModel,), methods)
 
 
-def make_stepper(variant: str, n_tasks: int, baseline: Callable) -> tuple[MPCPolicy, Callable[[], None]]:
+def make_stepper(variant: str, n_tasks: int, baseline: type[TradynModel]) -> tuple[MPCPolicy, Callable[[], None]]:
     """A policy and a function that plans one control step and steps the env with its actions."""
     model: TradynModel = copy.deepcopy(load_pretrained("tradyn"))
     if variant.startswith("baseline"):
-        model.predict_normalised = types.MethodType(baseline, model)
+        model.__class__ = baseline
     kwargs = {} if variant == "default" else {"bf16": variant == "baseline_bf16"}
     tasks = make_tasks(n_tasks, seed=0, split="tuning")
     env = make_env(n_tasks) if n_tasks > 1 else gym.make("TerrainUnicycle-v0", terrain="test")
@@ -89,7 +91,7 @@ def make_stepper(variant: str, n_tasks: int, baseline: Callable) -> tuple[MPCPol
     return policy, step
 
 
-def run(n_tasks: int, threads: int, repeats: int, baseline: Callable, profiled: bool) -> dict:
+def run(n_tasks: int, threads: int, repeats: int, baseline: type[TradynModel], profiled: bool) -> dict:
     torch.set_num_threads(threads)
     steppers = {v: make_stepper(v, n_tasks, baseline) for v in VARIANTS}
     for _, step in steppers.values():
@@ -136,8 +138,12 @@ def report(args: argparse.Namespace, results: list[dict], commit: str, loads: tu
         lines.append(f"| {r['tasks']} | {r['threads']} | {cells} | " + " | ".join(f"{x:.2f}x" for x in ratios) + " |")
     profiled = [r for r in results if "profile" in r]
     if profiled:
-        lines += ["", "| tasks | threads | GFLOP / step | product limit (ms) | default (ms) | share of the limit | "
-                  "largest product (replayed share) |", "|---:|---:|---:|---:|---:|---:|---|"]
+        lines += [
+            "",
+            "| tasks | threads | GFLOP / step | product limit (ms) | default (ms) | share of the limit | "
+            "largest product (replayed share) |",
+            "|---:|---:|---:|---:|---:|---:|---|",
+        ]
     for r in profiled:
         p, sec = r["profile"], r["seconds"]["default"]
         total = sum(g[0] for g in p["groups"].values())
@@ -162,7 +168,7 @@ def main() -> None:
     if not 1 <= args.repeats <= 18:
         raise ValueError("--repeats must be in 1..18: later steps plan over a shorter horizon")
     commit = short_commit()  # as the run starts: the tree may change while it runs
-    baseline = baseline_rollout(args.baseline)
+    baseline = baseline_class(args.baseline)
     load_before = Path("/proc/loadavg").read_text().split()[:3]
     results = []
     for n in args.tasks:

@@ -44,7 +44,10 @@ ACTION_GATE_BYTES = 64 * 2**20
 STATIC_GATE_BYTES = 64 * 2**20
 """Largest (beta rows x palette) gate table that :meth:`TradynModel.predict_normalised` builds per rollout."""
 ROW_BLOCK = 256
-"""Rows that :meth:`TradynModel.predict_normalised` rolls out together (larger batches run in blocks)."""
+"""Rows that :meth:`TradynModel.predict_normalised` rolls out together (larger batches run in
+blocks). A multiple of 32 rows, so that each block's elementwise ops meet the same vector lanes as
+one block's would: torch computes the end of a contiguous run without vectors, which rounds
+differently, so other sizes (e.g. 101) change float32 results in the last bit."""
 
 
 @dataclass(frozen=True)
@@ -125,7 +128,8 @@ class _Gates:
 
     static: torch.Tensor
     """(B, 3H): each row's beta-dependent gates with the biases."""
-    w_u: torch.Tensor
+    action: tuple[torch.Tensor, ...]
+    """``e_u``'s weights and biases and the GRU's input weights on ``e_u``, in the products' dtype."""
     w_tau: torch.Tensor | None
     features: torch.Tensor | None = None
     """(P, 3) palette colours, embedded per step when there are too many to tabulate."""
@@ -362,7 +366,14 @@ class TradynModel(nn.Module):
         # are plain sums and join them; its n part is scaled by r and stays with the product.
         b_rz = torch.cat([b_hh[: 2 * hdim], torch.zeros_like(b_hh[2 * hdim :])])
         const = (F.linear(self.e_beta(beta), parts[-1], b_ih) + b_rz).float()  # (G, 3H)
-        gates = _Gates(static=const[beta_index], w_u=parts[-2], w_tau=parts[0] if c.terrain_lookup else None)
+        dev_type = x0.device.type
+        low = torch.get_autocast_dtype(dev_type) if torch.is_autocast_enabled(dev_type) else None
+        # The action path's weights in the products' dtype once per rollout, not per block of
+        # steps as autocast would cast them (the same values: autocast rounds them alike).
+        action = (self.e_u[0].weight, self.e_u[0].bias, self.e_u[2].weight, self.e_u[2].bias, parts[-2])
+        action = tuple(w if low is None else w.to(low) for w in action)
+        w_tau = parts[0] if c.terrain_lookup else None
+        gates = _Gates(static=const[beta_index], action=action, w_tau=w_tau)
         if c.terrain_lookup:
             gates.features = table.palette
             n_pal = table.palette.shape[0]
@@ -389,8 +400,6 @@ class TradynModel(nn.Module):
         # the fused weights are cast once (not on every step), the gates and h stay float32 so
         # that rounding does not accumulate along the rollout, and the decoders' output layers
         # stay float32 (bf16 outputs would quantise positions to ~4 mm at 1 m).
-        dev_type = x0.device.type
-        low = torch.get_autocast_dtype(dev_type) if torch.is_autocast_enabled(dev_type) else None
         w_cat, b_cat = torch.cat(w_rows), torch.cat(b_rows)
         if low is not None:
             w_cat, b_cat = w_cat.to(low), b_cat.to(low)
@@ -439,14 +448,16 @@ class TradynModel(nn.Module):
         # matrix products, fewer ops), step-major so that each step's gates are one contiguous
         # block, and few enough steps per block to stay in the caches.
         block = max(1, ACTION_GATE_BYTES // (4 * 3 * hdim * b))
-        u_steps = u.transpose(0, 1).contiguous()  # (T, R, 2); bf16 products of strided rows round differently
+        # (T, R, 2), in the products' dtype; bf16 products of strided rows round differently.
+        u_steps = u.transpose(0, 1).contiguous().to(low or u.dtype)
+        w1, b1, w2, b2, w_u = gates.action
         with torch.autocast(device_type=dev_type, enabled=False):
             # Products in low precision convert to float32 once, not in each mixed-dtype op.
             prod = F.linear(h if low is None else h.to(low), w_cat, b_cat).float()
             for t in range(n_steps):
                 if t % block == 0:
-                    with torch.autocast(device_type=dev_type, dtype=low or torch.bfloat16, enabled=low is not None):
-                        u_gates = F.linear(self.e_u(u_steps[t : t + block]), gates.w_u).float()  # (block, R, 3H)
+                    e_u = torch.relu(F.linear(torch.relu(F.linear(u_steps[t : t + block], w1, b1)), w2, b2))
+                    u_gates = F.linear(e_u, w_u).float()  # (block, R, 3H)
                 gx = u_gates[t % block] + gx
                 rz = torch.sigmoid(gx[:, : 2 * hdim] + prod[:, : 2 * hdim])
                 r, z = rz[:, :hdim], rz[:, hdim:]

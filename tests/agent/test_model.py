@@ -275,3 +275,28 @@ def test_interpolate_weights():
         interpolate_weights(a, b, 1.5)
     with pytest.raises(ValueError, match="config"):
         interpolate_weights(a, TradynModel(terrain_lookup=False), 0.5)
+
+
+@pytest.mark.parametrize("bf16", [False, True], ids=["float32", "bf16"])
+def test_row_blocks_roll_out_bit_for_bit_like_one_block(rng, monkeypatch, bf16):
+    # Rows run in blocks of ROW_BLOCK for the caches; per-row results must not depend on the block
+    # (one thread, as in the tests: with several, torch splits elementwise ops differently anyway).
+    model = load_pretrained("tradyn")
+    table = TerrainTable([tradyn_env.builtin_terrain(3), tradyn_env.builtin_terrain(7)])
+    x0 = torch.as_tensor(_obs(rng, 300))
+    ids = torch.as_tensor(rng.integers(2, size=300))
+    x0[:, 5:] = table.feature_at(x0[:, :2], ids)
+    u = torch.as_tensor(rng.uniform(-1, 1, (300, 12, 2)), dtype=torch.float32)
+    beta = torch.as_tensor(rng.normal(0, 0.5, (3, model.config.beta_dim)), dtype=torch.float32)
+    index = torch.as_tensor(rng.integers(3, size=300))
+    runs = []
+    for rows in (64, 10**6):
+        monkeypatch.setattr(model_module, "ROW_BLOCK", rows)
+        with torch.inference_mode(), torch.autocast("cpu", dtype=torch.bfloat16, enabled=bf16):
+            full = model.predict_normalised(x0, u, beta, table, ids, beta_index=index)
+            last, _ = model.predict_normalised(
+                x0, u, beta, table, ids, return_var=False, final_only=True, beta_index=index
+            )
+        runs.append((*full, last))
+    for blocked, whole in zip(*runs, strict=True):
+        assert torch.equal(blocked, whole)

@@ -7,7 +7,6 @@ names (regenerate: ``python tests/agent/test_plans.py COMMIT`` in a checkout).
 
 import platform
 import sys
-import types
 from pathlib import Path
 
 import numpy as np
@@ -71,11 +70,11 @@ def test_bf16_plans_stay_near_the_recorded_bf16_plans(recorded):
 
 if __name__ == "__main__":  # record the fixture with the rollout of the commit given
     sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "benchmarks"))
-    from bench_planning_step import baseline_rollout
+    from bench_planning_step import baseline_class
 
     torch.set_num_threads(1)
     model = shipped("tradyn")
-    model.predict_normalised = types.MethodType(baseline_rollout(sys.argv[1]), model)
+    model.__class__ = baseline_class(sys.argv[1])
     plans = {f"{k}_{q}": v for k in ("float32", "bf16") for q, v in fast_plans(k == "bf16", model).items()}
     FIXTURE.parent.mkdir(exist_ok=True)
     np.savez(FIXTURE, machine=np.array(machine()), **plans)

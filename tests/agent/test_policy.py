@@ -221,3 +221,10 @@ def test_record_episode_gif_takes_a_policy_with_predict(tmp_path):
         assert gif.n_frames == 4
     with pytest.raises(TypeError, match="predict"):
         record_episode_gif(env, "policy", tmp_path / "bad.gif")
+
+
+def test_bf16_is_the_default_where_the_cpu_has_bf16_units(env, monkeypatch):
+    for native in (True, False):
+        monkeypatch.setattr("tradyn_agent.policy.native_bf16_cpu", lambda native=native: native)
+        assert MPCPolicy.from_pretrained(env).bf16 is native
+        assert MPCPolicy.from_pretrained(env, bf16=False).bf16 is False
