@@ -14,10 +14,11 @@ interleaved in one process (in every repeat each variant plans and steps its env
 - ``default``: this tree's ``MPCPolicy`` as it is built by default (bf16 where
   ``runtime.native_bf16_cpu()``).
 
-``--profile`` profiles two steps of ``default`` and replays their own matrix products back to
-back (``bench_train_step.product_limit``): the step's product limit, the time it would take if
-everything but its products were free. Writes the section ``bench-planning-step`` of
-docs/performance.md.
+``--profile`` records the matrix products of two steps of ``default`` and replays them back to
+back (same ops, shapes, strides and dtypes, as ``bench_train_step.py --profile`` does from its
+profile): the step's product limit, the time it would take if everything but its products were
+free. A dispatch mode records them: the profiler's events of a 150-task step (about a million)
+took 20 GB. Writes the section ``bench-planning-step`` of docs/performance.md.
 """
 
 from __future__ import annotations
@@ -37,8 +38,7 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 import torch
-from bench_train_step import leaf_products, product_limit
-from torch.profiler import ProfilerActivity, profile
+from torch.utils._python_dispatch import TorchDispatchMode
 
 import tradyn_env  # noqa: F401 - registers the env
 from tradyn_agent.benchmarking import write_section
@@ -66,6 +66,72 @@ def baseline_class(commit: str) -> type[TradynModel]:
     exec(compile(src, f"{commit}:tradyn_agent/model.py", "exec"), module.__dict__)
     methods = {k: v for k, v in vars(module.TradynModel).items() if isinstance(v, types.FunctionType)}
     return type(f"TradynModel_{commit}", (TradynModel,), methods)
+
+
+_aten = torch.ops.aten
+PRODUCTS = {_aten.linear.default, _aten.addmm.default, _aten.mm.default, _aten.matmul.default, _aten.bmm.default}
+
+
+class ProductRecorder(TorchDispatchMode):
+    """Records every matrix product that runs inside it as (op, args), tensors as (shape, strides,
+    dtype); under ``torch.inference_mode`` ``linear`` arrives undecomposed."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.calls: list[tuple] = []
+
+    def __torch_dispatch__(self, func, types, args=(), kwargs=None):
+        if func in PRODUCTS:
+            spec = tuple((a.shape, a.stride(), a.dtype) if isinstance(a, torch.Tensor) else a for a in args)
+            self.calls.append((func, spec))
+        return func(*args, **(kwargs or {}))
+
+
+def _is_tensor(x) -> bool:
+    return isinstance(x, tuple) and len(x) == 3 and isinstance(x[2], torch.dtype)
+
+
+def _flops(func, spec: tuple) -> float:
+    """2 x the multiply-adds of a recorded product."""
+    tensors = [x for x in spec if _is_tensor(x)]
+    if func is _aten.linear.default:  # (..., K) by (N, K)
+        return 2.0 * float(np.prod(tensors[0][0])) * tensors[1][0][0]
+    a, b = tensors[-2:]  # addmm's bias first; (..., M, K) by (..., K, N)
+    return 2.0 * float(np.prod(a[0])) * b[0][-1]
+
+
+def replay(calls: list[tuple], repeats: int = 3) -> tuple[float, dict[str, float]]:
+    """Seconds the recorded products take back to back (median of ``repeats``), and per op and
+    operand shapes their seconds."""
+    operands: dict[tuple, torch.Tensor] = {}
+
+    def operand(shape, stride, dtype) -> torch.Tensor:
+        key = (tuple(shape), tuple(stride), dtype)
+        if key not in operands:
+            extent = 1 + sum((n - 1) * st for n, st in zip(shape, stride, strict=True) if n > 0)
+            operands[key] = torch.randn(extent).to(dtype).as_strided(shape, stride)
+        return operands[key]
+
+    ready = []
+    for func, spec in calls:
+        args = [
+            operand(*x) if isinstance(x, tuple) and len(x) == 3 and isinstance(x[2], torch.dtype) else x for x in spec
+        ]
+        shapes = " @ ".join(
+            "x".join(map(str, x[0])) for x in spec if isinstance(x, tuple) and len(x) == 3 and len(x[0]) > 1
+        )
+        ready.append((func, args, f"{func.__name__.split('.')[0]} {shapes}"))
+    per_call = np.zeros((repeats, len(ready)))
+    with torch.inference_mode():
+        for r in range(repeats):
+            for i, (func, args, _) in enumerate(ready):
+                t = time.perf_counter()
+                func(*args)
+                per_call[r, i] = time.perf_counter() - t
+    groups: dict[str, float] = {}
+    for (_, _, sig), sec in zip(ready, np.median(per_call, axis=0), strict=True):
+        groups[sig] = groups.get(sig, 0.0) + float(sec)
+    return float(np.median(per_call.sum(axis=1))), groups
 
 
 def make_stepper(variant: str, n_tasks: int, baseline: type[TradynModel]) -> tuple[MPCPolicy, Callable[[], None]]:
@@ -106,13 +172,16 @@ def run(n_tasks: int, threads: int, repeats: int, baseline: type[TradynModel], p
     out["bf16"] = steppers["default"][0].bf16
     if profiled:
         _, step = steppers["default"]
-        with profile(activities=[ProfilerActivity.CPU], with_flops=True, record_shapes=True) as prof:
+        with ProductRecorder() as recorder:
             step()
             step()
-        events = prof.events()
-        limit_s, groups = product_limit(events, 2)
-        gflop = sum(e.flops for e in leaf_products(events) if e.flops) / 1e9 / 2
-        out["profile"] = {"product_limit_s": limit_s, "gflop": gflop, "groups": groups}
+        limit_s, groups = replay(recorder.calls)
+        gflop = sum(_flops(f, spec) for f, spec in recorder.calls) / 1e9 / 2
+        out["profile"] = {
+            "product_limit_s": limit_s / 2,
+            "gflop": gflop,
+            "groups": {k: v / 2 for k, v in groups.items()},
+        }
     return out
 
 
@@ -146,8 +215,8 @@ def report(args: argparse.Namespace, results: list[dict], commit: str, loads: tu
         ]
     for r in profiled:
         p, sec = r["profile"], r["seconds"]["default"]
-        total = sum(g[0] for g in p["groups"].values())
-        sig, (g_sec, _) = max(p["groups"].items(), key=lambda kv: kv[1][0])
+        total = sum(p["groups"].values())
+        sig, g_sec = max(p["groups"].items(), key=lambda kv: kv[1])
         lines.append(
             f"| {r['tasks']} | {r['threads']} | {p['gflop']:.1f} | {1e3 * p['product_limit_s']:.1f} | "
             f"{1e3 * sec:.1f} | {100 * p['product_limit_s'] / sec:.0f} % | `{sig}` ({100 * g_sec / total:.0f} %) |"
@@ -174,7 +243,7 @@ def main() -> None:
     for n in args.tasks:
         for threads in args.threads:
             results.append(run(n, threads, args.repeats, baseline, args.profile))
-            print(results[-1]["tasks"], threads, {k: f"{1e3 * v:.1f} ms" for k, v in results[-1]["seconds"].items()})
+            print(n, threads, {k: f"{1e3 * v:.1f} ms" for k, v in results[-1]["seconds"].items()}, flush=True)
     load_after = Path("/proc/loadavg").read_text().split()[:3]
     body = report(args, results, commit, (load_before, load_after))
     print(body)
