@@ -456,8 +456,8 @@ class TradynModel(nn.Module):
             prod = F.linear(h if low is None else h.to(low), w_cat, b_cat).float()
             for t in range(n_steps):
                 if t % block == 0:
-                    e_u = torch.relu(F.linear(torch.relu(F.linear(u_steps[t : t + block], w1, b1)), w2, b2))
-                    u_gates = F.linear(e_u, w_u).float()  # (block, R, 3H)
+                    u_emb = torch.relu(F.linear(torch.relu(F.linear(u_steps[t : t + block], w1, b1)), w2, b2))
+                    u_gates = F.linear(u_emb, w_u).float()  # (block, R, 3H)
                 gx = u_gates[t % block] + gx
                 rz = torch.sigmoid(gx[:, : 2 * hdim] + prod[:, : 2 * hdim])
                 r, z = rz[:, :hdim], rz[:, hdim:]
