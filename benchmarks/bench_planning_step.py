@@ -39,16 +39,16 @@ import gymnasium as gym
 import numpy as np
 import torch
 from torch.utils._python_dispatch import TorchDispatchMode
-from tradyn_agent.tasksets import make_env, make_tasks
 
 import tradyn_env  # noqa: F401 - registers the env
 from tradyn_agent.benchmarking import write_section
-from tradyn_agent.calibration import single_task_options
 from tradyn_agent.model import TradynModel
 from tradyn_agent.policy import MPCPolicy
 from tradyn_agent.pretrained import load_pretrained
 from tradyn_agent.provenance import machine_description, short_commit
 from tradyn_agent.runtime import native_bf16_cpu
+from tradyn_env.streams import single_task_options
+from tradyn_env.tasks import make_env, make_tasks
 
 ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = ("baseline", "baseline_bf16", "float32", "default")

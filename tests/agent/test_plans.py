@@ -13,11 +13,11 @@ import numpy as np
 import pytest
 import torch
 from conftest import shipped
-from tradyn_agent.tasksets import make_env, make_tasks
 
 from tradyn_agent import MPCPolicy
 from tradyn_agent.provenance import machine_description
 from tradyn_agent.runtime import native_bf16_cpu
+from tradyn_env.tasks import make_env, make_tasks
 
 FIXTURE = Path(__file__).parent / "data" / "fast_plans_211291d.npz"
 
