@@ -54,6 +54,7 @@ def test_mkdocs_build_strict(tmp_path):
     assert not (site / "make_figures.py").exists()
 
 
+@pytest.mark.slow
 def test_readme_snippet_runs(tmp_path):
     blocks = python_blocks(ROOT / "README.md", "MPCPolicy")
     assert blocks, "README.md has no python block using MPCPolicy"
@@ -63,6 +64,7 @@ def test_readme_snippet_runs(tmp_path):
         assert "final distance" in res.stdout
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("page", ["index.md", "env.md", "terrains.md", "agent.md"])
 def test_page_snippets_run(page, tmp_path):
     """The python blocks of a page, run in order as one script (later blocks reuse earlier names)."""
@@ -72,6 +74,7 @@ def test_page_snippets_run(page, tmp_path):
     assert res.returncode == 0, f"docs/{page} snippets failed:\n{res.stderr}"
 
 
+@pytest.mark.slow
 def test_benchmark_your_agent_page_runs_with_sb3_ppo_at_a_tiny_budget(tmp_path):
     """Its heuristic and its SB3 PPO block, in order; PPO at one rollout (the page's 50,000 steps cut)."""
     pytest.importorskip("stable_baselines3")

@@ -12,6 +12,7 @@ import pytest
 EXAMPLES = Path(__file__).parents[1] / "examples"
 
 
+@pytest.mark.slow
 def test_sb3_vs_mpc_runs():
     pytest.importorskip("stable_baselines3")
     env = {**os.environ, "OMP_NUM_THREADS": "1"}

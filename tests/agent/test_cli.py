@@ -155,6 +155,7 @@ def test_bad_arguments_are_rejected(capsys):
         main(["demo", "--terrain", "mars"])
 
 
+@pytest.mark.slow
 def test_planning_with_an_ensemble_of_files(tmp_path, capsys):
     from conftest import perturbed
 

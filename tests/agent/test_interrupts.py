@@ -94,6 +94,7 @@ def test_sigterm_stops_training_after_a_checkpoint(tiny_dataset, tmp_path):
     assert step >= 1 and f"training stopped at step {step} of 100000" in exc.value.message
 
 
+@pytest.mark.slow
 def test_interrupted_training_checkpoints_and_resumes_exactly(tmp_path, capsys):
     sig = signal.SIGINT
     data = tmp_path / "d.npz"

@@ -6,6 +6,7 @@ import json
 from pathlib import Path
 
 import numpy as np
+import pytest
 import torch
 
 from tradyn_agent.package_data import published_data, reference_returns
@@ -14,6 +15,7 @@ from tradyn_env.published import load_published, load_references, reward_weights
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow
 def test_reference_returns_are_reproducible():
     data = load_references()
     assert data["weights"] == reward_weights()  # made with the env's default terminal weights

@@ -50,6 +50,7 @@ def test_shipped_recipes_parse():
         assert base.config["terrain_lookup"] == (name == "tradyn")
 
 
+@pytest.mark.slow
 def test_recipe_runs_end_to_end_with_provenance(tmp_path, capsys):
     path = run_recipe(tiny_recipe(), tmp_path / "run", seed=3, progress=False)
     model = TradynModel.load(path)
@@ -66,6 +67,7 @@ def test_recipe_runs_end_to_end_with_provenance(tmp_path, capsys):
     assert_same_weights(run_recipe(tiny_recipe(), tmp_path / "run", seed=3, progress=False), path)
 
 
+@pytest.mark.slow
 def test_killed_recipe_resumes_at_stage_and_step(tmp_path, monkeypatch):
     torch.set_num_threads(1)
     whole = run_recipe(tiny_recipe(), tmp_path / "whole", seed=1, progress=False)
@@ -84,6 +86,7 @@ def test_killed_recipe_resumes_at_stage_and_step(tmp_path, monkeypatch):
     assert_same_weights(run_recipe(tiny_recipe(), tmp_path / "cut", seed=1, progress=False), whole)
 
 
+@pytest.mark.slow
 def test_a_run_resumed_under_other_code_names_every_commit(tmp_path, monkeypatch):
     import tradyn_agent.recipes.runner as runner
 
@@ -107,6 +110,7 @@ def test_a_run_resumed_under_other_code_names_every_commit(tmp_path, monkeypatch
     assert [i["git_commit"] for i in invocations] == ["aaaa111", "bbbb222"]
 
 
+@pytest.mark.slow
 def test_first_200_steps_are_reproducible(tmp_path):
     torch.set_num_threads(1)
     rec = tiny_recipe(steps=(200, 1), batch=2, checkpoint_every=100)
@@ -117,6 +121,7 @@ def test_first_200_steps_are_reproducible(tmp_path):
     assert_same_weights(*runs)
 
 
+@pytest.mark.slow
 def test_a_folder_of_another_recipe_or_seed_is_refused(tmp_path):
     run_recipe(tiny_recipe(steps=(2, 2)), tmp_path / "run", seed=0, progress=False)
     with pytest.raises(ValueError, match="seed 0, not 'tradyn'.*seed 1"):

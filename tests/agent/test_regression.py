@@ -7,6 +7,7 @@ from conftest import shipped
 from tradyn_agent.evaluation import failure_counts, make_tasks, model_policy_factory, run_planning
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize(
     "bf16",
     [

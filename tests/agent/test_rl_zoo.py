@@ -10,6 +10,7 @@ pytest.importorskip("rl_zoo3")
 CONF = Path(__file__).resolve().parents[2] / "tradyn_agent" / "zoo_hyperparams" / "sac.yml"
 
 
+@pytest.mark.slow
 def test_rl_zoo_trains_sac(tmp_path):
     cmd = [
         sys.executable,

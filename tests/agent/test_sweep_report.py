@@ -279,6 +279,7 @@ vary = { variant = ["+T+C", "oracle"], tasks = [[0, 2], [2, 3]] }
 """
 
 
+@pytest.mark.slow
 def test_report_of_a_real_tiny_sweep(tmp_path):
     pytest.importorskip("stable_baselines3")
     from tradyn_agent.sweeps import run_sweep

@@ -43,6 +43,7 @@ def smoke_local(tmp_path_factory) -> Path:
     return out
 
 
+@pytest.mark.slow
 def test_smoke_results(smoke_local):
     results = _results(smoke_local)
     assert set(results) == {"ppo-tiny", "sac-tiny", "plan-shard", "plan-oracle", "plan-+T+C", "recipe-tiny"}
@@ -74,6 +75,7 @@ def test_recipes_sweep_trains_five_seeds_per_shipped_recipe():
     )
 
 
+@pytest.mark.slow
 def test_smoke_ray_matches_local(smoke_local, tmp_path):
     ray = pytest.importorskip("ray", reason="the ray extra is not installed (pip install 'tradyn[ray]')")
     ray.init(num_cpus=2, include_dashboard=False)
@@ -88,6 +90,7 @@ def test_smoke_ray_matches_local(smoke_local, tmp_path):
         assert strip_timings(remote[name]) == strip_timings(local[name]), name
 
 
+@pytest.mark.slow
 def test_rerun_skips_done_jobs_and_refuses_another_sweep(smoke_local, tmp_path):
     before = {p: p.stat().st_mtime_ns for p in (smoke_local / "jobs").glob("*/result.json")}
     statuses = run_sweep(SMOKE, smoke_local, progress=False)
@@ -327,6 +330,7 @@ def _wait_for(condition, timeout_s: float = 120.0) -> None:
         time.sleep(0.2)
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(not Path("/proc/self/stat").is_file(), reason="reads processes from /proc")
 def test_sigterm_stops_the_sweep_at_checkpoints_and_leaves_no_worker(tmp_path):
     sweep = _write(

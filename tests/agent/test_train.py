@@ -43,6 +43,7 @@ def test_loss_is_finite_and_has_all_terms(tiny_dataset, rng):
     assert all(p.grad is not None for p in model.e_trans.parameters())
 
 
+@pytest.mark.slow
 def test_training_reduces_loss(tiny_dataset, tmp_path):
     out = train(_cfg(tmp_path, steps=40, val_every=40, lr=3e-3), progress=False, dataset=tiny_dataset)
     rows = list(csv.DictReader(open(out / "log.csv")))
@@ -53,6 +54,7 @@ def test_training_reduces_loss(tiny_dataset, tmp_path):
     assert rows[-1]["val_pos_err_calibrated"] != ""
 
 
+@pytest.mark.slow
 def test_resume_is_exact(tiny_dataset, tmp_path):
     straight = train(_cfg(tmp_path / "a", steps=6), progress=False, dataset=tiny_dataset)
     # an interrupted run: stop after 4 steps (a checkpoint at step 4), then resume to 6
@@ -68,6 +70,7 @@ def test_resume_is_exact(tiny_dataset, tmp_path):
     assert times == sorted(times)
 
 
+@pytest.mark.slow
 def test_existing_run_needs_resume(tiny_dataset, tmp_path):
     train(_cfg(tmp_path, steps=2), progress=False, dataset=tiny_dataset)
     with pytest.raises(FileExistsError, match="resume"):
@@ -76,6 +79,7 @@ def test_existing_run_needs_resume(tiny_dataset, tmp_path):
         train(_cfg(tmp_path, steps=4, batch_size=4), resume=True, progress=False, dataset=tiny_dataset)
 
 
+@pytest.mark.slow
 def test_resume_with_nothing_left_says_so(tiny_dataset, tmp_path):
     train(_cfg(tmp_path, steps=2), progress=False, dataset=tiny_dataset)
     with pytest.raises(FileExistsError, match="resume=True") as exc:

@@ -112,6 +112,7 @@ def test_aggregates_are_bootstrap_intervals_over_tasks():
     assert "energy: iqm" in res.summary()
 
 
+@pytest.mark.slow
 def test_the_heuristic_on_the_published_test_set_and_its_row_beside_the_table():
     res = evaluate(heuristic)
     assert res.success(0.05).mean() > 0.85 and res.energy.mean() < 1.5
