@@ -21,9 +21,10 @@ from typing import Protocol, runtime_checkable
 
 import torch
 
-from tradyn_agent.planning import planning_cost
+from tradyn_agent.envaccess import env_config
+from tradyn_agent.planning import planning_cost, throttle_energy, zscore
 from tradyn_env.env import step_reward
-from tradyn_env.task import REWARD_SETTINGS, EnvConfig
+from tradyn_env.task import REWARD_SETTINGS, EnvConfig, reward_settings
 
 COST_NAMES = ("paper", "reward")
 """The costs the policies know by name."""
@@ -53,22 +54,10 @@ def reads_final_only(cost: Cost) -> bool:
     return getattr(cost, "final_only", False) is True
 
 
-def throttle_energy(actions: torch.Tensor) -> torch.Tensor:
-    """``sum_t u_throttle,t^2`` of plans (tasks, candidates, horizon, 2) -> (tasks, candidates)."""
-    return (actions[..., 0] ** 2).sum(-1)
-
-
 def goal_distances(states: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     """Distance (m) of every state (tasks, candidates, steps, 4) to its task's goal (tasks, 2) ->
     (tasks, candidates, steps)."""
     return torch.linalg.vector_norm(states[..., :2] - goal[:, None, None, :], dim=-1)
-
-
-def zscore(values: torch.Tensor) -> torch.Tensor:
-    """``values`` (tasks, candidates) z-scored over each task's candidates (0 for a single candidate)."""
-    if values.shape[1] < 2:
-        return torch.zeros_like(values)
-    return (values - values.mean(1, keepdim=True)) / values.std(1, keepdim=True).clamp_min(1e-12)
 
 
 class PaperCost:
@@ -115,7 +104,7 @@ class RewardCost:
         unknown = sorted(set(overrides) - set(REWARD_SETTINGS))
         if unknown:
             raise ValueError(f"unknown reward settings {unknown}; RewardCost takes {list(REWARD_SETTINGS)}")
-        base = {} if config is None else {k: getattr(config, k) for k in REWARD_SETTINGS}
+        base = {} if config is None else reward_settings(config)
         if "reward_mode" in overrides and config is not None:
             # weights left out take the new mode's defaults, not the old mode's values
             base = {k: v for k, v in base.items() if k not in ("distance_weight", "energy_weight")}
@@ -126,13 +115,11 @@ class RewardCost:
     @classmethod
     def from_env(cls, env: object) -> RewardCost:
         """The reward cost of a ``TerrainUnicycle-v0`` env, single or vector, wrapped or not."""
-        from tradyn_agent.envaccess import env_config
-
         return cls(env_config(env))
 
     def settings(self) -> Mapping[str, object]:
         """The reward settings this cost follows."""
-        return {k: getattr(self.config, k) for k in REWARD_SETTINGS}
+        return reward_settings(self.config)
 
     def __call__(self, actions: torch.Tensor, states: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         c = self.config
@@ -141,7 +128,7 @@ class RewardCost:
         if self.final_only:
             # The shaping terms telescope: distance_weight * (d_0 - d_T), the bonus on the final state.
             shaped = step_reward(d[..., 0], d[..., -1], torch.zeros_like(d[..., 0]), True, c)
-            return -(shaped - c.energy_weight * (u * u).sum(-1))
+            return -(shaped - c.energy_weight * throttle_energy(actions))
         if states.shape[2] != actions.shape[2] + 1:
             raise ValueError(
                 f"RewardCost reads the whole plan: states must have horizon + 1 = {actions.shape[2] + 1} steps, "

@@ -22,7 +22,7 @@ import gymnasium as gym
 import numpy as np
 
 from tradyn_env.env import TerrainUnicycleEnv
-from tradyn_env.task import REWARD_SETTINGS, EnvConfig
+from tradyn_env.task import REWARD_SETTINGS, EnvConfig, reward_settings
 from tradyn_env.terrain import Terrain
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
@@ -173,7 +173,7 @@ def env_config(env) -> EnvConfig:
         raise TypeError(f"expected {NEEDS}; got {type(env).__name__}")
     if not configs or not all(isinstance(c, EnvConfig) for c in configs):
         raise TypeError(f"expected {NEEDS}; its sub-envs hold no TerrainUnicycle config")
-    rewards = {tuple(getattr(c, k) for k in REWARD_SETTINGS) for c in configs}
+    rewards = {tuple(reward_settings(c).values()) for c in configs}
     if len(rewards) > 1:
         raise ValueError(
             f"the sub-envs pay different rewards {sorted(rewards)} ({REWARD_SETTINGS}); plan for each separately"

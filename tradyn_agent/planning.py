@@ -162,15 +162,22 @@ def planning_cost(actions: torch.Tensor, terminal_xy: torch.Tensor, goal: torch.
         raise ValueError(
             f"terminal_xy must be ({actions.shape[0]}, {actions.shape[1]}, 2) or (members, ...) of it, got {tuple(terminal_xy.shape)}"
         )
-    energy = 0.5 * (actions[..., 0] ** 2).sum(-1)
     d2 = ((terminal_xy - goal[:, None, :]) ** 2).sum(-1)
     if d2.ndim == 3:
         d2 = d2.mean(0)
-    if d2.shape[1] > 1:
-        d2 = (d2 - d2.mean(1, keepdim=True)) / d2.std(1, keepdim=True).clamp_min(1e-12)
-    else:
-        d2 = torch.zeros_like(d2)
-    return energy + d2
+    return 0.5 * throttle_energy(actions) + zscore(d2)
+
+
+def throttle_energy(actions: torch.Tensor) -> torch.Tensor:
+    """``sum_t u_throttle,t^2`` of plans (tasks, candidates, horizon, 2) -> (tasks, candidates)."""
+    return (actions[..., 0] ** 2).sum(-1)
+
+
+def zscore(values: torch.Tensor) -> torch.Tensor:
+    """``values`` (tasks, candidates) z-scored over each task's candidates (0 for a single candidate)."""
+    if values.shape[1] < 2:
+        return torch.zeros_like(values)
+    return (values - values.mean(1, keepdim=True)) / values.std(1, keepdim=True).clamp_min(1e-12)
 
 
 @dataclass

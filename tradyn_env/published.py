@@ -23,7 +23,7 @@ from typing import Any
 import numpy as np
 
 from tradyn_env.stats import Interval, format_interval, over_tasks, score_summary
-from tradyn_env.task import REWARD_SETTINGS, EnvConfig
+from tradyn_env.task import EnvConfig, reward_settings
 
 PUBLISHED_FILE = "published.json"
 """The table's data, in ``tradyn_env/data/``."""
@@ -45,7 +45,7 @@ def reward_weights(config: EnvConfig | None = None) -> dict[str, Any]:
         config = EnvConfig(reward_mode=REFERENCE_MODE)
     elif config.reward_mode != REFERENCE_MODE:
         raise ValueError(f"reward weights of the {REFERENCE_MODE!r} mode asked of a {config.reward_mode!r} config")
-    return {name: getattr(config, name) for name in REWARD_SETTINGS}
+    return reward_settings(config)
 
 
 def table_header(reference: str) -> list[str]:

@@ -234,6 +234,11 @@ def check_options(options: Mapping | None) -> dict:
     return out
 
 
+def reward_settings(config: EnvConfig) -> dict[str, object]:
+    """The :data:`REWARD_SETTINGS` of ``config`` by name: what its step reward depends on."""
+    return {name: getattr(config, name) for name in REWARD_SETTINGS}
+
+
 @dataclass
 class Task:
     """One episode's setting: start state, goal, robot and terrain (the simulator's true map)."""
