@@ -244,15 +244,22 @@ def test_bf16_rollout_stays_close_to_float32(rng):
     assert err_m.mean() < 0.005 and err_m.max() < 0.03
 
 
+def _lookup_batch(rng, layouts: tuple[int, ...], rows: int, steps: int, beta_std: float, beta_dim: int):
+    """A rollout batch on built-in ``layouts``: (table, x0 (rows, 8) with the map's colours, map ids
+    (rows,), actions (rows, steps, 2), three betas (3, beta_dim))."""
+    table = TerrainTable([tradyn_env.builtin_terrain(i) for i in layouts])
+    x0 = torch.as_tensor(_obs(rng, rows))
+    ids = torch.as_tensor(rng.integers(len(layouts), size=rows))
+    x0[:, 5:] = table.feature_at(x0[:, :2], ids)
+    u = torch.as_tensor(rng.uniform(-1, 1, (rows, steps, 2)), dtype=torch.float32)
+    beta = torch.as_tensor(rng.normal(0, beta_std, (3, beta_dim)), dtype=torch.float32)
+    return table, x0, ids, u, beta
+
+
 def test_grouped_beta_matches_per_row_beta(model, rng):
     # Planning passes one beta per task and each row's task index; that must equal giving every
     # row its own copy of its task's beta (the gates are tabulated per task instead).
-    table = TerrainTable([tradyn_env.builtin_terrain(0), tradyn_env.builtin_terrain(4)])
-    x0 = torch.as_tensor(_obs(rng, 12))
-    ids = torch.as_tensor(rng.integers(2, size=12))
-    x0[:, 5:] = table.feature_at(x0[:, :2], ids)
-    u = torch.as_tensor(rng.uniform(-1, 1, (12, 9, 2)), dtype=torch.float32)
-    beta = torch.as_tensor(rng.normal(0, 1, (3, model.config.beta_dim)), dtype=torch.float32)
+    table, x0, ids, u, beta = _lookup_batch(rng, (0, 4), rows=12, steps=9, beta_std=1.0, beta_dim=model.config.beta_dim)
     index = torch.arange(3).repeat_interleave(4)
     with torch.no_grad():
         grouped, _ = model.predict_normalised(x0, u, beta, table, ids, return_var=False, beta_index=index)
@@ -282,12 +289,9 @@ def test_row_blocks_roll_out_bit_for_bit_like_one_block(rng, monkeypatch, bf16):
     # Rows run in blocks of ROW_BLOCK for the caches; per-row results must not depend on the block
     # (one thread, as in the tests: with several, torch splits elementwise ops differently anyway).
     model = load_pretrained("tradyn")
-    table = TerrainTable([tradyn_env.builtin_terrain(3), tradyn_env.builtin_terrain(7)])
-    x0 = torch.as_tensor(_obs(rng, 300))
-    ids = torch.as_tensor(rng.integers(2, size=300))
-    x0[:, 5:] = table.feature_at(x0[:, :2], ids)
-    u = torch.as_tensor(rng.uniform(-1, 1, (300, 12, 2)), dtype=torch.float32)
-    beta = torch.as_tensor(rng.normal(0, 0.5, (3, model.config.beta_dim)), dtype=torch.float32)
+    table, x0, ids, u, beta = _lookup_batch(
+        rng, (3, 7), rows=300, steps=12, beta_std=0.5, beta_dim=model.config.beta_dim
+    )
     index = torch.as_tensor(rng.integers(3, size=300))
     runs = []
     for rows in (64, 10**6):
