@@ -266,8 +266,9 @@ class TerrainUnicycleVectorEnv(VectorEnv):
             goals32 = self.goals.astype(np.float32)
             d_before = goal_distance(before.astype(np.float32), goals32)
             d_reward = goal_distance(self.states[:, :2].astype(np.float32), goals32)
-        else:
-            d_before, d_reward = goal_distance(before, self.goals), d
+        else:  # the distance mode reads no distance before the step
+            d_before = goal_distance(before, self.goals) if cfg.reward_mode == "terminal" else d
+            d_reward = d
         reward = np.where(stepping, step_reward(d_before, d_reward, throttle, last, cfg), 0.0)
         self._autoreset = last
         # Every sub-env draws observation noise: stepping ones for their new state, autoreset
