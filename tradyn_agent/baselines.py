@@ -1,5 +1,9 @@
 """Model-free RL baselines (Stable-Baselines3) against TRADYN's MPC on ``TerrainUnicycle-v0``.
 
+Every agent is asked for one objective, :data:`REWARD_MODE` (``reward_mode="terminal"``): the
+baselines train on it and are scored by its return; the MPC agents and the oracle plan with
+``cost="reward"`` for it.
+
 - :data:`HYPERPARAMS`: SAC, PPO, TD3 and SAC+HER settings, adapted from rl-zoo3's tuned presets.
 - :func:`train_baseline`: resumable training on the training terrains (random robot per episode).
 - :func:`evaluate_agents`: one evaluation loop over the same test tasks for every agent (SB3
@@ -40,7 +44,8 @@ from tradyn_agent.argtypes import add_threads_arg, positive_int
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.provenance import describe_file, git_commit, machine_description, package_version, run_metadata
 from tradyn_agent.tables import format_duration, text_table
-from tradyn_env.published import beside_published, load_published
+from tradyn_env.published import REFERENCE_MODE, beside_published, load_published
+from tradyn_env.task import REWARD_MODES
 from tradyn_env.tasks import SPLITS, TaskSet, make_tasks, single_task_options
 
 if TYPE_CHECKING:
@@ -54,6 +59,9 @@ GOAL_ENV_ID = "TerrainUnicycleGoal-v0"
 """The goal-conditioned variant (dict observations, ``compute_reward``) that SAC + HER trains on."""
 EPISODE_STEPS = tradyn_env.MAX_EPISODE_STEPS
 """Steps per evaluation episode (the env's time limit; no early termination)."""
+REWARD_MODE = REFERENCE_MODE
+"""The benchmark's objective: every baseline trains on, and every agent is scored by, the return
+under ``reward_mode="terminal"`` with the env's default weights (docs/env.md, "Rewards")."""
 # Starting points (rl-zoo3 2.9.2, hyperparams/*.yml): SAC Pendulum-v1 / FetchReach-v1, TD3
 # Pendulum-v1, PPO Pendulum-v1, HER parking-v0 (tqc.yml) / FetchReach-v1 (sac.yml). Common changes
 # for this task: gamma 0.98 (1 / (1 - gamma) = 50 = the episode length, as in parking-v0 and TD3
@@ -114,8 +122,9 @@ HYPERPARAMS: dict[str, dict[str, Any]] = {
         "gradient_steps": 1,
         "ent_coef": "auto",  # sac.yml FetchReach-v1
         "replay_buffer_class": "HerReplayBuffer",
-        # sac.yml FetchReach-v1 and SB3's default ("future"; parking-v0 uses "episode"): 4 relabelled goals per real one
-        "replay_buffer_kwargs": {"goal_selection_strategy": "future", "n_sampled_goal": 4},
+        # sac.yml FetchReach-v1 and SB3's default ("future"; parking-v0 uses "episode"): 4 relabelled goals per real one;
+        # copy_info_dict: compute_reward reads the step's throttle, previous position and last step from info
+        "replay_buffer_kwargs": {"goal_selection_strategy": "future", "n_sampled_goal": 4, "copy_info_dict": True},
         "policy_kwargs": {"net_arch": [256, 256]},  # as the SAC baseline, so HER is the only difference
     },
 }
@@ -165,18 +174,20 @@ def _check_positive_int(name: str, value: Any) -> int:
 def _constructor_kwargs(params: dict[str, Any], action_space: spaces.Box) -> dict[str, Any]:
     """SB3 constructor kwargs from rl-zoo3-style ``params`` (noise and buffer class by name)."""
     from stable_baselines3 import HerReplayBuffer
-    from stable_baselines3.common.noise import NormalActionNoise
+    from stable_baselines3.common.noise import NormalActionNoise, OrnsteinUhlenbeckActionNoise
 
     # A deep copy: SB3 adds entries to policy_kwargs, which would change the recorded hyperparameters.
-    kwargs = copy.deepcopy(
-        {k: v for k, v in params.items() if k not in ("policy", "n_envs", "noise_type", "noise_std")}
-    )
+    kwargs = copy.deepcopy({k: v for k, v in params.items() if k not in _ZOO_ONLY})
     noise_type = params.get("noise_type")
-    if noise_type == "normal":
-        n = action_space.shape[0]
-        kwargs["action_noise"] = NormalActionNoise(np.zeros(n), np.full(n, float(params["noise_std"])))
+    n = action_space.shape[0]
+    if noise_type in _NOISES:
+        noise = {"normal": NormalActionNoise, "ornstein-uhlenbeck": OrnsteinUhlenbeckActionNoise}[noise_type]
+        kwargs["action_noise"] = noise(np.zeros(n), np.full(n, float(params["noise_std"])))
     elif noise_type is not None:
-        raise ValueError(f"noise_type must be 'normal' or absent, got {noise_type!r}")
+        raise ValueError(f"noise_type must be one of {list(_NOISES)} or absent, got {noise_type!r}")
+    activation = kwargs.get("policy_kwargs", {}).get("activation_fn")
+    if activation is not None:
+        kwargs["policy_kwargs"]["activation_fn"] = _activation(activation)
     buffer = params.get("replay_buffer_class")
     if buffer == "HerReplayBuffer":
         kwargs["replay_buffer_class"] = HerReplayBuffer
@@ -185,18 +196,90 @@ def _constructor_kwargs(params: dict[str, Any], action_space: spaces.Box) -> dic
     return kwargs
 
 
+_ZOO_ONLY = ("policy", "n_envs", "noise_type", "noise_std", "normalize")
+"""rl-zoo3 hyperparameters that are not SB3 constructor arguments."""
+_NOISES = ("normal", "ornstein-uhlenbeck")
+ACTIVATIONS = ("tanh", "relu", "elu", "leaky_relu")
+"""``policy_kwargs["activation_fn"]`` by name (hyperparameters stay JSON; rl-zoo3's names)."""
+
+
+def _activation(name: Any) -> type:
+    import torch.nn as nn
+
+    if name not in ACTIVATIONS:
+        raise ValueError(f"policy_kwargs['activation_fn'] must be one of {list(ACTIVATIONS)}, got {name!r}")
+    return {"tanh": nn.Tanh, "relu": nn.ReLU, "elu": nn.ELU, "leaky_relu": nn.LeakyReLU}[name]
+
+
+def normalize_kwargs(params: Mapping[str, Any]) -> dict[str, Any] | None:
+    """VecNormalize's kwargs from rl-zoo3's ``normalize`` hyperparameter (``True``, or a dict such
+    as ``{"norm_obs": True, "norm_reward": False}``); None where it is absent or false. Reward
+    normalisation discounts with the algorithm's ``gamma``, as rl-zoo3 does."""
+    normalize = params.get("normalize", False)
+    if normalize is False or normalize is None:
+        return None
+    if normalize is True:
+        kwargs: dict[str, Any] = {}
+    elif isinstance(normalize, Mapping):
+        kwargs = dict(normalize)
+        unknown = sorted(set(kwargs) - {"norm_obs", "norm_reward", "clip_obs", "clip_reward", "epsilon"})
+        if unknown:
+            raise ValueError(f"normalize takes norm_obs, norm_reward, clip_obs, clip_reward, epsilon; got {unknown}")
+    else:
+        raise TypeError(f"normalize must be a bool or a dict of VecNormalize arguments, got {normalize!r}")
+    if kwargs.get("norm_reward", True) and "gamma" in params:
+        kwargs["gamma"] = float(params["gamma"])
+    return kwargs
+
+
+def check_hyperparams(algo: str, params: Mapping[str, Any]) -> None:
+    """Refuse, before anything trains, hyperparameters that ``algo``'s SB3 constructor does not take
+    (a typo such as ``learning_startz``) and bad values of rl-zoo3's own entries."""
+    _check_algo(algo)
+    import inspect
+
+    taken = set(inspect.signature(_algo_class(algo).__init__).parameters) - {"self", "env"}
+    unknown = sorted(set(params) - taken - set(_ZOO_ONLY))
+    if unknown:
+        raise ValueError(
+            f"hyperparams {unknown} are not arguments of {algo}'s constructor "
+            f"({_algo_class(algo).__name__}) nor rl-zoo3 entries {list(_ZOO_ONLY)}"
+        )
+    if "n_envs" in params:
+        _check_positive_int("hyperparams['n_envs']", params["n_envs"])
+    noise = params.get("noise_type")
+    if noise is not None and noise not in _NOISES:
+        raise ValueError(f"noise_type must be one of {list(_NOISES)} or absent, got {noise!r}")
+    if noise is not None and "noise_std" not in params:
+        raise ValueError(f"noise_type {noise!r} needs noise_std")
+    policy_kwargs = params.get("policy_kwargs") or {}
+    if not isinstance(policy_kwargs, Mapping):
+        raise TypeError(f"policy_kwargs must be a dict, got {policy_kwargs!r}")
+    if policy_kwargs.get("activation_fn") is not None:
+        _activation(policy_kwargs["activation_fn"])
+    if params.get("replay_buffer_class") == "HerReplayBuffer" and not (params.get("replay_buffer_kwargs") or {}).get(
+        "copy_info_dict"
+    ):
+        raise ValueError(
+            "HerReplayBuffer needs replay_buffer_kwargs['copy_info_dict'] = True here: the goal env's compute_reward "
+            "reads the step's throttle, previous position and last step from its info"
+        )
+    normalize_kwargs(params)
+
+
 def _env_id(goal_conditioned: bool) -> str:
     return GOAL_ENV_ID if goal_conditioned else ENV_ID
 
 
-def _train_env(algo: str, n_envs: int, out: Path, prefix: str, append: bool) -> VecEnv:
-    """``n_envs`` training envs (train terrains, random robots), each in a Monitor writing to ``out``."""
+def _train_env(algo: str, n_envs: int, out: Path, prefix: str, append: bool, env_kwargs: Mapping[str, Any]) -> VecEnv:
+    """``n_envs`` training envs (``env_kwargs``: train terrains, random robots, the reward), each
+    in a Monitor writing to ``out``."""
     from stable_baselines3.common.monitor import Monitor
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     def factory(rank: int) -> Callable[[], gym.Env]:
         def make() -> gym.Env:
-            env = gym.make(_env_id(algo in _GOAL_CONDITIONED), terrain="train")
+            env = gym.make(_env_id(algo in _GOAL_CONDITIONED), **env_kwargs)
             return Monitor(
                 env, str(out / f"{prefix}_env{rank}"), info_keywords=("is_success",), override_existing=not append
             )
@@ -210,25 +293,34 @@ def _read_record(path: Path) -> dict[str, Any] | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
 
-def _latest_checkpoint(out: Path, prefix: str) -> tuple[int, Path, Path] | None:
-    """``(env steps, model zip, replay-buffer pkl)`` of the newest checkpoint or finished model in ``out``."""
-    found = []  # (steps, is_final, zip, pkl): the finished model wins a tie with its last checkpoint
+def _latest_checkpoint(out: Path, prefix: str) -> tuple[int, Path, Path, Path] | None:
+    """``(env steps, model zip, replay-buffer pkl, VecNormalize pkl)`` of the newest checkpoint or
+    finished model in ``out`` (the pkl files may be absent)."""
+    found = []  # (steps, is_final, zip, pkls): the finished model wins a tie with its last checkpoint
     for path in out.glob(f"{prefix}_*_steps.zip"):
         match = re.fullmatch(rf"{re.escape(prefix)}_(\d+)_steps\.zip", path.name)
         if match:
-            found.append((int(match[1]), False, path, out / f"{prefix}_replay_buffer_{match[1]}_steps.pkl"))
+            buffer = out / f"{prefix}_replay_buffer_{match[1]}_steps.pkl"
+            found.append((int(match[1]), False, path, buffer, out / f"{prefix}_vecnormalize_{match[1]}_steps.pkl"))
     record = _read_record(out / f"{prefix}.json")
     if record is not None and record.get("status") == "done" and (out / f"{prefix}.zip").is_file():
-        found.append((int(record["env_steps"]), True, out / f"{prefix}.zip", out / f"{prefix}_replay_buffer.pkl"))
+        final = (out / f"{prefix}.zip", out / f"{prefix}_replay_buffer.pkl", vecnormalize_path(out / f"{prefix}.zip"))
+        found.append((int(record["env_steps"]), True, *final))
     if not found:
         return None
-    steps, _, model, buffer = max(found, key=lambda item: item[:2])
-    return steps, model, buffer
+    steps, _, model, buffer, norm = max(found, key=lambda item: item[:2])
+    return steps, model, buffer, norm
 
 
-def _prune_replay_buffers(out: Path, prefix: str, keep: Path) -> None:
-    """Delete the checkpoint replay buffers of run ``prefix`` other than ``keep`` (each is ~20 MB)."""
-    for path in out.glob(f"{prefix}_replay_buffer_*_steps.pkl"):
+def vecnormalize_path(model: Path) -> Path:
+    """The VecNormalize statistics saved beside a final model ``<algo>_seed<N>.zip``."""
+    return model.with_name(f"{model.stem}_vecnormalize.pkl")
+
+
+def _prune(out: Path, pattern: str, keep: Path) -> None:
+    """Delete the files of ``out`` matching ``pattern`` other than ``keep`` (checkpoint replay
+    buffers are ~20 MB each; only the newest is needed to resume)."""
+    for path in out.glob(pattern):
         if path != keep:
             path.unlink()
 
@@ -243,15 +335,19 @@ def train_baseline(
     *,
     hyperparams: Mapping[str, Any] | None = None,
     device: str = "cpu",
+    reward_mode: str = REWARD_MODE,
 ) -> Path:
     """Train ``algo`` on the training terrains for ``total_timesteps`` env steps in all; resumable.
 
     Writes to ``out``: ``<algo>_seed<seed>.zip`` (the model), ``<algo>_seed<seed>.json`` (env steps,
-    wall time in s, hyperparameters, updated at every checkpoint), checkpoints
-    ``<algo>_seed<seed>_<steps>_steps.zip`` (+ the newest replay buffer) and Monitor CSVs.
+    wall time in s, env kwargs, hyperparameters, updated at every checkpoint), checkpoints
+    ``<algo>_seed<seed>_<steps>_steps.zip`` (+ the newest replay buffer), Monitor CSVs and, with
+    the ``normalize`` hyperparameter, the VecNormalize statistics
+    (``<algo>_seed<seed>_vecnormalize.pkl``, read back by :func:`load_sb3_agents`).
 
     If ``out`` holds a checkpoint or finished model of this run, training continues from the newest
-    one (with its replay buffer) up to ``total_timesteps``; the run's hyperparameters must match.
+    one (with its replay buffer) up to ``total_timesteps``; the run's hyperparameters and reward
+    must match.
 
     Args:
         algo: one of :data:`ALGOS` (``"sac"``, ``"ppo"``, ``"td3"``, ``"sac-her"``).
@@ -260,8 +356,11 @@ def train_baseline(
         out: output folder (created).
         progress: show a progress bar (needs tqdm and rich; skipped with a warning otherwise).
         checkpoint_every: env steps between checkpoints; None: a tenth of the budget, at least 1000.
-        hyperparams: entries replacing those of ``HYPERPARAMS[algo]`` (JSON-serialisable values).
+        hyperparams: entries replacing those of ``HYPERPARAMS[algo]`` (JSON-serialisable values;
+            rl-zoo3's vocabulary: ``n_envs``, ``normalize``, ``noise_type``/``noise_std``,
+            ``policy_kwargs.activation_fn`` by name).
         device: torch device for the networks.
+        reward_mode: the training reward (default: the benchmark's objective, :data:`REWARD_MODE`).
 
     Returns:
         The path of the saved model.
@@ -274,11 +373,15 @@ def train_baseline(
     if checkpoint_every is None:
         checkpoint_every = max(total_timesteps // 10, 1000)
     checkpoint_every = _check_positive_int("checkpoint_every", checkpoint_every)
+    if reward_mode not in REWARD_MODES:
+        raise ValueError(f"reward_mode must be one of {list(REWARD_MODES)}, got {reward_mode!r}")
+    env_kwargs = {"terrain": "train", "reward_mode": reward_mode}
     params = {**HYPERPARAMS[algo], **(hyperparams or {})}
     try:
         params = json.loads(json.dumps(params))
     except TypeError as exc:
         raise TypeError(f"hyperparams must be JSON-serialisable (they are recorded): {exc}") from None
+    check_hyperparams(algo, params)
 
     _sb3()
     from stable_baselines3.common.callbacks import BaseCallback, CheckpointCallback, ProgressBarCallback
@@ -299,6 +402,11 @@ def train_baseline(
         raise ValueError(
             f"{out} holds a run of {prefix} with other hyperparameters ({changed}); pass the same ones or another out folder"
         )
+    if latest is not None and previous is not None and previous.get("env_kwargs") != env_kwargs:
+        raise ValueError(
+            f"{out} holds a run of {prefix} on env kwargs {previous.get('env_kwargs')}, asked for {env_kwargs}; "
+            "pass the same reward_mode or another out folder"
+        )
     start_steps = 0 if latest is None else latest[0]
     if start_steps >= total_timesteps:  # nothing left to train
         return _finish_from(latest, out, prefix)
@@ -306,7 +414,12 @@ def train_baseline(
     n_envs = int(params.get("n_envs", 1))
     run_seed = seed + start_steps  # a resumed run draws new tasks instead of replaying the first ones
     set_random_seed(run_seed)
-    env = _train_env(algo, n_envs, out, prefix, append=latest is not None)
+    env = _train_env(algo, n_envs, out, prefix, latest is not None, env_kwargs)
+    norm = normalize_kwargs(params)
+    if norm is not None:
+        from stable_baselines3.common.vec_env import VecNormalize
+
+        env = VecNormalize.load(str(latest[3]), env) if latest is not None else VecNormalize(env, **norm)
     cls = _algo_class(algo)
     if latest is None:
         model = cls(
@@ -325,7 +438,7 @@ def train_baseline(
             "algo": algo,
             "seed": seed,
             "env_id": _env_id(algo in _GOAL_CONDITIONED),
-            "env_kwargs": {"terrain": "train"},
+            "env_kwargs": env_kwargs,
             "status": status,
             "env_steps": int(model.num_timesteps),
             "total_timesteps": total_timesteps,
@@ -342,7 +455,7 @@ def train_baseline(
             saving = self.n_calls % self.save_freq == 0
             super()._on_step()
             if saving:
-                _prune_replay_buffers(out, prefix, out / f"{prefix}_replay_buffer_{self.num_timesteps}_steps.pkl")
+                _prune(out, f"{prefix}_replay_buffer_*_steps.pkl", Path(self._checkpoint_path("replay_buffer_", "pkl")))
                 record("running")
             return True
 
@@ -368,7 +481,13 @@ def train_baseline(
             return False
 
     callbacks = [
-        Checkpoints(max(checkpoint_every // n_envs, 1), str(out), name_prefix=prefix, save_replay_buffer=True),
+        Checkpoints(
+            max(checkpoint_every // n_envs, 1),
+            str(out),
+            name_prefix=prefix,
+            save_replay_buffer=True,
+            save_vecnormalize=norm is not None,
+        ),
         StopOnSignal(),
     ]
     if progress:
@@ -385,7 +504,9 @@ def train_baseline(
             buffer = out / f"{prefix}_replay_buffer_{steps}_steps.pkl"
             if getattr(model, "replay_buffer", None) is not None:
                 model.save_replay_buffer(buffer)
-                _prune_replay_buffers(out, prefix, buffer)
+                _prune(out, f"{prefix}_replay_buffer_*_steps.pkl", buffer)
+            if norm is not None:
+                env.save(str(out / f"{prefix}_vecnormalize_{steps}_steps.pkl"))
             record("running")
             env.close()
             raise JobInterrupted(
@@ -394,7 +515,9 @@ def train_baseline(
     model.save(out / f"{prefix}.zip")
     if hasattr(model, "replay_buffer") and model.replay_buffer is not None:
         model.save_replay_buffer(out / f"{prefix}_replay_buffer.pkl")
-        _prune_replay_buffers(out, prefix, out / f"{prefix}_replay_buffer.pkl")
+        _prune(out, f"{prefix}_replay_buffer_*_steps.pkl", out / f"{prefix}_replay_buffer.pkl")
+    if norm is not None:
+        env.save(str(vecnormalize_path(out / f"{prefix}.zip")))
     record("done")
     env.close()
     return out / f"{prefix}.zip"
@@ -423,14 +546,16 @@ def planned_env_steps(
     return start_steps + math.ceil((total_timesteps - start_steps) / unit) * unit
 
 
-def _finish_from(latest: tuple[int, Path, Path], out: Path, prefix: str) -> Path:
+def _finish_from(latest: tuple[int, Path, Path, Path], out: Path, prefix: str) -> Path:
     """The final model of a run whose newest checkpoint already reached the budget (copied if needed)."""
-    steps, model, buffer = latest
+    steps, model, buffer, norm = latest
     final = out / f"{prefix}.zip"
     if model != final:
         final.write_bytes(model.read_bytes())
         if buffer.is_file():
             buffer.replace(out / f"{prefix}_replay_buffer.pkl")
+        if norm.is_file():
+            vecnormalize_path(final).write_bytes(norm.read_bytes())
         record = _read_record(out / f"{prefix}.json")
         if record is not None:
             record.update(status="done", env_steps=steps)
@@ -496,23 +621,28 @@ def calibrate_on_reset(policy, env: gym.Env, calibration: tuple[np.ndarray, np.n
     policy.calibrate(*calibration)
 
 
-def mpc_agent(calibrate: bool, preset: str | PlannerConfig = "fast", name: str = "tradyn") -> Agent:
-    """MPC with a shipped TRADYN model; with ``calibrate``, calibrated per episode (no online updates)."""
+def mpc_agent(
+    calibrate: bool, preset: str | PlannerConfig = "fast", name: str = "tradyn", cost: str = "reward"
+) -> Agent:
+    """MPC with a shipped TRADYN model; with ``calibrate``, calibrated per episode (no online
+    updates). ``cost``: ``"reward"`` plans for the evaluation env's reward (the benchmark's
+    objective), ``"paper"`` with the paper's cost."""
     from tradyn_agent.policy import MPCPolicy
 
     def make(env: gym.Env) -> PolicyLike:
         return MPCPolicy.from_pretrained(
-            env, model=name, use_context=calibrate, preset=preset, online_calibration=False
+            env, model=name, use_context=calibrate, preset=preset, online_calibration=False, cost=cost
         )
 
     return Agent(make=make, on_reset=calibrate_on_reset if calibrate else None)
 
 
-def oracle_agent(preset: str | PlannerConfig = "fast") -> Agent:
-    """The planner on the true simulator, robot and friction (an upper bound for MPC)."""
+def oracle_agent(preset: str | PlannerConfig = "fast", cost: str = "reward") -> Agent:
+    """The planner on the true simulator, robot and friction (an upper bound for MPC); ``cost`` as
+    for :func:`mpc_agent`."""
     from tradyn_agent.policy import OraclePolicy
 
-    return Agent(make=lambda env: OraclePolicy.from_env(env, preset=preset))
+    return Agent(make=lambda env: OraclePolicy.from_env(env, preset=preset, cost=cost))
 
 
 _MODEL_FILE = re.compile(rf"({'|'.join(re.escape(a) for a in ALGOS)})_seed(-?\d+)\.zip")
@@ -554,9 +684,30 @@ def _sb3_loader(algo: str, path: Path, device: str) -> Callable[[gym.Env], Polic
     def make(env: gym.Env) -> PolicyLike:
         # HerReplayBuffer needs an env at load time; a separate one keeps the evaluation env untouched.
         load_env = gym.make(GOAL_ENV_ID) if algo in _GOAL_CONDITIONED else None
-        return _algo_class(algo).load(path, env=load_env, device=device)
+        model = _algo_class(algo).load(path, env=load_env, device=device)
+        stats = vecnormalize_path(path)
+        return NormalizedPolicy(model, stats) if stats.is_file() else model
 
     return make
+
+
+class NormalizedPolicy:
+    """An SB3 model trained under ``VecNormalize``, fed observations normalised with the training
+    run's frozen statistics (``<algo>_seed<N>_vecnormalize.pkl``); SB3's ``predict`` contract."""
+
+    def __init__(self, model: BaseAlgorithm, stats: str | Path) -> None:
+        import pickle
+
+        with open(stats, "rb") as f:
+            self.normalizer = pickle.load(f)  # VecNormalize without its venv (SB3 pickles it so)
+        self.normalizer.training = False
+        self.model = model
+        self.observation_space = model.observation_space
+
+    def predict(self, observation, state=None, episode_start=None, deterministic: bool = True):
+        """The model's ``(actions, state)`` for the normalised ``observation``."""
+        obs = self.normalizer.normalize_obs(np.asarray(observation, dtype=np.float32))
+        return self.model.predict(obs, state=state, episode_start=episode_start, deterministic=deterministic)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -591,24 +742,26 @@ def _as_agent(name: str, agent: Agent | PolicyLike | Callable[[Any], Any]) -> Ag
     return Agent(make=lambda env: agent, goal_conditioned=goal_conditioned)
 
 
-def _run_agent(agent: Agent, taskset: TaskSet) -> dict[str, Any]:
-    env = gym.make(_env_id(agent.goal_conditioned), terrain="test")
+def _run_agent(agent: Agent, taskset: TaskSet, reward_mode: str) -> dict[str, Any]:
+    env = gym.make(_env_id(agent.goal_conditioned), terrain="test", reward_mode=reward_mode)
     policy = agent.make(env)
-    success, energy, distance, seconds = [], [], [], []
+    success, energy, distance, seconds, returns = [], [], [], [], []
     steps = 0
     for k, task in enumerate(taskset.tasks):
         obs, info = env.reset(seed=taskset.env_seed + k, options=single_task_options(task))
         if agent.on_reset is not None:
             agent.on_reset(policy, env, tuple(c[k] for c in taskset.calibration))
             obs = env.unwrapped.last_obs
-        start, done = True, False
+        start, done, episode_return = True, False, 0.0
         while not done:
             t0 = time.perf_counter()
             action, _ = policy.predict(obs, state=None, episode_start=np.array([start]), deterministic=True)
             seconds.append(time.perf_counter() - t0)
-            obs, _, terminated, truncated, info = env.step(action)
+            obs, reward, terminated, truncated, info = env.step(action)
+            episode_return += float(reward)
             start, done = False, terminated or truncated
             steps += 1
+        returns.append(episode_return)
         success.append(bool(info["is_success"]))
         energy.append(float(info["throttle_energy"]))
         distance.append(float(info["distance"]))
@@ -617,6 +770,8 @@ def _run_agent(agent: Agent, taskset: TaskSet) -> dict[str, Any]:
         "episodes": len(taskset.tasks),
         "split": taskset.split,
         "seed": taskset.seed,
+        "reward_mode": reward_mode,
+        "return": float(np.mean(returns)),
         "success_rate": float(np.mean(success)),
         "energy": float(np.mean(energy)),
         "final_distance": float(np.mean(distance)),
@@ -624,12 +779,16 @@ def _run_agent(agent: Agent, taskset: TaskSet) -> dict[str, Any]:
         "env_steps": steps,
         "train_env_steps": agent.train_env_steps,
         "train_wall_time_s": agent.train_wall_time_s,
-        "per_episode": {"success": success, "energy": energy, "final_distance": distance},
+        "per_episode": {"success": success, "energy": energy, "final_distance": distance, "return": returns},
     }
 
 
 def evaluate_agents(
-    agents: Mapping[str, Agent | PolicyLike | Callable[[Any], Any]], n_episodes: int, seed: int = 0, split: str = "test"
+    agents: Mapping[str, Agent | PolicyLike | Callable[[Any], Any]],
+    n_episodes: int,
+    seed: int = 0,
+    split: str = "test",
+    reward_mode: str = REWARD_MODE,
 ) -> dict[str, dict[str, Any]]:
     """Run every agent on the same tasks: the first ``n_episodes`` tasks of the task set
     ``split``/``seed`` (:func:`tradyn_agent.evaluation.make_tasks`, the planning evaluation's
@@ -641,18 +800,23 @@ def evaluate_agents(
             or an :class:`Agent` (see :func:`mpc_agent`, :func:`oracle_agent`, :func:`load_sb3_agents`).
         n_episodes: episodes (tasks) per agent.
         seed, split: the task set.
+        reward_mode: the reward whose episode return is scored (default: the benchmark's
+            objective, :data:`REWARD_MODE`, with the env's default weights).
 
     Returns:
-        name -> ``success_rate`` (final distance < 5 cm), ``energy`` (mean final sum of squared
+        name -> ``return`` (mean undiscounted episode return under ``reward_mode``),
+        ``success_rate`` (final distance < 5 cm), ``energy`` (mean final sum of squared
         throttle), ``final_distance`` (mean, m), ``decision_time_s`` (mean ``predict`` time per
         step), ``train_env_steps``, ``train_wall_time_s``, and the ``per_episode`` lists.
     """
     if not isinstance(agents, Mapping) or not agents:
         raise ValueError(f"agents must be a non-empty mapping of name -> agent, got {agents!r}")
     n_episodes = _check_positive_int("n_episodes", n_episodes)
+    if reward_mode not in REWARD_MODES:
+        raise ValueError(f"reward_mode must be one of {list(REWARD_MODES)}, got {reward_mode!r}")
     specs = {str(name): _as_agent(str(name), agent) for name, agent in agents.items()}
     taskset = make_tasks(n_episodes, seed, split)
-    return {name: _run_agent(spec, taskset) for name, spec in specs.items()}
+    return {name: _run_agent(spec, taskset, reward_mode) for name, spec in specs.items()}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -661,7 +825,7 @@ def evaluate_agents(
 
 MARKER_START = "<!-- baselines:start -->"
 MARKER_END = "<!-- baselines:end -->"
-_REPORT_KEYS = ("success_rate", "energy", "final_distance", "decision_time_s")
+_REPORT_KEYS = ("return", "success_rate", "energy", "final_distance", "decision_time_s")
 
 
 def _fmt_steps(steps: int | None) -> str:
@@ -733,16 +897,18 @@ def write_report(results: Mapping[str, Mapping[str, Any]], path: str | Path) -> 
         MARKER_START,
         f"Task set {first.get('split', '?')}/{first.get('seed', '?')} (test terrains), {first.get('episodes', '?')} "
         f"tasks per agent (the same for every agent), {EPISODE_STEPS} steps, no early termination. "
+        f"Return: the undiscounted episode return under `reward_mode={first.get('reward_mode', REWARD_MODE)!r}` "
+        "(default weights), the objective every agent is asked for. "
         "Energy: sum of squared throttle per episode. MPC agents plan with the shipped `tradyn` model; "
         f"commit {git_commit() or 'unknown'}, tradyn {package_version()}, {time.strftime('%Y-%m-%d')}, "
         f"{machine_description()}.",
         "",
-        "| agent | success@5cm | energy | final distance | training env steps | training wall time | decision time/step |",
-        "|---|---:|---:|---:|---:|---:|---:|",
+        "| agent | return | success@5cm | energy | final distance | training env steps | training wall time | decision time/step |",
+        "|---|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for name, m in results.items():
         lines.append(
-            f"| {name} | {100 * m['success_rate']:.1f} % | {m['energy']:.2f} | {100 * m['final_distance']:.1f} cm | "
+            f"| {name} | {m['return']:.3f} | {100 * m['success_rate']:.1f} % | {m['energy']:.2f} | {100 * m['final_distance']:.1f} cm | "
             f"{_fmt_steps(m.get('train_env_steps'))} | {format_duration(m.get('train_wall_time_s'))} | "
             f"{1000 * m['decision_time_s']:.2f} ms |"
         )
@@ -803,7 +969,13 @@ def _cmd_train(args: argparse.Namespace) -> None:
             f"env steps (--timesteps {args.timesteps:,} rounded up)"
         )
     path = train_baseline(
-        args.algo, args.timesteps, args.seed, args.out, progress=not args.quiet, checkpoint_every=args.checkpoint_every
+        args.algo,
+        args.timesteps,
+        args.seed,
+        args.out,
+        progress=not args.quiet,
+        checkpoint_every=args.checkpoint_every,
+        reward_mode=args.reward_mode,
     )
     record = _read_record(path.with_suffix(".json")) or {}
     print(f"wrote {path}: {record.get('env_steps')} env steps, {record.get('wall_time_s', math.nan):.1f} s in all")
@@ -816,11 +988,11 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
     sb3 = load_sb3_agents(args.agents_dir)
     agents: dict[str, Agent | PolicyLike] = dict(sb3)
     if not args.no_mpc:
-        agents["mpc (calibrated)"] = mpc_agent(calibrate=True, preset=args.preset)
-        agents["mpc (uncalibrated)"] = mpc_agent(calibrate=False, preset=args.preset)
-        agents["oracle"] = oracle_agent(preset=args.preset)
+        agents["mpc (calibrated)"] = mpc_agent(calibrate=True, preset=args.preset, cost=args.cost)
+        agents["mpc (uncalibrated)"] = mpc_agent(calibrate=False, preset=args.preset, cost=args.cost)
+        agents["oracle"] = oracle_agent(preset=args.preset, cost=args.cost)
     agents["random"] = RandomPolicy(gym.make(ENV_ID).action_space, seed=args.seed)
-    results = evaluate_agents(agents, args.episodes, args.seed, args.split)
+    results = evaluate_agents(agents, args.episodes, args.seed, args.split, args.reward_mode)
     out = Path(args.out)
     written = list(write_report(results, Path(args.out_md) if args.out_md else out / "benchmarks.md"))
     raw = Path(args.out_json) if args.out_json else out / "baselines.json"
@@ -836,6 +1008,8 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
         {"mpc": mpc, "sb3": sb3_files},
         preset=None if args.no_mpc else args.preset,
         tasks={"split": args.split, "seed": args.seed, "n_tasks": args.episodes},
+        reward_mode=args.reward_mode,
+        cost=None if args.no_mpc else args.cost,
     )
     raw.write_text(json.dumps({**results, "provenance": provenance}, indent=2) + "\n")
     written.append(raw)
@@ -877,9 +1051,15 @@ def _beside_published(results: Mapping[str, Mapping[str, Any]], args: argparse.N
 
 def results_table(results: Mapping[str, Mapping[str, Any]]) -> str:
     """The results of :func:`evaluate_agents` as a text table with units."""
-    headers = ["agent", "success @5 cm [%]", "energy [sum u^2]", "final distance [cm]", "decision [ms/step]"]
+    headers = ["agent", "return", "success @5 cm [%]", "energy [sum u^2]", "final distance [cm]", "decision [ms/step]"]
     rows = [
-        [name, f"{100 * m['success_rate']:.1f}", f"{m['energy']:.2f}", f"{100 * m['final_distance']:.1f}"]
+        [
+            name,
+            f"{m['return']:.3f}",
+            f"{100 * m['success_rate']:.1f}",
+            f"{m['energy']:.2f}",
+            f"{100 * m['final_distance']:.1f}",
+        ]
         + [f"{1000 * m['decision_time_s']:.2f}"]
         for name, m in results.items()
     ]
@@ -900,6 +1080,9 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--out", default="runs/baselines", help="output folder (default: %(default)s)")
     t.add_argument("--checkpoint-every", type=positive_int, default=None, help="env steps between checkpoints")
+    t.add_argument(
+        "--reward-mode", choices=REWARD_MODES, default=REWARD_MODE, help="training reward (default: %(default)s)"
+    )
     add_threads_arg(t, "training")
     t.add_argument("--quiet", action="store_true", help="no progress bar")
     t.set_defaults(func=_cmd_train)
@@ -920,5 +1103,14 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--out-json", default=None, help="raw results instead of OUT/baselines.json")
     e.add_argument("--no-mpc", action="store_true", help="skip the MPC agents (calibrated, uncalibrated, oracle)")
     e.add_argument("--preset", choices=("fast", "paper"), default="fast", help="planner preset for the MPC agents")
+    e.add_argument(
+        "--reward-mode", choices=REWARD_MODES, default=REWARD_MODE, help="reward scored (default: %(default)s)"
+    )
+    e.add_argument(
+        "--cost",
+        choices=("reward", "paper"),
+        default="reward",
+        help="planning cost of the MPC agents and the oracle (default: %(default)s, the scored reward)",
+    )
     add_threads_arg(e, "single")
     e.set_defaults(func=_cmd_evaluate)

@@ -27,9 +27,11 @@ from tradyn_agent.baselines import (  # noqa: E402
     MARKER_END,
     MARKER_START,
     Agent,
+    NormalizedPolicy,
     RandomPolicy,
     _beside_published,  # noqa: E402
     calibrate_on_reset,
+    check_hyperparams,
     evaluate_agents,
     load_sb3_agents,
     mpc_agent,
@@ -46,7 +48,7 @@ from tradyn_agent.planning import PlannerConfig  # noqa: E402
 TINY = {"learning_starts": 50, "batch_size": 32, "buffer_size": 1000, "policy_kwargs": {"net_arch": [32, 32]}}
 """Small SAC settings so that a few hundred steps include gradient updates and stay fast."""
 TINY_PLANNER = PlannerConfig(method="icem", population=16, elites=4, iterations=1)
-METRICS = ("success_rate", "energy", "final_distance", "decision_time_s")
+METRICS = ("return", "success_rate", "energy", "final_distance", "decision_time_s")
 
 
 @pytest.fixture(scope="module")
@@ -75,7 +77,10 @@ def test_train_writes_model_and_record(tiny_sac):
     record = _record(tiny_sac)
     assert record["status"] == "done" and record["env_steps"] == 200 and record["wall_time_s"] > 0
     assert record["hyperparameters"] == {**HYPERPARAMS["sac"], **TINY}
-    assert record["env_id"] == "TerrainUnicycle-v0" and record["env_kwargs"] == {"terrain": "train"}
+    assert record["env_id"] == "TerrainUnicycle-v0" and record["env_kwargs"] == {
+        "terrain": "train",
+        "reward_mode": "terminal",
+    }
     assert SAC.load(tiny_sac).num_timesteps == 200
     assert (tiny_sac.parent / "sac_seed0_env0.monitor.csv").is_file()
 
@@ -146,6 +151,70 @@ def test_resume_refuses_other_hyperparameters(tmp_path):
     train_baseline("sac", 100, 0, tmp_path, progress=False, hyperparams=TINY)
     with pytest.raises(ValueError, match="learning_rate"):
         train_baseline("sac", 200, 0, tmp_path, progress=False, hyperparams={**TINY, "learning_rate": 3e-4})
+
+
+def test_resume_refuses_another_reward(tmp_path):
+    train_baseline("sac", 100, 0, tmp_path, progress=False, hyperparams=TINY)
+    with pytest.raises(ValueError, match="reward_mode"):
+        train_baseline("sac", 200, 0, tmp_path, progress=False, hyperparams=TINY, reward_mode="distance")
+
+
+def test_hyperparams_are_checked_before_training(tmp_path):
+    with pytest.raises(ValueError, match=r"\['learning_startz'\].*SAC"):
+        train_baseline("sac", 100, 0, tmp_path, hyperparams={"learning_startz": 10})
+    with pytest.raises(ValueError, match="'pink'"):
+        check_hyperparams("td3", {"noise_type": "pink", "noise_std": 0.1})
+    with pytest.raises(ValueError, match="needs noise_std"):
+        check_hyperparams("td3", {"noise_type": "normal"})
+    with pytest.raises(ValueError, match="'swish'"):
+        check_hyperparams("sac", {"policy_kwargs": {"activation_fn": "swish"}})
+    with pytest.raises(ValueError, match="n_envs"):
+        check_hyperparams("ppo", {"n_envs": 0})
+    with pytest.raises(ValueError, match=r"\['norm_ob'\]"):
+        check_hyperparams("ppo", {"normalize": {"norm_ob": True}})
+    with pytest.raises(ValueError, match="copy_info_dict"):
+        check_hyperparams("sac-her", {**HYPERPARAMS["sac-her"], "replay_buffer_kwargs": {"n_sampled_goal": 2}})
+    with pytest.raises(ValueError, match="reward_mode"):
+        train_baseline("sac", 100, 0, tmp_path, reward_mode="sparse")
+    assert not list(tmp_path.iterdir())
+
+
+def test_ppo_under_vecnormalize_trains_resumes_and_evaluates_normalised(tmp_path):
+    params = {"n_envs": 2, "n_steps": 64, "batch_size": 64, "n_epochs": 1, "use_sde": False}
+    params |= {"normalize": {"norm_obs": True, "norm_reward": True}, "policy_kwargs": {"activation_fn": "relu"}}
+    train_baseline("ppo", 128, 0, tmp_path, progress=False, checkpoint_every=128, hyperparams=params)
+    path = train_baseline("ppo", 256, 0, tmp_path, progress=False, checkpoint_every=128, hyperparams=params)
+    assert _record(path)["env_steps"] == 256
+    stats = tmp_path / "ppo_seed0_vecnormalize.pkl"
+    assert stats.is_file() and (tmp_path / "ppo_seed0_vecnormalize_128_steps.pkl").is_file()
+    policy = load_sb3_agents(tmp_path)["ppo_seed0"].make(gym.make("TerrainUnicycle-v0"))
+    assert isinstance(policy, NormalizedPolicy)
+    assert policy.model.policy.activation_fn is torch.nn.ReLU
+    obs = np.linspace(0.0, 1.0, 10, dtype=np.float32)
+    norm = policy.normalizer
+    assert norm.obs_rms.count > 256  # statistics of both training runs (resumed from the checkpoint)
+    expected, _ = policy.model.predict(
+        np.clip((obs - norm.obs_rms.mean) / np.sqrt(norm.obs_rms.var + norm.epsilon), -10, 10), deterministic=True
+    )
+    assert np.allclose(policy.predict(obs)[0], expected, atol=1e-6)
+    _check_metrics(evaluate_agents({"ppo": load_sb3_agents(tmp_path)["ppo_seed0"]}, 1)["ppo"], 1)
+
+
+def test_return_is_the_terminal_objective():
+    """The scored return is the env's: 25 (d_0 - d_T) - 0.5 sum u^2 under the terminal default."""
+    space = gym.make("TerrainUnicycle-v0").action_space
+    m = evaluate_agents({"random": RandomPolicy(space, 0)}, 3, seed=2)["random"]
+    assert m["reward_mode"] == "terminal"
+    tasks = make_tasks(3, 2, "test").tasks
+    start = np.array([np.hypot(*(t.state[:2] - t.goal)) for t in tasks])
+    ep = m["per_episode"]
+    expected = 25.0 * (start - np.array(ep["final_distance"])) - 0.5 * np.array(ep["energy"])
+    assert np.allclose(ep["return"], expected, rtol=1e-5, atol=1e-5)
+    assert m["return"] == pytest.approx(np.mean(expected), rel=1e-5)
+    other = evaluate_agents({"random": RandomPolicy(space, 0)}, 3, seed=2, reward_mode="distance")["random"]
+    assert other["per_episode"]["final_distance"] == ep["final_distance"] and other["return"] < 0
+    with pytest.raises(ValueError, match="'sparse'"):
+        evaluate_agents({"random": RandomPolicy(space, 0)}, 1, reward_mode="sparse")
 
 
 def test_progress_bar_falls_back_without_rich(tmp_path, monkeypatch):
@@ -320,9 +389,23 @@ def test_evaluate_rejects_bad_agents():
 def _fake_results() -> dict:
     base = {"episodes": 3, "seed": 0, "per_episode": {}}
     return {
-        "sac_seed0": {**base, "success_rate": 2 / 3, "energy": 4.25, "final_distance": 0.031, "decision_time_s": 4e-4}
+        "sac_seed0": {
+            **base,
+            "return": 8.125,
+            "success_rate": 2 / 3,
+            "energy": 4.25,
+            "final_distance": 0.031,
+            "decision_time_s": 4e-4,
+        }
         | {"train_env_steps": 30000, "train_wall_time_s": 600.0},
-        "random": {**base, "success_rate": 0.0, "energy": 16.7, "final_distance": 0.4, "decision_time_s": 1e-5}
+        "random": {
+            **base,
+            "return": -3.5,
+            "success_rate": 0.0,
+            "energy": 16.7,
+            "final_distance": 0.4,
+            "decision_time_s": 1e-5,
+        }
         | {"train_env_steps": None, "train_wall_time_s": None},
     }
 
@@ -333,8 +416,8 @@ def test_write_report_creates_and_replaces_the_block(tmp_path):
     assert path == md and png == tmp_path / "docs" / "img" / "benchmarks-baselines.png" and png.stat().st_size > 0
     text = md.read_text()
     assert text.startswith("# Benchmarks") and text.count(MARKER_START) == 1 and text.count(MARKER_END) == 1
-    assert "| sac_seed0 | 66.7 % | 4.25 | 3.1 cm | 30,000 | 10.0 min | 0.40 ms |" in text
-    assert "| random | 0.0 % | 16.70 | 40.0 cm | - | - | 0.01 ms |" in text
+    assert "| sac_seed0 | 8.125 | 66.7 % | 4.25 | 3.1 cm | 30,000 | 10.0 min | 0.40 ms |" in text
+    assert "| random | -3.500 | 0.0 % | 16.70 | 40.0 cm | - | - | 0.01 ms |" in text
     assert "![baselines vs MPC](img/benchmarks-baselines.png)" in text
 
     md.write_text("# Title\n\nintro\n\n" + MARKER_START + "\nold\n" + MARKER_END + "\n\n## After\n")

@@ -109,13 +109,11 @@ def test_failing_job_is_recorded_and_the_others_run(tmp_path, capsys):
         tmp_path,
         f"""
 [[job]]
-kind = "baseline"
+kind = "planning"
 name = "broken"
-algo = "sac"
-total_timesteps = 10
-checkpoints = 1
-eval_tasks = 1
-hyperparams = {{ not_an_sb3_argument = 1 }}
+variant = "+T+C"
+model = "broken.safetensors"
+n_tasks = 1
 
 [[job]]
 kind = "planning"
@@ -125,6 +123,7 @@ n_tasks = 1
 {TINY_PLANNER}
 """,
     )
+    (tmp_path / "broken.safetensors").write_text("not a model")  # found when read, fails when loaded
     out = tmp_path / "out"
     with pytest.raises(SystemExit) as exit_info:
         main(["sweep", "run", str(sweep), "--out", str(out), "--quiet"])
@@ -133,7 +132,7 @@ n_tasks = 1
     assert statuses["fine"].status == "done"
     assert statuses["broken"].status == "failed"
     error = json.loads((out / "jobs" / "broken" / "error.json").read_text())
-    assert error["type"] == "TypeError" and "not_an_sb3_argument" in error["message"]
+    assert error["type"] == "ValueError" and "not a readable safetensors model" in error["message"]
     assert "Traceback" in error["traceback"]
     capsys.readouterr()
     with pytest.raises(SystemExit) as exit_info:
@@ -141,7 +140,14 @@ n_tasks = 1
     assert exit_info.value.code == 1
     printed = capsys.readouterr().out
     assert "1 done, 1 failed, 0 pending of 2 jobs" in printed
-    assert "broken failed: TypeError" in printed and "not_an_sb3_argument" in printed
+    assert "broken failed: ValueError" in printed and "broken.safetensors" in printed
+
+
+def test_hyperparams_are_checked_when_the_file_is_read(tmp_path, capsys):
+    job = 'kind = "baseline"\nalgo = "sac"\ntotal_timesteps = 10\ncheckpoints = 1\n'
+    sweep = _write(tmp_path, f"[[job]]\n{job}hyperparams = {{ learning_startz = 1 }}\n")
+    assert main(["sweep", "run", str(sweep), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    assert "field 'hyperparams'" in capsys.readouterr().err and not (tmp_path / "out").exists()
 
 
 def test_status_lists_pending_jobs(tmp_path, capsys):

@@ -230,12 +230,20 @@ def checkpoint_budgets(total_timesteps: int, checkpoints: int | list[int]) -> li
     return budgets
 
 
+def _check_reward_mode(config: dict[str, Any]) -> None:
+    from tradyn_env.task import REWARD_MODES
+
+    if config["reward_mode"] not in REWARD_MODES:
+        raise ValueError(f"field 'reward_mode' must be one of {list(REWARD_MODES)}, got {config['reward_mode']!r}")
+
+
 def _prepare_baseline(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
-    from tradyn_agent.baselines import ALGOS, HYPERPARAMS
+    from tradyn_agent.baselines import ALGOS, HYPERPARAMS, check_hyperparams
     from tradyn_env.tasks import check_split
 
     if config["algo"] not in ALGOS:
         raise ValueError(f"field 'algo' must be one of {list(ALGOS)}, got {config['algo']!r}")
+    _check_reward_mode(config)
     for name in ("total_timesteps", "eval_tasks"):
         if config[name] < 1:
             raise ValueError(f"field {name!r} must be >= 1, got {config[name]!r}")
@@ -258,18 +266,29 @@ def _prepare_baseline(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
         json.dumps(config["hyperparams"])
     except TypeError as exc:
         raise TypeError(f"field 'hyperparams' must be JSON-serialisable: {exc}") from None
+    try:
+        check_hyperparams(config["algo"], {**HYPERPARAMS[config["algo"]], **config["hyperparams"]})
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"field 'hyperparams': {exc}") from None
     return config
 
 
-def _evaluate_checkpoint(algo: str, seed: int, train_dir: Path, n_tasks: int, split: str, eval_seed: int) -> dict:
+def evaluate_checkpoint(
+    algo: str, seed: int, train_dir: Path, n_tasks: int, split: str, eval_seed: int, reward_mode: str
+) -> dict[str, Any]:
+    """Scores of the final model ``<algo>_seed<seed>.zip`` in ``train_dir`` on the first ``n_tasks``
+    tasks of ``split``/``eval_seed``: mean ``return`` under ``reward_mode``, success, energy, final
+    distance, decision time, and ``per_task`` lists."""
     from tradyn_agent.baselines import evaluate_agents, load_sb3_agents
 
     agent = load_sb3_agents(train_dir)[f"{algo}_seed{seed}"]
-    metrics = evaluate_agents({"agent": agent}, n_tasks, seed=eval_seed, split=split)["agent"]
+    metrics = evaluate_agents({"agent": agent}, n_tasks, seed=eval_seed, split=split, reward_mode=reward_mode)["agent"]
     return {
         "env_steps": agent.train_env_steps,
         "wall_time_s": agent.train_wall_time_s,
         "n_tasks": n_tasks,
+        "reward_mode": reward_mode,
+        "return": metrics["return"],
         "success_rate": metrics["success_rate"],
         "energy": metrics["energy"],
         "final_distance": metrics["final_distance"],
@@ -287,20 +306,24 @@ def _run_baseline(config: dict[str, Any], folder: Path) -> dict[str, Any]:
     train_dir = folder / "train"
     curve_path = folder / "curve.json"
     curve: list[dict] = json.loads(curve_path.read_text()) if curve_path.is_file() else []
-    evaluation = (config["eval_tasks"], config["eval_split"], config["eval_seed"])
+    mode = config["reward_mode"]
+    evaluation = (config["eval_tasks"], config["eval_split"], config["eval_seed"], mode)
     for budget in config["checkpoints"]:
         if any(point["budget"] == budget for point in curve):
             continue
-        train_baseline(algo, budget, seed, train_dir, progress=False, hyperparams=config["hyperparams"])
-        curve.append({"budget": budget, **_evaluate_checkpoint(algo, seed, train_dir, *evaluation)})
+        train_baseline(
+            algo, budget, seed, train_dir, progress=False, hyperparams=config["hyperparams"], reward_mode=mode
+        )
+        curve.append({"budget": budget, **evaluate_checkpoint(algo, seed, train_dir, *evaluation)})
         write_json(curve_path, curve)
     final = None
     if config["final_tasks"] is not None:
-        final = _evaluate_checkpoint(algo, seed, train_dir, config["final_tasks"], *evaluation[1:])
+        final = evaluate_checkpoint(algo, seed, train_dir, config["final_tasks"], *evaluation[1:])
     return {
         "algo": algo,
         "seed": seed,
         "eval": {"split": config["eval_split"], "seed": config["eval_seed"]},
+        "reward_mode": mode,
         "checkpoints": curve,
         "final": final,
     }
@@ -319,6 +342,7 @@ register_kind(
             "eval_seed": Field(int, 0, help="task-set seed"),
             "final_tasks": Field((int, type(None)), None, help="also evaluate the final model on this many tasks"),
             "hyperparams": Field(dict, {}, help="entries replacing tradyn_agent.baselines.HYPERPARAMS[algo]"),
+            "reward_mode": Field(str, "terminal", help="training reward and the scored return (the benchmark's)"),
         },
         _run_baseline,
         _prepare_baseline,
@@ -365,6 +389,11 @@ def _prepare_planning(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
             )
         config["model"] = str(path.resolve())
     check_split(config["split"])
+    _check_reward_mode(config)
+    from tradyn_agent.costs import COST_NAMES
+
+    if config["cost"] not in COST_NAMES:
+        raise ValueError(f"field 'cost' must be one of {list(COST_NAMES)}, got {config['cost']!r}")
     if config["seed"] < 0 or config["n_tasks"] < 1:
         raise ValueError(f"fields 'seed' >= 0 and 'n_tasks' >= 1 expected, got {config['seed']}, {config['n_tasks']}")
     if config["planner_seed"] is None:
@@ -391,11 +420,13 @@ def _run_planning(config: dict[str, Any], folder: Path) -> dict[str, Any]:
     planner = _planner(config)
     variant = config["variant"]
     calibrate = variant.endswith("+C")
+    cost = config["cost"]
     if variant == "oracle":
-        factory = oracle_factory(planner, config["planner_seed"])
+        factory = oracle_factory(planner, config["planner_seed"], cost)
     else:
-        factory = model_policy_factory(load_model(config["model"]), calibrate, planner, config["planner_seed"])
-    res = run_planning(factory, taskset, calibrate, progress=False)
+        model = load_model(config["model"])
+        factory = model_policy_factory(model, calibrate, planner, config["planner_seed"], cost=cost)
+    res = run_planning(factory, taskset, calibrate, progress=False, reward_mode=config["reward_mode"])
     return {
         "variant": variant,
         "model": config["model"],
@@ -403,8 +434,11 @@ def _run_planning(config: dict[str, Any], folder: Path) -> dict[str, Any]:
         "split": config["split"],
         "seed": config["seed"],
         "task_indices": list(range(start, stop)),
+        "cost": cost,
+        "reward_mode": config["reward_mode"],
         "final_distance": res["final_distance"].tolist(),
         "energy": res["energy"].tolist(),
+        "returns": res["returns"].tolist(),
         "evaluations_per_step": float(res["evaluations_per_step"]),
         "seconds": float(res["seconds"]),
     }
@@ -423,6 +457,10 @@ register_kind(
             "n_tasks": Field(int, 150, help="size of the task set the shard is taken from"),
             "tasks": Field((list, type(None)), None, help="[start, stop) task indices of this shard (default all)"),
             "planner_seed": Field((int, type(None)), None, help="planner seed (default: seed)"),
+            "cost": Field(str, "paper", help="planning cost: paper, or reward (minus the return under reward_mode)"),
+            "reward_mode": Field(
+                str, "terminal", help="the env's reward (scored return; the reward cost plans for it)"
+            ),
         },
         _run_planning,
         _prepare_planning,

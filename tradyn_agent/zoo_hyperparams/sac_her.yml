@@ -15,5 +15,5 @@ TerrainUnicycleGoal-v0:
   gradient_steps: 1
   ent_coef: 'auto'
   replay_buffer_class: HerReplayBuffer
-  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4)"
+  replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4, copy_info_dict=True)"
   policy_kwargs: "dict(net_arch=[256, 256])"
