@@ -6,7 +6,8 @@ A job kind is a :class:`JobKind`: the fields its config takes (:class:`Field`), 
 only into its job folder. :func:`run_job` wraps it: it sets the thread count, times it, and ends
 by writing ``result.json`` (or ``error.json`` with the error's type, message and traceback).
 Kinds register in :data:`KINDS` through :func:`register_kind`; this module registers
-``baseline`` and ``planning``.
+``baseline``, ``planning``, ``recipe`` and ``tune`` (trials of an Optuna study shared through one
+storage, :mod:`tradyn_agent.tuning`).
 
 Workers import this module (the local executor's spawned processes and Ray's workers alike), so
 a kind must be registered at import time of this module for workers to know it.
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import copy
 import dataclasses
+import hashlib
 import json
 import os
 import time
@@ -508,5 +510,77 @@ register_kind(
         },
         _run_recipe,
         _prepare_recipe,
+    )
+)
+
+
+# -- tune: one worker's share of a hyperparameter study ------------------------------------------
+
+
+def _prepare_tune(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
+    from tradyn_agent.baselines import ALGOS
+    from tradyn_agent.tuning import eval_budgets
+
+    if config["algo"] not in ALGOS:
+        raise ValueError(f"field 'algo' must be one of {list(ALGOS)}, got {config['algo']!r}")
+    _check_reward_mode(config)
+    for name in ("n_trials", "total_timesteps", "n_evaluations", "eval_tasks"):
+        if config[name] < 1:
+            raise ValueError(f"field {name!r} must be >= 1, got {config[name]!r}")
+    for name in ("n_startup_trials", "eval_seed", "train_seed", "sampler_seed"):
+        if config[name] < 0:
+            raise ValueError(f"field {name!r} must be >= 0, got {config[name]!r}")
+    eval_budgets(config["total_timesteps"], config["n_evaluations"])
+    if "://" not in config["storage"]:  # a journal file: relative to the sweep file's folder
+        path = Path(config["storage"])
+        config["storage"] = str((path if path.is_absolute() else base_dir / path).resolve())
+    if config["study"] is None:
+        config["study"] = config["algo"]
+    return config
+
+
+def _run_tune(config: dict[str, Any], folder: Path) -> dict[str, Any]:
+    from tradyn_agent.tuning import open_study, run_trials
+
+    worker = folder.name  # the job's name: it marks the trials this job runs
+    # Each worker's own sampler seed, so that workers do not draw the same random startup trials.
+    seed = config["sampler_seed"] + int(hashlib.sha256(worker.encode()).hexdigest()[:8], 16) % 100_000
+    n_warmup = max(config["n_evaluations"] // 3, 0)
+    study = open_study(config["storage"], config["study"], seed, config["n_startup_trials"], n_warmup)
+    trials = run_trials(
+        config["algo"],
+        study,
+        config["n_trials"],
+        config["total_timesteps"],
+        folder,
+        worker,
+        n_evaluations=config["n_evaluations"],
+        eval_tasks=config["eval_tasks"],
+        eval_seed=config["eval_seed"],
+        train_seed=config["train_seed"],
+        reward_mode=config["reward_mode"],
+    )
+    return {"algo": config["algo"], "study": config["study"], "worker": worker, "trials": trials}
+
+
+register_kind(
+    JobKind(
+        "tune",
+        {
+            "algo": Field(str, help="sac, ppo, td3 or sac-her"),
+            "storage": Field(str, help="Optuna storage shared by the study's jobs: a journal file or a database URL"),
+            "study": Field((str, type(None)), None, help="study name (default: algo)"),
+            "n_trials": Field(int, 20, help="trials of the whole study (all its jobs together)"),
+            "total_timesteps": Field(int, help="env steps per trial"),
+            "n_evaluations": Field(int, 4, help="evenly spaced budgets each trial is scored (and may be pruned) at"),
+            "eval_tasks": Field(int, 50, help="tasks of the tuning split each score is the mean return over"),
+            "eval_seed": Field(int, 0, help="tuning task-set seed"),
+            "train_seed": Field(int, 0, help="training seed of every trial"),
+            "sampler_seed": Field(int, 0, help="TPE sampler seed (each job adds its own offset)"),
+            "n_startup_trials": Field(int, 5, help="random trials before TPE, and before the pruner acts"),
+            "reward_mode": Field(str, "terminal", help="training reward and the scored return (the benchmark's)"),
+        },
+        _run_tune,
+        _prepare_tune,
     )
 )
