@@ -327,15 +327,7 @@ def cmd_evaluate_noise(args: argparse.Namespace) -> None:
 
 def _model_list(text: str) -> str | list[str]:
     """``--model``: a shipped name, a model file, or comma-separated ones (an ensemble)."""
-    from tradyn_agent.pretrained import REMOVED
-
     names = [t.strip() for t in text.split(",") if t.strip()]
-    gone = [n for n in names if n in REMOVED]
-    if gone:
-        raise argparse.ArgumentTypeError(
-            f"{gone[0]!r} is no longer shipped (removed in tradyn 0.2.0); for an ensemble give "
-            "model files: --model a.safetensors,b.safetensors"
-        )
     if not names:
         raise argparse.ArgumentTypeError(
             f"expected a shipped model name, a model file or a comma-separated list, got {text!r}"

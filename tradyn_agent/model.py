@@ -499,18 +499,6 @@ class TradynModel(nn.Module):
         mean = torch.stack(means, dim=1)
         return mean, (torch.stack(variances, dim=1) if return_var else None)
 
-    def predict(self, *args, **kwargs) -> tuple[torch.Tensor, torch.Tensor | None]:
-        """Deprecated name of :meth:`predict_normalised` (physical units: :meth:`rollout`)."""
-        import warnings
-
-        warnings.warn(
-            "TradynModel.predict is now predict_normalised (normalised units; rollout speaks physical units); "
-            "the old name goes in the next version",
-            DeprecationWarning,
-            stacklevel=2,
-        )
-        return self.predict_normalised(*args, **kwargs)
-
     # -- persistence ----------------------------------------------------------------------------
     def save(self, path: str | PathLike, metadata: dict[str, str] | None = None) -> Path:
         """Write weights (safetensors) with the JSON config and format version in its header.

@@ -17,7 +17,6 @@ env (single, Gymnasium or SB3 vector) is found by :func:`tradyn_agent.envaccess.
 from __future__ import annotations
 
 import abc
-import warnings
 from collections.abc import Callable, Sequence
 from os import PathLike
 
@@ -230,7 +229,6 @@ class MPCPolicy(_RecedingHorizonPolicy):
             ``RewardCost.from_env(env)``) or a callable ``cost(actions, states, goal)``. With an
             ensemble the cost is the mean over the members (the paper cost averages the members'
             squared terminal distances before its z-score).
-        calibrate: deprecated name of ``use_context``.
 
     Example:
         >>> import gymnasium as gym, tradyn_env
@@ -256,16 +254,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         bf16: bool | None = None,
         clock: Clock | None = None,
         cost: str | Cost = "paper",
-        *,
-        calibrate: bool | None = None,
     ) -> None:
-        if calibrate is not None:
-            warnings.warn(
-                "MPCPolicy(calibrate=...) is now use_context=...; the old name goes in the next version",
-                DeprecationWarning,
-                stacklevel=2,
-            )
-            use_context = calibrate
         members = list(model) if isinstance(model, (list, tuple)) else [model]
         bad = [type(m).__name__ for m in members if not isinstance(m, TradynModel)]
         if bad or not members:
@@ -301,8 +290,6 @@ class MPCPolicy(_RecedingHorizonPolicy):
         preset: str | PlannerConfig = "fast",
         *,
         cost: str | Cost = "paper",
-        name: str | None = None,
-        calibrate: bool | None = None,
         **kwargs,
     ) -> MPCPolicy:
         """A policy that reads the agent's (possibly noisy) maps, the episode clock and the time
@@ -320,27 +307,11 @@ class MPCPolicy(_RecedingHorizonPolicy):
             preset: planner preset or ``PlannerConfig``.
             cost: ``"paper"`` (default), ``"reward"`` (minus the return under ``env``'s reward
                 settings: ``reward_mode``, weights, bonus) or a callable (:mod:`tradyn_agent.costs`).
-            name: deprecated name of ``model``.
-            calibrate: deprecated name of ``use_context``.
             kwargs: other constructor arguments (``episode_length`` and ``clock`` default to the env's).
 
         Online calibration is on by default (:data:`ONLINE_CALIBRATION`); for the paper's protocol
         pass ``online_calibration=False`` and call :meth:`calibrate` with :func:`collect_calibration`.
         """
-        if name is not None:
-            warnings.warn(
-                "MPCPolicy.from_pretrained(name=...) is now model=...; the old name goes in the next version",
-                DeprecationWarning,
-                stacklevel=2,
-            )
-            model = name
-        if calibrate is not None:
-            warnings.warn(
-                "MPCPolicy.from_pretrained(calibrate=...) is now use_context=...; the old name goes in the next version",
-                DeprecationWarning,
-                stacklevel=2,
-            )
-            use_context = calibrate
         views = env_views(env)
         kwargs.setdefault("clock", views.clock)
         if views.episode_length is not None:

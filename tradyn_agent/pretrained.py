@@ -17,22 +17,9 @@ PRETRAINED: dict[str, str] = {
 }
 """Shipped model names and their files in ``tradyn_agent/pretrained/``."""
 
-REMOVED: dict[str, str] = {
-    name: (
-        f"the shipped model {name!r} was removed in tradyn 0.2.0: the ensemble's members were fine-tunes of one "
-        "model rather than independent recipe runs, and it was not significantly cheaper than the single model on "
-        "held-out tasks; plan with an ensemble of your own model files instead, "
-        "MPCPolicy([TradynModel.load(f) for f in files], terrain)"
-    )
-    for name in ("tradyn-ensemble", "tradyn-onpolicy", "tradyn-planned")
-}
-"""Names that were shipped before, with the reason they are gone (named in the error)."""
-
 
 def load_pretrained(name: str = "tradyn", device: torch.device | str = "cpu") -> TradynModel:
     """Load a shipped model: ``"tradyn"`` (terrain lookup) or ``"tradyn-no-lookup"`` (ablation)."""
-    if name in REMOVED:
-        raise ValueError(REMOVED[name])
     if name not in PRETRAINED:
         raise ValueError(f"unknown pretrained model {name!r}{_did_you_mean(name)}; shipped: {', '.join(PRETRAINED)}")
     path = resources.files("tradyn_agent") / "pretrained" / PRETRAINED[name]
@@ -53,7 +40,7 @@ def _did_you_mean(name: str) -> str:
 
 def load_model(name_or_path: str | PathLike, device: torch.device | str = "cpu") -> TradynModel:
     """A shipped model by name (see :data:`PRETRAINED`) or a model file written by ``TradynModel.save``."""
-    if isinstance(name_or_path, str) and (name_or_path in PRETRAINED or name_or_path in REMOVED):
+    if isinstance(name_or_path, str) and name_or_path in PRETRAINED:
         return load_pretrained(name_or_path, device)
     if not isinstance(name_or_path, (str, PathLike)):
         raise TypeError(f"expected a shipped model name or a model file path, got {type(name_or_path).__name__}")

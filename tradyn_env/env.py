@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import math
 import os
-import warnings
-from typing import Any
+from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
@@ -124,8 +123,6 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
             an (H, W, 3) array (``Terrain(array)``), or ``"train"`` / ``"test"`` to draw a layout
             from that split at every reset; None: ``"train"`` (``"test"`` with ``task_set``).
         integrator: ``"exact"`` (closed form) or ``"rk45"`` (scipy, as in the paper; slow).
-        goal_conditioned: deprecated, use ``TerrainUnicycleGoal-v0``; True builds a
-            ``TerrainUnicycleGoalEnv`` with a ``DeprecationWarning``.
         success_radius: m; ``is_success`` is ``distance < success_radius``.
         terminate_on_success: end the episode once within ``success_radius``.
         render_mode: ``"rgb_array"`` or None.
@@ -154,28 +151,14 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
     """
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": REAL_TIME_FPS}  # one frame per step: real time
-
-    def __new__(cls, *args: Any, **kwargs: Any):
-        # ``goal_conditioned=True`` is the deprecated spelling of the goal env: building that class
-        # here keeps ``gym.make("TerrainUnicycle-v0", goal_conditioned=True)`` working for one version.
-        goal_conditioned = kwargs.get("goal_conditioned", args[3] if len(args) > 3 else False)
-        if goal_conditioned is True and not issubclass(cls, TerrainUnicycleGoalEnv):
-            warnings.warn(
-                "goal_conditioned=True is deprecated and will be removed in the next version; "
-                'use gym.make("TerrainUnicycleGoal-v0") (tradyn_env.env.TerrainUnicycleGoalEnv)',
-                DeprecationWarning,
-                stacklevel=2,
-            )
-            if cls is TerrainUnicycleEnv:
-                cls = TerrainUnicycleGoalEnv
-        return super().__new__(cls)
+    goal_conditioned: ClassVar[bool] = False
+    """Dict observations and ``compute_reward`` (``TerrainUnicycleGoalEnv``), or flat ones."""
 
     def __init__(
         self,
         robot: RobotParams | tuple[float, float, float] | dict[str, float] | None = None,
         terrain: int | Terrain | str | os.PathLike | np.ndarray | None = None,
         integrator: str = "exact",
-        goal_conditioned: bool = False,
         success_radius: float = 0.05,
         terminate_on_success: bool = False,
         render_mode: str | None = None,
@@ -198,7 +181,7 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
             robot=robot,
             terrain=("train" if self.task_set is None else "test") if terrain is None else terrain,
             integrator=integrator,
-            goal_conditioned=goal_conditioned,
+            goal_conditioned=self.goal_conditioned,
             success_radius=success_radius,
             terminate_on_success=terminate_on_success,
             distance_weight=distance_weight,
@@ -217,7 +200,7 @@ class TerrainUnicycleEnv(gym.Env[np.ndarray, np.ndarray]):
         self.render_mode = render_mode
         self.action_space = spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         flat = spaces.Box(OBS_LOW, OBS_HIGH, dtype=np.float32)
-        if goal_conditioned:
+        if self.goal_conditioned:
             self.observation_space = spaces.Dict(
                 {
                     "observation": spaces.Box(OBS_LOW[:8], OBS_HIGH[:8], dtype=np.float32),
@@ -453,12 +436,7 @@ class TerrainUnicycleGoalEnv(TerrainUnicycleEnv):
     step's clipped ``throttle``. Takes the arguments of ``TerrainUnicycleEnv``.
     """
 
-    def __init__(self, *args: Any, goal_conditioned: bool = True, **kwargs: Any) -> None:
-        if goal_conditioned is not True:
-            raise ValueError(
-                f"TerrainUnicycleGoalEnv is always goal-conditioned, got goal_conditioned={goal_conditioned!r}"
-            )
-        super().__init__(*args, goal_conditioned=True, **kwargs)
+    goal_conditioned = True
 
     def compute_reward(self, achieved_goal: np.ndarray, desired_goal: np.ndarray, info: Any) -> np.ndarray:
         """Vectorised step reward for relabelled goals (HER).

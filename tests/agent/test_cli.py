@@ -134,13 +134,6 @@ def test_demo_model_and_terrain_arguments(tmp_path):
     )
 
 
-def test_demo_refuses_a_removed_model_with_cli_advice(capsys):
-    with pytest.raises(SystemExit):
-        main(["demo", "--model", "tradyn-ensemble"])
-    err = capsys.readouterr().err
-    assert "no longer shipped" in err and "--model a.safetensors,b.safetensors" in err and "MPCPolicy(" not in err
-
-
 def test_demo_refuses_an_unknown_model(capsys):
     assert main(["demo", "--model", "tradyn-ensembel", "--out", "unused"]) == 2
     err = capsys.readouterr().err

@@ -1,7 +1,5 @@
 """MPCPolicy.from_pretrained in other people's loops: SB3 and Gymnasium vector envs, model files, ensembles."""
 
-import warnings
-
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -119,22 +117,6 @@ def test_a_model_file_and_a_list_of_files(tmp_path):
         MPCPolicy.from_pretrained(env, model=[])
     with pytest.raises(TypeError, match="shipped name, a model file or a TradynModel"):
         MPCPolicy.from_pretrained(env, model=3)
-
-
-def test_old_argument_names_warn_and_still_work():
-    env = gym.make("TerrainUnicycle-v0", terrain="test")
-    with pytest.warns(DeprecationWarning, match="model="):
-        policy = MPCPolicy.from_pretrained(env, name="tradyn-no-lookup", preset=TINY_PLANNER)
-    assert not policy.model.config.terrain_lookup
-    with pytest.warns(DeprecationWarning, match="use_context="):
-        policy = MPCPolicy.from_pretrained(env, calibrate=False, preset=TINY_PLANNER)
-    assert not policy.use_context and not policy.online_calibration
-    with pytest.warns(DeprecationWarning, match="use_context="):
-        policy = MPCPolicy(shipped("tradyn"), tradyn_env.builtin_terrain(0), calibrate=False)
-    assert not policy.use_context
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")  # the new names warn about nothing
-        MPCPolicy.from_pretrained(env, model="tradyn", use_context=True, preset=TINY_PLANNER)
 
 
 def test_one_online_calibration_default():

@@ -158,7 +158,7 @@ def test_a_mistyped_name_lists_the_shipped_names_only():
         load_pretrained("tradyn-no-lookpu")
     msg = str(exc.value)
     assert "did you mean 'tradyn-no-lookup'" in msg and "tradyn, tradyn-no-lookup" in msg
-    assert "ensemble" not in msg and "onpolicy" not in msg  # removed names are not loadable
+    assert "ensemble" not in msg
     with pytest.raises(FileNotFoundError, match="did you mean 'tradyn'"):
         load_model("tradyn.")
 
@@ -169,18 +169,6 @@ def test_a_folder_is_not_a_model_file(tmp_path):
         TradynModel.load(tmp_path)
     with pytest.raises(IsADirectoryError, match="is a folder"):
         load_model(tmp_path)
-
-
-def test_predict_is_a_deprecated_name_of_predict_normalised():
-    model = load_pretrained("tradyn")
-    table = TerrainTable([tradyn_env.builtin_terrain(0)], "cpu")
-    x0, u = torch.full((2, 8), 0.5), torch.zeros(2, 4, 2)
-    beta, ids = torch.zeros(2, model.config.beta_dim), torch.zeros(2, dtype=torch.int64)
-    with torch.no_grad():
-        new, _ = model.predict_normalised(x0, u, beta, table, ids)
-        with pytest.warns(DeprecationWarning, match="predict_normalised"):
-            old, _ = model.predict(x0, u, beta, table, ids)
-    assert torch.equal(new, old)
 
 
 def test_kl_is_zero_for_equal_gaussians():

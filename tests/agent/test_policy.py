@@ -191,12 +191,6 @@ def test_ensemble_prediction_is_the_members_mean(env):
     np.testing.assert_allclose(policy.predicted_positions(obs, u), np.mean(each, axis=0), atol=1e-5)
 
 
-def test_removed_shipped_names_say_why(env):
-    for name in ("tradyn-ensemble", "tradyn-onpolicy"):
-        with pytest.raises(ValueError, match="removed in tradyn 0.2.0.*own model files"):
-            MPCPolicy.from_pretrained(env, model=name)
-
-
 def test_bad_ensembles(env):
     model = shipped("tradyn")
     env.reset(seed=0)

@@ -83,27 +83,9 @@ def test_compute_reward_is_a_plain_method_of_the_goal_env_only():
     env = gym.make(GOAL_ENV_ID)
     assert type(env.unwrapped) is TerrainUnicycleGoalEnv and isinstance(env.unwrapped, TerrainUnicycleEnv)
     assert env.spec.max_episode_steps == 50
-    with pytest.raises(ValueError, match="always goal-conditioned"):
-        TerrainUnicycleGoalEnv(goal_conditioned=False)
-
-
-def test_goal_conditioned_flag_is_deprecated_but_works():
-    with pytest.warns(DeprecationWarning, match="TerrainUnicycleGoal-v0"):
-        env = gym.make(ENV_ID, goal_conditioned=True, terrain=6)
-    assert type(env.unwrapped) is TerrainUnicycleGoalEnv
-    new = gym.make(GOAL_ENV_ID, terrain=6)
-    a, _ = env.reset(seed=4)
-    b, _ = new.reset(seed=4)
-    for _ in range(3):
-        for k in a:
-            np.testing.assert_array_equal(a[k], b[k])
-        (a, ra, *_), (b, rb, *_) = env.step([0.4, 0.1]), new.step([0.4, 0.1])
-        assert ra == rb
-    with pytest.warns(DeprecationWarning, match="deprecated"):
-        assert isinstance(TerrainUnicycleEnv(goal_conditioned=True), TerrainUnicycleGoalEnv)
-    with warnings.catch_warnings():
-        warnings.simplefilter("error")
-        assert type(TerrainUnicycleEnv(goal_conditioned=False)) is TerrainUnicycleEnv
+    assert TerrainUnicycleGoalEnv.goal_conditioned and not TerrainUnicycleEnv.goal_conditioned
+    with pytest.raises(TypeError, match="goal_conditioned"):  # the goal env has its own id, not a flag
+        gym.make(ENV_ID, goal_conditioned=True)
 
 
 def test_make_in_fresh_subprocess_without_prior_import():

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import inspect
-import re
 from pathlib import Path
 
 import gymnasium as gym
@@ -53,4 +52,3 @@ def test_reward_formula_and_info_keys():
     env = gym.make(GOAL_ENV_ID)
     _, info = env.reset(seed=0)
     assert sorted(keys) == sorted(info)
-    assert re.search(r"`goal_conditioned` \| `False` \| deprecated", PAGE)

@@ -114,11 +114,6 @@ def test_make_vec_returns_native_vector_env():
     obs, _ = gc.reset(seed=0)
     assert gc.observation_space.contains(obs)
     assert obs["observation"].shape == (2, 8)
-    with pytest.warns(DeprecationWarning, match="goal_conditioned"):
-        old = gym.make_vec(ENV_ID, num_envs=2, goal_conditioned=True)
-    old_obs, _ = old.reset(seed=0)
-    for k in obs:
-        np.testing.assert_array_equal(obs[k], old_obs[k])
 
 
 @pytest.mark.parametrize("name", sorted(EQUIVALENCE_CONFIGS))
