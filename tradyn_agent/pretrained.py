@@ -21,7 +21,7 @@ PRETRAINED: dict[str, str] = {
 def load_pretrained(name: str = "tradyn", device: torch.device | str = "cpu") -> TradynModel:
     """Load a shipped model: ``"tradyn"`` (terrain lookup) or ``"tradyn-no-lookup"`` (ablation)."""
     if name not in PRETRAINED:
-        raise ValueError(f"unknown pretrained model {name!r}{_did_you_mean(name)}; shipped: {', '.join(PRETRAINED)}")
+        raise ValueError(f"unknown pretrained model {name!r}; shipped: {_shipped_names(name)}")
     path = resources.files("tradyn_agent") / "pretrained" / PRETRAINED[name]
     if not path.is_file():
         raise FileNotFoundError(
@@ -33,9 +33,11 @@ def load_pretrained(name: str = "tradyn", device: torch.device | str = "cpu") ->
     return model
 
 
-def _did_you_mean(name: str) -> str:
+def _shipped_names(name: str | PathLike) -> str:
+    """The shipped names, then the one closest to ``name`` if one is close:
+    ``tradyn, tradyn-no-lookup; did you mean 'tradyn'?``."""
     close = difflib.get_close_matches(str(name), list(PRETRAINED), n=1)
-    return f" (did you mean {close[0]!r}?)" if close else ""
+    return ", ".join(PRETRAINED) + (f"; did you mean {close[0]!r}?" if close else "")
 
 
 def load_model(name_or_path: str | PathLike, device: torch.device | str = "cpu") -> TradynModel:
@@ -46,7 +48,7 @@ def load_model(name_or_path: str | PathLike, device: torch.device | str = "cpu")
         raise TypeError(f"expected a shipped model name or a model file path, got {type(name_or_path).__name__}")
     if not Path(name_or_path).exists():
         raise FileNotFoundError(
-            f"{str(name_or_path)!r} is neither a shipped model{_did_you_mean(name_or_path)} "
-            f"({', '.join(PRETRAINED)}) nor an existing model file"
+            f"{str(name_or_path)!r} is neither a shipped model ({_shipped_names(name_or_path)}) "
+            "nor an existing model file"
         )
     return TradynModel.load(name_or_path, device)

@@ -157,10 +157,16 @@ def test_a_mistyped_name_lists_the_shipped_names_only():
     with pytest.raises(ValueError) as exc:
         load_pretrained("tradyn-no-lookpu")
     msg = str(exc.value)
-    assert "did you mean 'tradyn-no-lookup'" in msg and "tradyn, tradyn-no-lookup" in msg
-    assert "ensemble" not in msg
-    with pytest.raises(FileNotFoundError, match="did you mean 'tradyn'"):
+    assert (
+        msg
+        == "unknown pretrained model 'tradyn-no-lookpu'; shipped: tradyn, tradyn-no-lookup; did you mean 'tradyn-no-lookup'?"
+    )
+    with pytest.raises(FileNotFoundError) as exc:
         load_model("tradyn.")
+    assert str(exc.value) == (
+        "'tradyn.' is neither a shipped model (tradyn, tradyn-no-lookup; did you mean 'tradyn'?) "
+        "nor an existing model file"
+    )  # one pair of parentheses
 
 
 def test_a_folder_is_not_a_model_file(tmp_path):
