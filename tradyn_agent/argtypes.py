@@ -52,10 +52,17 @@ def terrain_or_png_arg(text: str):
         raise argparse.ArgumentTypeError(
             f"expected 'train', 'test', a built-in index 0..99 or a PNG file, got {text!r} (no such file)"
         )
-    from tradyn_env.terrain import Terrain
+    from tradyn_env.terrain import InexactImageError, Terrain
 
     try:
         return Terrain.from_png(path)
+    except InexactImageError as exc:  # no --allow-conversion here: convert the file once in Python
+        converted = path.with_name(f"{path.stem}-rgb8.png")
+        raise argparse.ArgumentTypeError(
+            f"cannot use {text!r} as a terrain map: {exc.problem}. Save it as an 8-bit RGB PNG, e.g. with "
+            f'python -c "from tradyn_env import Terrain; Terrain.from_png({text!r}, allow_conversion=True)'
+            f'.to_png({str(converted)!r})"'
+        ) from None
     except (ValueError, TypeError, OSError) as exc:
         raise argparse.ArgumentTypeError(f"cannot read {text!r} as a terrain map: {exc}") from None
 

@@ -16,7 +16,7 @@ from pathlib import Path
 import numpy as np
 
 from tradyn_env.dynamics import INTEGRATORS, PAPER_PARAM_RANGES, VELOCITY_LIMIT, RobotParams
-from tradyn_env.terrain import TEST_TERRAINS, TRAIN_TERRAINS, Terrain, builtin_terrain
+from tradyn_env.terrain import TEST_TERRAINS, TRAIN_TERRAINS, InexactImageError, Terrain, builtin_terrain
 
 START_LOW, START_HIGH = 0.1, 0.9
 """Start and goal positions are drawn uniformly from [START_LOW, START_HIGH)^2 m."""
@@ -161,9 +161,13 @@ def as_terrain(terrain: object, name: str, allow_split: bool) -> int | Terrain |
     if isinstance(terrain, os.PathLike) or (isinstance(terrain, str) and _looks_like_path(terrain)):
         try:
             return Terrain.from_png(terrain)
+        except InexactImageError as exc:  # the remedy of this caller: a Terrain converted by from_png
+            raise ValueError(
+                f"{name}: {exc.problem}. Save it as an 8-bit RGB PNG, or give "
+                f"Terrain.from_png({str(terrain)!r}, allow_conversion=True) as {name} to convert it (with a warning)"
+            ) from None
         except ValueError as exc:
-            hint = f"Terrain.from_png({str(terrain)!r}, allow_conversion=True)"
-            raise ValueError(f"{name}: {exc}; here: give {hint} as the terrain") from None
+            raise ValueError(f"{name}: {exc}") from None
     if isinstance(terrain, str):
         splits = " or ".join(repr(s) for s in TERRAIN_SPLITS) if allow_split else ""
         raise ValueError(

@@ -19,6 +19,7 @@ import functools
 import hashlib
 import math
 import warnings
+from collections.abc import Sequence
 from os import PathLike
 
 import numpy as np
@@ -135,7 +136,7 @@ class Terrain:
         or with a palette without transparency. Anything else raises ``ValueError`` saying why: a
         16-bit PNG (colours would lose their low byte), grayscale (expanded to r = g = b),
         transparency, JPEG (lossy: the colours, and so the friction, differ from the map that was
-        saved) and other formats. With ``allow_conversion=True`` such images are converted to
+        saved) and other formats (an :class:`InexactImageError`). With ``allow_conversion=True`` such images are converted to
         8-bit RGB (16-bit values keep their high byte) with a ``UserWarning`` that says what changed.
         """
         if not isinstance(allow_conversion, bool):
@@ -149,10 +150,7 @@ class Terrain:
         except (UnidentifiedImageError, OSError, SyntaxError, ValueError) as exc:
             raise ValueError(f"cannot read terrain image {path}: {exc}") from None
         if changes and not allow_conversion:
-            raise ValueError(
-                f"terrain image {path} is not an 8-bit RGB PNG whose colours can be read exactly: {'; '.join(changes)}. "
-                "Save it as an 8-bit RGB PNG, or pass allow_conversion=True to convert it (with a warning)"
-            )
+            raise InexactImageError(path, changes)
         if changes:
             warnings.warn(
                 f"terrain image {path} converted to 8-bit RGB: {'; '.join(changes)}", UserWarning, stacklevel=2
@@ -166,6 +164,29 @@ class Terrain:
     def __repr__(self) -> str:
         h, w = self.shape
         return f"Terrain(name={self.name!r}, shape=({h}, {w}), friction=[{self.friction.min():.2f}, {self.friction.max():.2f}])"
+
+
+class InexactImageError(ValueError):
+    """A terrain image whose colours cannot be read exactly as 8-bit RGB (raised by
+    :meth:`Terrain.from_png` without ``allow_conversion``).
+
+    The message ends with the remedy for callers of ``from_png``; :attr:`problem` is the message
+    without it, for callers that reach ``from_png`` another way (an env's ``terrain=``, the
+    ``tradyn`` command) and word the remedy for theirs.
+    """
+
+    def __init__(self, path: str | PathLike, reasons: Sequence[str]) -> None:
+        self.path = str(path)
+        self.reasons = tuple(reasons)
+        """What reading the image as 8-bit RGB would change."""
+        super().__init__(
+            f"{self.problem}. Save it as an 8-bit RGB PNG, or pass allow_conversion=True to convert it (with a warning)"
+        )
+
+    @property
+    def problem(self) -> str:
+        """What is wrong with the image, without a remedy."""
+        return f"terrain image {self.path} is not an 8-bit RGB PNG whose colours can be read exactly: {'; '.join(self.reasons)}"
 
 
 _PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"

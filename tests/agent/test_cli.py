@@ -148,6 +148,27 @@ def test_bad_arguments_are_rejected(capsys):
         main(["demo", "--terrain", "mars"])
 
 
+def test_a_terrain_image_that_needs_conversion_gets_the_cli_remedy(tmp_path, capsys):
+    from PIL import Image
+
+    from tradyn_env import builtin_terrain
+
+    jpeg = tmp_path / "map.jpg"
+    Image.fromarray(builtin_terrain(0).rgb).save(jpeg)
+    with pytest.raises(SystemExit):
+        main(["demo", "--terrain", str(jpeg)])
+    err = capsys.readouterr().err
+    assert "JPEG is lossy" in err and "pass allow_conversion" not in err  # the command has no such flag
+    fix = f"Terrain.from_png({str(jpeg)!r}, allow_conversion=True).to_png({str(tmp_path / 'map-rgb8.png')!r})"
+    assert fix in err
+    broken = tmp_path / "broken.png"
+    broken.write_bytes(b"\x89PNG\r\n\x1a\n" + b"not a png" * 10)
+    with pytest.raises(SystemExit):
+        main(["demo", "--terrain", str(broken)])
+    err = capsys.readouterr().err
+    assert "cannot read terrain image" in err and "allow_conversion" not in err
+
+
 @pytest.mark.slow
 def test_planning_with_an_ensemble_of_files(tmp_path, capsys):
     from conftest import perturbed

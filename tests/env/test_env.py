@@ -605,8 +605,16 @@ def test_messages_summarise_arrays_and_name_the_fix(tmp_path):
         gym.make(ENV_ID, robot="heavy")
     jpeg = tmp_path / "map.jpg"
     Image.fromarray(builtin_terrain(0).rgb).save(jpeg)
-    with pytest.raises(ValueError, match=r"JPEG is lossy.*Terrain.from_png\(.*allow_conversion=True\)"):
+    with pytest.raises(ValueError, match="JPEG is lossy") as err:
         gym.make(ENV_ID, terrain=str(jpeg))
+    # the remedy of gym.make, which has no allow_conversion argument: a Terrain converted by from_png
+    assert f"give Terrain.from_png({str(jpeg)!r}, allow_conversion=True) as terrain to convert it" in str(err.value)
+    assert "pass allow_conversion" not in str(err.value)
+    broken = tmp_path / "broken.png"
+    broken.write_bytes(b"\x89PNG\r\n\x1a\n" + b"not a png" * 10)
+    with pytest.raises(ValueError, match="cannot read terrain image") as err:
+        gym.make(ENV_ID, terrain=str(broken))
+    assert "allow_conversion" not in str(err.value)  # converting cannot help an unreadable file
     with pytest.raises(ValueError, match="path to a PNG"):
         gym.make(ENV_ID, terrain="valid")
 

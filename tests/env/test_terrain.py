@@ -19,6 +19,7 @@ from tradyn_env.terrain import (
     LAYOUT_SIZE,
     TEST_TERRAINS,
     TRAIN_TERRAINS,
+    InexactImageError,
     Terrain,
     TerrainStack,
     builtin_terrain,
@@ -252,9 +253,10 @@ def _save(tmp_path, kind):
 )
 def test_inexact_images_are_refused_unless_converted(tmp_path, kind, reason):
     path = _save(tmp_path, kind)
-    with pytest.raises(ValueError, match=reason) as err:
+    with pytest.raises(InexactImageError, match=reason) as err:
         Terrain.from_png(path)
-    assert "allow_conversion=True" in str(err.value)
+    assert str(err.value).endswith("or pass allow_conversion=True to convert it (with a warning)")
+    assert reason in err.value.problem and "allow_conversion" not in err.value.problem
     with pytest.warns(UserWarning, match=reason):
         t = Terrain.from_png(path, allow_conversion=True)
     assert t.rgb.dtype == np.uint8 and t.rgb.shape[2] == 3
