@@ -339,7 +339,8 @@ class MPCPolicy(_RecedingHorizonPolicy):
             o, a, no = o[None], a[None], no[None]
         if o.ndim != 3 or o.shape[-1] not in (8, 10) or no.shape != o.shape or a.shape != o.shape[:2] + (2,):
             raise ValueError(
-                f"calibration arrays must be (K, 8|10), (K, 2), (K, 8|10) (or with a leading n), got {o.shape}, {a.shape}, {no.shape}"
+                "calibration arrays must be (K, 8|10), (K, 2), (K, 8|10) (or with a leading n), "
+                f"got {np.shape(obs)}, {np.shape(actions)}, {np.shape(next_obs)}"
             )
         if not (np.isfinite(o).all() and np.isfinite(a).all() and np.isfinite(no).all()):
             raise ValueError("calibration transitions hold non-finite values")

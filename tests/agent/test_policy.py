@@ -64,6 +64,9 @@ def test_calibration_changes_the_belief_and_is_kept(env):
     assert np.allclose(policy.belief(np.array([0])).numpy(), calibrated.numpy())
     with pytest.raises(ValueError, match="calibration arrays"):
         policy.calibrate(np.zeros((3, 8)), np.zeros((4, 2)), np.zeros((3, 8)))
+    with pytest.raises(ValueError) as err:  # the shapes as passed, not with the leading axis added inside
+        policy.calibrate(np.zeros((10, 7)), np.zeros((10, 2)), np.zeros((10, 7)))
+    assert str(err.value).endswith("got (10, 7), (10, 2), (10, 7)")
 
 
 def test_online_calibration_collects_transitions(env):
