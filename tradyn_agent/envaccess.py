@@ -47,6 +47,8 @@ class EnvViews:
     """Sub-envs live in other processes: read the maps at episode starts only (each read copies them)."""
     unnormalise: Callable[[np.ndarray | dict], np.ndarray | dict] | None = None
     """Maps the observations the env hands out back to physical units (``VecNormalize``)."""
+    single: bool = False
+    """A single env (not a vector env): it hands out one observation at a time, never a batch."""
 
 
 def _base(env: gym.Env) -> TerrainUnicycleEnv:
@@ -145,6 +147,7 @@ def env_views(env) -> EnvViews:
             terrain=lambda: base.agent_terrain,
             clock=lambda: base.elapsed_steps,
             episode_length=_spec_length(env),
+            single=True,
         )
     if isinstance(base, gym.vector.SyncVectorEnv):
         return _local(list(base.envs))

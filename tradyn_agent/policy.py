@@ -106,6 +106,7 @@ class _RecedingHorizonPolicy(abc.ABC):
         """Candidate rollouts evaluated so far (summed over tasks)."""
         self._n = 0
         self._unnormalise: Callable | None = None  # set from the env: undoes VecNormalize on observations
+        self._single_env = False  # set from the env: built for a single env, so a batch is a mistake
 
     # -- to implement -----------------------------------------------------------------------------
     @abc.abstractmethod
@@ -141,7 +142,8 @@ class _RecedingHorizonPolicy(abc.ABC):
         """Plan and return ``(actions, state)`` (SB3's ``PolicyPredictor``; ``state`` is returned unchanged).
 
         Args:
-            observation: (10,) or (n, 10) env observations, or a goal-conditioned dict.
+            observation: (10,) or (n, 10) env observations, or a goal-conditioned dict; a policy
+                built from a single env (``from_pretrained``, ``from_env``) refuses batches of n > 1.
             state: ignored (kept for SB3 compatibility); ``state=None`` with ``episode_start``
                 None on a new batch size starts new episodes.
             episode_start: (n,) bools (as ``evaluate_policy`` passes them); True clears that env's
@@ -156,6 +158,7 @@ class _RecedingHorizonPolicy(abc.ABC):
             observation = self._unnormalise(observation)
         obs, goal, single = _split_observation(observation)
         n = obs.shape[0]
+        self._check_batch(n, observation)
         if n != self._n:
             self.reset(n)
         starts = np.zeros(n, dtype=bool)
@@ -183,6 +186,19 @@ class _RecedingHorizonPolicy(abc.ABC):
         self._t += 1
         self._last_actions = actions.copy()
         return (actions[0] if single else actions), state
+
+    def _check_batch(self, n: int, observation) -> None:
+        """Refuse ``n > 1`` observations where the policy was built for a single env."""
+        if self._single_env and n != 1:
+            shape = (
+                f"observation['observation'] of shape {np.shape(observation['observation'])}"
+                if isinstance(observation, dict)
+                else f"shape {np.shape(observation)}"
+            )
+            raise ValueError(
+                f"this policy was built for a single env, whose observations have shape (10,); got {shape}, "
+                f"a batch of {n}: for batches build the policy from a vector env"
+            )
 
     def _plan(self, rows: np.ndarray, obs: np.ndarray, goal: np.ndarray, horizon: int) -> np.ndarray:
         cfg = self.planner
@@ -321,6 +337,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         policy = cls(resolve_models(model), views.terrain, preset=preset, use_context=use_context, cost=cost, **kwargs)
         policy._maps_at_starts_only = views.remote
         policy._unnormalise = views.unnormalise
+        policy._single_env = views.single
         return policy
 
     # -- calibration ------------------------------------------------------------------------------
@@ -444,6 +461,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         """
         obs, _, single = _split_observation(observation)
         n = obs.shape[0]
+        self._check_batch(n, observation)
         u = np.asarray(actions, dtype=np.float32)
         if u.ndim == 2:
             u = u[None]
@@ -593,7 +611,9 @@ class OraclePolicy(_RecedingHorizonPolicy):
             episode_length = views.episode_length or MAX_EPISODE_STEPS
         if cost == "reward":
             cost = resolve_cost(cost, base.config)
-        return cls(source, preset=preset, seed=seed, episode_length=episode_length, clock=views.clock, cost=cost)
+        policy = cls(source, preset=preset, seed=seed, episode_length=episode_length, clock=views.clock, cost=cost)
+        policy._single_env = views.single
+        return policy
 
     def _start(self, rows: np.ndarray) -> None:
         return None  # the oracle keeps nothing per episode besides the warm starts

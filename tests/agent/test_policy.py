@@ -31,10 +31,33 @@ def test_bad_observations(env):
         policy.predict(np.zeros(7))
     with pytest.raises(ValueError, match="non-finite"):
         policy.predict(np.full(10, np.nan))
+    batched = MPCPolicy(shipped("tradyn"), tradyn_env.builtin_terrain(50), preset=TINY_PLANNER)
     with pytest.raises(ValueError, match="episode_start"):
-        policy.predict(np.zeros((2, 10), np.float32), episode_start=[True])
+        batched.predict(np.zeros((2, 10), np.float32), episode_start=[True])
     with pytest.raises(TypeError, match="TradynModel"):
         MPCPolicy("model", tradyn_env.builtin_terrain(0))
+
+
+def test_a_policy_built_for_a_single_env_refuses_a_batch(env):
+    obs, _ = env.reset(seed=0)
+    batch = np.stack([obs, obs, obs])
+    for policy in (
+        MPCPolicy.from_pretrained(env, preset=TINY_PLANNER),
+        OraclePolicy.from_env(env, preset=TINY_PLANNER),
+    ):
+        with pytest.raises(ValueError, match=r"built for a single env.*got shape \(3, 10\), a batch of 3"):
+            policy.predict(batch)
+        assert policy.predict(obs)[0].shape == (2,)
+    with pytest.raises(ValueError, match=r"shape \(3, 10\)"):
+        MPCPolicy.from_pretrained(env, preset=TINY_PLANNER).predicted_positions(batch, np.zeros((3, 4, 2)))
+    goal_env = gym.make("TerrainUnicycleGoal-v0", terrain="test")
+    goal_obs, _ = goal_env.reset(seed=0)
+    stacked = {k: np.stack([v, v]) for k, v in goal_obs.items()}
+    with pytest.raises(ValueError, match=r"observation\['observation'\] of shape \(2, 8\)"):
+        MPCPolicy.from_pretrained(goal_env, preset=TINY_PLANNER).predict(stacked)
+    venv = gym.make_vec("TerrainUnicycle-v0", num_envs=3, terrain="test")
+    obs, _ = venv.reset(seed=0)
+    assert MPCPolicy.from_pretrained(venv, preset=TINY_PLANNER).predict(obs)[0].shape == (3, 2)
 
 
 def test_collect_calibration_restores_the_task(env):
@@ -138,7 +161,8 @@ def test_plans_on_the_noisy_map_of_a_vector_env():
 def test_predicted_positions_follow_the_true_motion(env):
     policy = MPCPolicy.from_pretrained(env, preset=TINY_PLANNER, online_calibration=False)
     obs, _ = env.reset(seed=3)
-    policy.calibrate(*collect_calibration(env, n=10, seed=3))
+    calibration = collect_calibration(env, n=10, seed=3)
+    policy.calibrate(*calibration)
     start = env.unwrapped.state[:2].copy()
     actions = np.tile(np.array([0.6, 0.2], np.float32), (10, 1))
     pred = policy.predicted_positions(obs, actions)
@@ -150,7 +174,9 @@ def test_predicted_positions_follow_the_true_motion(env):
     assert pred.shape == (10, 2)
     assert np.linalg.norm(true[-1] - start) > 0.05  # the robot really moved
     assert np.linalg.norm(pred[-1] - true[-1]) < 0.05
-    batched = policy.predicted_positions(np.stack([obs, obs]), np.stack([actions, 0 * actions]))
+    batch_policy = MPCPolicy(policy.model, env.unwrapped.agent_terrain, preset=TINY_PLANNER, online_calibration=False)
+    batch_policy.calibrate(*calibration)
+    batched = batch_policy.predicted_positions(np.stack([obs, obs]), np.stack([actions, 0 * actions]))
     assert batched.shape == (2, 10, 2)
     np.testing.assert_allclose(batched[0], pred, atol=1e-5)
 
