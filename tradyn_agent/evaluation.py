@@ -267,6 +267,7 @@ def evaluate_planning(
     if include_oracle:
         jobs.append(("oracle", 0, oracle_factory(preset, seed, cost), False, common))
     results: dict[tuple[str, int], dict[str, np.ndarray]] = {}
+    asked = [(v, i) for v, i, *_ in jobs if variants is None or v in variants]  # what a stop message counts
     with stop_on_signals():
         for variant, i, factory, cal, meta in jobs:
             path = out / "runs" / f"{variant}_seed{i}.npz"
@@ -276,7 +277,7 @@ def evaluate_planning(
                 continue
             if variants is not None and variant not in variants:
                 continue
-            stored = f"{len(results)} of {len(jobs)} runs stored in {out / 'runs'}"
+            stored = f"{sum(job in results for job in asked)} of {len(asked)} runs stored in {out / 'runs'}"
             raise_if_stopped(f"planning stopped before {variant} seed {i}; {stored}")
             try:
                 res = run_planning(factory, taskset, cal, progress=progress, desc=f"{variant} seed {i}", **env_kwargs)

@@ -133,7 +133,8 @@ def test_interrupted_planning_keeps_the_finished_runs(tmp_path, monkeypatch):
     with pytest.raises(JobInterrupted) as exc:
         evaluate_planning(models, tmp_path, **kw)
     assert exc.value.exit_code == 130
-    assert "oracle seed 0 stopped at control step 3 of 50 (run dropped); 1 of 3 runs stored" in exc.value.message
+    # of the two runs asked for (+T+C and the oracle), not of the three variants of one lookup model
+    assert "oracle seed 0 stopped at control step 3 of 50 (run dropped); 1 of 2 runs stored" in exc.value.message
     assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["+T+C_seed0.npz"]
     kept = (tmp_path / "runs" / "+T+C_seed0.npz").stat().st_mtime
     monkeypatch.setattr(OraclePolicy, "predict", predict)
