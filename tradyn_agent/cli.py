@@ -1,4 +1,8 @@
-"""The ``tradyn`` command: one subcommand per job. Run ``tradyn <command> --help`` for options."""
+"""The ``tradyn`` command: one subcommand per job. Run ``tradyn <command> --help`` for options.
+
+Importing this module does not load torch: the commands import what they run, and ``tradyn
+info``, which only reads a model file's header, never loads it (:data:`LIGHT_COMMANDS`).
+"""
 
 from __future__ import annotations
 
@@ -13,12 +17,7 @@ from tradyn_agent.argtypes import nonneg_float as _nonneg_float
 from tradyn_agent.argtypes import nonneg_int as _nonneg_int
 from tradyn_agent.argtypes import positive_int as _positive_int
 from tradyn_agent.argtypes import terrain_or_png_arg as _terrain_or_png_arg
-from tradyn_agent.costs import COST_NAMES
-from tradyn_agent.data import DataConfig
-from tradyn_agent.planning import PRESETS
 from tradyn_agent.runtime import set_threads as _set_threads
-from tradyn_agent.train import TrainConfig
-from tradyn_env import REWARD_MODES
 
 
 def cmd_generate_data(args: argparse.Namespace) -> None:
@@ -112,13 +111,19 @@ def _train_recipe(args: argparse.Namespace) -> None:
 
 
 def cmd_info(args: argparse.Namespace) -> None:
-    import dataclasses
+    """Print a model's config and provenance from its file's header, without loading torch."""
+    import json
 
-    from tradyn_agent.pretrained import load_model
+    from tradyn_agent.modelfile import RESERVED_KEYS
+    from tradyn_agent.pretrained import read_model_header
+    from tradyn_agent.recipes.files import rebuild_command, recipe_check
 
-    model = load_model(args.model)
-    rows = {"model": args.model} | {f"config.{k}": v for k, v in dataclasses.asdict(model.config).items()}
-    rows |= model.metadata or {"provenance": "none recorded (the file has no recipe metadata)"}
+    header = read_model_header(args.model)
+    metadata = {k: v for k, v in header.items() if k not in RESERVED_KEYS}
+    rows = {"model": args.model} | {f"config.{k}": v for k, v in json.loads(header["config"]).items()}
+    rows |= metadata or {"provenance": "none recorded (the file has no recipe metadata)"}
+    rows["rebuild"] = rebuild_command(metadata) or "no command: the file records no recipe"
+    rows["recipe_check"] = recipe_check(metadata)
     width = max(len(k) for k in rows)
     for key, value in rows.items():
         print(f"{key:<{width}}  {value}")
@@ -425,11 +430,36 @@ def _add_model_args(p: argparse.ArgumentParser) -> None:
     p.add_argument("--map-noise", type=_nonneg_float, default=0.0)
 
 
-def build_parser() -> argparse.ArgumentParser:
+def _add_info_command(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "info",
+        help="print a model's config and provenance (recipe, seed, version, data, errors), "
+        "the command that rebuilds it and whether the package's recipe still matches",
+    )
+    p.add_argument("model", help="a shipped model name or a .safetensors file")
+    p.set_defaults(func=cmd_info)
+
+
+LIGHT_COMMANDS: dict[str, Callable[[argparse._SubParsersAction], None]] = {"info": _add_info_command}
+"""Commands that only read files, each with the function that adds it to the parser: ``main``
+parses them without building the other commands, whose defaults come from modules that load torch."""
+
+
+def _root_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]:
     parser = argparse.ArgumentParser(
         prog="tradyn", description="TRADYN: terrain- and robot-aware dynamics models and MPC on TerrainUnicycle-v0."
     )
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+    return parser, parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from tradyn_agent.costs import COST_NAMES
+    from tradyn_agent.data import DataConfig
+    from tradyn_agent.planning import PRESETS
+    from tradyn_agent.train import TrainConfig
+    from tradyn_env import REWARD_MODES
+
+    parser, sub = _root_parser()
 
     p = sub.add_parser("generate-data", help="generate a training/validation dataset through the vector env")
     p.add_argument("--out", default="data/tradyn-data.npz", help="output .npz file (default: %(default)s)")
@@ -598,9 +628,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=cmd_train, resume_flags=["--resume"])
 
-    p = sub.add_parser("info", help="print a model's config and provenance (recipe, seed, version, data, errors)")
-    p.add_argument("model", help="a shipped model name or a .safetensors file")
-    p.set_defaults(func=cmd_info)
+    _add_info_command(sub)
 
     p = sub.add_parser("interpolate", help="interpolate the weights of a model and its fine-tuned copy (WiSE-FT)")
     p.add_argument("--base", required=True, help="weights before fine-tuning (.safetensors)")
@@ -715,8 +743,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     long job stopped on SIGINT / SIGTERM after its checkpoint)."""
     from tradyn_agent.interrupts import JobInterrupted, resume_command
 
-    parser = build_parser()
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and argv[0] in LIGHT_COMMANDS:
+        parser, sub = _root_parser()
+        LIGHT_COMMANDS[argv[0]](sub)
+    else:
+        parser = build_parser()
     args = parser.parse_args(argv)
     func: Callable[[argparse.Namespace], None] = args.func
     prog = _prog() if argv == sys.argv[1:] else "tradyn"

@@ -30,10 +30,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from tradyn_agent.lookup import TerrainTable
+from tradyn_agent.modelfile import FORMAT_NAME, FORMAT_VERSION, RESERVED_KEYS, check_header
 from tradyn_env.terrain import Terrain
 
-FORMAT_NAME = "tradyn-model"
-FORMAT_VERSION = 1
 STATE_DIM, TAU_DIM, ACTION_DIM, OBS_DIM = 5, 3, 2, 8
 _OFFSET = (0.5, 0.5, 0.0, 0.0, 0.0)
 _SCALE = (0.5, 0.5, 5.0, 1.0, 1.0)
@@ -513,7 +512,7 @@ class TradynModel(nn.Module):
         bad = {k: v for k, v in extra.items() if not (isinstance(k, str) and isinstance(v, str))}
         if bad:
             raise TypeError(f"metadata must map str to str, got {bad!r}")
-        reserved = sorted(set(extra) & {"format", "format_version", "config"})
+        reserved = sorted(set(extra) & set(RESERVED_KEYS))
         if reserved:
             raise ValueError(f"metadata keys {reserved} are reserved for the file format")
         path.parent.mkdir(parents=True, exist_ok=True)
@@ -544,15 +543,10 @@ class TradynModel(nn.Module):
                 tensors = {k: f.get_tensor(k) for k in f.keys()}
         except Exception as exc:  # safetensors raises its own error types for damaged files
             raise ValueError(f"{path} is not a readable safetensors model file: {exc}") from None
-        if meta.get("format") != FORMAT_NAME:
-            raise ValueError(f"{path} is not a tradyn model (format {meta.get('format')!r})")
-        if meta.get("format_version") != str(FORMAT_VERSION):
-            raise ValueError(
-                f"{path} has model format version {meta.get('format_version')!r}; this tradyn reads {FORMAT_VERSION}"
-            )
+        check_header(meta, path)
         config = json.loads(meta["config"])
         model = cls(**config)
-        model.metadata = {k: v for k, v in meta.items() if k not in ("format", "format_version", "config")}
+        model.metadata = {k: v for k, v in meta.items() if k not in RESERVED_KEYS}
         missing, unexpected = model.load_state_dict(tensors, strict=False)
         if missing or unexpected:
             raise ValueError(f"{path}: weights do not match the config (missing {missing}, unexpected {unexpected})")

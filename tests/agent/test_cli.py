@@ -263,3 +263,32 @@ def test_train_and_data_defaults_come_from_the_configs():
     for f in fields(DataConfig):
         if f.name in data:
             assert data[f.name] == getattr(DataConfig(), f.name), f.name
+
+
+def test_info_reads_the_header_without_torch():
+    code = (
+        "import sys\n"
+        "from tradyn_agent.cli import main\n"
+        "assert main(['info', 'tradyn']) == 0\n"
+        "print('torch loaded' if 'torch' in sys.modules else 'no torch')\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    *rows, loaded = res.stdout.strip().splitlines()
+    assert loaded == "no torch"
+    info = dict(row.split(None, 1) for row in rows)
+    assert info["config.terrain_lookup"] == "True" and info["recipe"] == "tradyn" and info["seed"] == "0"
+    assert info["rebuild"] == "tradyn train --recipe tradyn --seed 0 --threads 1"
+    assert info["recipe_check"].startswith("matches: the package's recipe tradyn has the recorded sha256")
+
+
+def test_info_of_a_file_without_recipe_metadata(tmp_path, capsys):
+    path = shipped("tradyn-no-lookup").save(tmp_path / "plain.safetensors", metadata={})
+    assert main(["info", str(path)]) == 0
+    info = dict(row.split(None, 1) for row in capsys.readouterr().out.strip().splitlines())
+    assert info["config.terrain_lookup"] == "False"
+    assert info["provenance"] == "none recorded (the file has no recipe metadata)"
+    assert info["rebuild"] == "no command: the file records no recipe"
+    assert info["recipe_check"] == "no recipe recorded"
+    assert main(["info", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err

@@ -5,7 +5,15 @@ import torch
 
 from tradyn_agent.cli import main
 from tradyn_agent.model import TradynModel
-from tradyn_agent.recipes import SHIPPED_RECIPES, load_recipe, recipe_path, run_recipe
+from tradyn_agent.pretrained import read_model_header
+from tradyn_agent.recipes import (
+    SHIPPED_RECIPES,
+    load_recipe,
+    rebuild_command,
+    recipe_check,
+    recipe_path,
+    run_recipe,
+)
 from tradyn_agent.recipes.spec import parse_recipe, tomllib
 from tradyn_agent.train import Trainer
 
@@ -173,3 +181,21 @@ def test_recipe_files_and_names(tmp_path, capsys):
         load_recipe(bad)
     assert main(["train", "--recipe", "tradyn", "--steps", "5"]) == 2
     assert "drop --steps" in capsys.readouterr().err
+
+
+def test_rebuild_command_and_recipe_check_from_a_header():
+    header = read_model_header("tradyn")
+    assert rebuild_command(header) == "tradyn train --recipe tradyn --seed 0 --threads 1"
+    assert (
+        recipe_check(header)
+        == f"matches: the package's recipe tradyn has the recorded sha256 {header['recipe_sha256'][:12]}"
+    )
+    now = load_recipe("tradyn").sha256[:12]
+    assert recipe_check(header | {"recipe_sha256": "ab" * 32}) == (
+        f"differs: the package's recipe tradyn has sha256 {now}, the model records abababababab; "
+        "the rebuild command trains on the package's recipe"
+    )
+    own = header | {"recipe": "tiny", "seed": "3", "torch_threads": "1 2"}  # resumed with another thread count
+    assert rebuild_command(own) == "tradyn train --recipe RECIPE.toml --seed 3"
+    assert recipe_check(own).startswith("recipe 'tiny' does not ship with this package")
+    assert rebuild_command({}) is None and recipe_check({}) == "no recipe recorded"

@@ -34,7 +34,6 @@ from __future__ import annotations
 import hashlib
 import sys
 from dataclasses import dataclass, fields
-from importlib import resources
 from pathlib import Path
 from typing import Any
 
@@ -44,10 +43,9 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 from tradyn_agent.data import DataConfig
+from tradyn_agent.recipes.files import recipe_path
 from tradyn_agent.train import TrainConfig
 
-SHIPPED_RECIPES = ("tradyn", "tradyn-no-lookup")
-"""Recipes that ship in ``tradyn_agent/recipes/`` (one per shipped model)."""
 STAGE_KINDS = ("train", "interpolate")
 _RUNNER_FIELDS = frozenset({"data", "out", "init_from", "device", "seed"})
 _TOP_KEYS = frozenset({"name", "description", "seed", "output", "datasets", "stages"})
@@ -125,18 +123,6 @@ class Recipe:
             for n in shared
             if isinstance(self.stage(n), TrainStage)
         )
-
-
-def recipe_path(name_or_file: str | Path) -> Path:
-    """The file of a shipped recipe name, or ``name_or_file`` itself if it is a file."""
-    if isinstance(name_or_file, str) and name_or_file in SHIPPED_RECIPES:
-        return Path(str(resources.files("tradyn_agent") / "recipes" / f"{name_or_file}.toml"))
-    path = Path(name_or_file)
-    if path.is_dir():
-        raise ValueError(f"{str(path)!r} is a folder; a recipe is a .toml file or one of {list(SHIPPED_RECIPES)}")
-    if not path.is_file():
-        raise FileNotFoundError(f"{str(name_or_file)!r} is neither a shipped recipe {list(SHIPPED_RECIPES)} nor a file")
-    return path
 
 
 def load_recipe(name_or_file: str | Path) -> Recipe:
