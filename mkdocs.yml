@@ -17,6 +17,7 @@ nav:
   - Results: results.md
   - Research log: research-log.md
   - Performance: performance.md
+  - bfloat16 without bf16 units: bf16.md
   - Benchmarks: benchmarks.md
   - Benchmark your agent: benchmark-your-agent.md
   - Sweeps: sweeps.md

@@ -12,7 +12,7 @@ for one task with the shipped model ``tradyn``. The three ways (``tradyn_agent.b
 - ``float32``: no autocast (planning's default).
 
 The training step has its own benchmark (``bench_train_step.py --variants fused_adam emulated
-float32``). Writes the section ``bench-bf16`` of docs/performance.md.
+float32``). Writes the section ``bench-bf16`` of docs/bf16.md.
 """
 
 from __future__ import annotations
@@ -111,7 +111,7 @@ def main() -> None:
     body = "\n".join(lines)
     print(body)
     if not args.no_write:
-        write_section(Path(__file__).resolve().parents[1] / "docs" / "performance.md", "bench-bf16", body)
+        write_section(Path(__file__).resolve().parents[1] / "docs" / "bf16.md", "bench-bf16", body)
 
 
 if __name__ == "__main__":

@@ -11,7 +11,7 @@ Variants (``tradyn_agent.bf16``):
 
 Per seed, every variant starts from the same initial weights and draws the same batches. A
 variant counts as equivalent to another when its mean validation errors lie within the other's
-seed range. Writes the section ``bench-train-quality`` of docs/performance.md.
+seed range. Writes the section ``bench-train-quality`` (or ``--section``) of docs/bf16.md.
 """
 
 from __future__ import annotations
@@ -89,7 +89,7 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1, help="torch threads per run")
     parser.add_argument("--jobs", type=int, default=1, help="runs at once, each in its own process")
     parser.add_argument("--no-write", action="store_true")
-    parser.add_argument("--section", default="bench-train-quality", help="docs/performance.md section to write")
+    parser.add_argument("--section", default="bench-train-quality", help="docs/bf16.md section to write")
     args = parser.parse_args()
     if args.jobs < 1:
         raise ValueError(f"--jobs must be at least 1, got {args.jobs}")
@@ -137,7 +137,7 @@ def main() -> None:
     body = "\n".join(lines)
     print(body)
     if not args.no_write:
-        write_section(Path(__file__).resolve().parents[1] / "docs" / "performance.md", args.section, body)
+        write_section(Path(__file__).resolve().parents[1] / "docs" / "bf16.md", args.section, body)
 
 
 if __name__ == "__main__":

@@ -22,7 +22,8 @@ training the terrain features come from the true states: the "terrain lookup" is
 shapes, layouts and dtypes) back to back: their time is the step's product limit, the time it
 would take if everything else were free, with the largest products by replayed time.
 ``--profile`` names the variants to profile (default: the first). Writes the section
-``bench-train-step`` of docs/performance.md.
+``bench-train-step`` of docs/performance.md, or ``--section`` of ``--page`` (the sections measured
+on a CPU without bf16 units, ``bench-train-step-avx2*``, are in docs/bf16.md).
 """
 
 from __future__ import annotations
@@ -347,7 +348,13 @@ def main() -> None:
     parser.add_argument("--no-profile", action="store_true", help="timing only")
     parser.add_argument("--profile", nargs="+", help="variants to profile (default: the first one)")
     parser.add_argument("--no-write", action="store_true")
-    parser.add_argument("--section", default="bench-train-step", help="docs/performance.md section to write")
+    parser.add_argument("--section", default="bench-train-step", help="section of --page to write")
+    parser.add_argument(
+        "--page",
+        default="docs/performance.md",
+        help="page that holds --section, relative to the repository (default: %(default)s; the "
+        "bench-train-step-avx2* sections are in docs/bf16.md)",
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     commit = short_commit()  # as the run starts: the tree may change while it runs
@@ -401,7 +408,7 @@ def main() -> None:
     body = "\n".join(lines)
     print(body)
     if not args.no_write:
-        write_section(Path(__file__).resolve().parents[1] / "docs" / "performance.md", args.section, body)
+        write_section(Path(__file__).resolve().parents[1] / args.page, args.section, body)
 
 
 if __name__ == "__main__":

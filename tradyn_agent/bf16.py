@@ -3,13 +3,13 @@
 A bf16 matrix product, in oneDNN's hardware kernels (AVX-512, AMX) and in torch's reference
 kernel alike, multiplies bf16 operands, accumulates in float32 and rounds the result to bf16
 once. A float32 product of the same (exactly representable) operands, rounded once, is that
-result up to the order of accumulation. On an AVX2-only CPU the reference kernel is 10-18x slower
-than a float32 product, so :func:`bf16_autocast` computes the bf16 products there as float32
+result up to the order of accumulation. On an AVX2-only CPU the reference kernel is many times
+slower than a float32 product, so :func:`bf16_autocast` computes the bf16 products there as float32
 products, rounded: every other op (gates, activations, their gradients) still runs in bf16 as
-under plain autocast. On the 2-core AMD EPYC of docs/performance.md this keeps 99.99 % of a
-product's outputs bit-identical to the bf16 kernel (the rest one bf16 unit apart) and a training
-step's gradients within 0.003-0.4 % of the bf16 kernel's on batches of the shipped model
-(float32: 19-31 % away; tests/agent/test_bf16.py).
+under plain autocast. ``tests/agent/test_bf16.py`` checks that more than 99.9 % of a product's
+outputs are bit-identical to the bf16 kernel's (the rest one bf16 unit apart) and that a training
+step's loss and gradients stay within 1e-4 and 1 % of the kernel's, at most a tenth of float32's
+distance. Measurements of speed and numerics: docs/bf16.md.
 """
 
 from __future__ import annotations

@@ -235,8 +235,8 @@ class MPCPolicy(_RecedingHorizonPolicy):
         episode_length: steps per episode (the horizon shrinks to the steps left).
         bf16: bfloat16 for the GRU's matrix products (gates, hidden state and decoders stay
             float32); None (default): bf16 where the device is a CPU with bf16 matrix units
-            (:func:`~tradyn_agent.runtime.native_bf16_cpu`: AVX-512 bf16 or AMX; a `fast` step
-            ran 1.8-2x faster there than in float32), float32 elsewhere.
+            (:func:`~tradyn_agent.runtime.native_bf16_cpu`: AVX-512 bf16 or AMX, where bf16 plans
+            faster than float32: docs/performance.md, "Planning latency"), float32 elsewhere.
         clock: returns the env's steps since reset (an int or (n,) ints); with it the policy
             knows the steps left and notices new episodes without ``episode_start``.
         cost: what the planner minimises (:mod:`tradyn_agent.costs`): ``"paper"`` (the paper's

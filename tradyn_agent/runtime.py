@@ -1,11 +1,9 @@
 """Where torch runs: CPU threads per kind of work, and devices checked before use.
 
-Thread defaults come from ``benchmarks/bench_threads.py`` (table in ``docs/performance.md``):
-torch's worker threads wait for each other at every operation, so a thread that shares its core
-with another busy process stalls all of them. On the 2-core machine of the table, two threads
-were 1.3-1.8x faster than one when the machine was otherwise idle and 1.3-3.3x slower beside one
-busy process, for every workload. So every kind of work gets the cores that are free when the
-command starts: all of them on an idle machine, one on a busy one.
+Torch's worker threads wait for each other at every operation, so a thread that shares its core
+with another busy process stalls all of them. Every kind of work therefore gets the cores that are free
+when the command starts: all of them on an idle machine, one on a busy one (measurements of
+``benchmarks/bench_threads.py``: docs/performance.md, "Threads").
 """
 
 from __future__ import annotations
@@ -60,9 +58,8 @@ def set_threads(threads: int | None, kind: str) -> int:
 
 def native_bf16_cpu() -> bool:
     """Whether this CPU runs bfloat16 matrix products in hardware (oneDNN's bf16 path: AVX-512 or
-    AMX). Where it does not (e.g. AVX2-only CPUs), torch falls back to a reference kernel: on a
-    2-core AMD EPYC with AVX2, a 256x200 by 200x800 product took 18 ms in bf16 against 1 ms in
-    float32 (docs/performance.md, "bfloat16 and the CPU"); :mod:`tradyn_agent.bf16` then computes
+    AMX). Where it does not (e.g. AVX2-only CPUs), torch falls back to a reference kernel, many
+    times slower than a float32 product (docs/bf16.md); :mod:`tradyn_agent.bf16` then computes
     bf16 products as rounded float32 products."""
     import torch
 
@@ -72,7 +69,7 @@ def native_bf16_cpu() -> bool:
 
 BF16_SLOW_HINT = (
     "this CPU has no bfloat16 matrix units (AVX-512 or AMX), so bf16 matrix products run as float32 "
-    "products rounded to bf16 (tradyn_agent.bf16), with bf16 conversions on top: slower than float32 here (1.2-1.5x in docs/performance.md)"
+    "products rounded to bf16 (tradyn_agent.bf16), with bf16 conversions on top: slower than float32 here (1.2-1.5x in docs/bf16.md)"
 )
 
 

@@ -355,7 +355,7 @@ def test_layouts_span_the_friction_range():
 def test_import_is_lazy():
     """Importing the package builds no layout and pulls in none of the heavy modules.
 
-    (The import time itself is a benchmark number, in docs/performance.md, not a unit test.)
+    (The import time itself depends on the machine: not a unit test.)
     """
     code = (
         "import json, sys\n"
