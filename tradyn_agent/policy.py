@@ -17,7 +17,6 @@ env (single, Gymnasium or SB3 vector) is found by :func:`tradyn_agent.envaccess.
 from __future__ import annotations
 
 import abc
-import warnings
 from collections.abc import Callable, Sequence
 from os import PathLike
 
@@ -107,6 +106,7 @@ class _RecedingHorizonPolicy(abc.ABC):
         """Candidate rollouts evaluated so far (summed over tasks)."""
         self._n = 0
         self._unnormalise: Callable | None = None  # set from the env: undoes VecNormalize on observations
+        self._single_env = False  # set from the env: built for a single env, so a batch is a mistake
 
     # -- to implement -----------------------------------------------------------------------------
     @abc.abstractmethod
@@ -142,7 +142,8 @@ class _RecedingHorizonPolicy(abc.ABC):
         """Plan and return ``(actions, state)`` (SB3's ``PolicyPredictor``; ``state`` is returned unchanged).
 
         Args:
-            observation: (10,) or (n, 10) env observations, or a goal-conditioned dict.
+            observation: (10,) or (n, 10) env observations, or a goal-conditioned dict; a policy
+                built from a single env (``from_pretrained``, ``from_env``) refuses batches of n > 1.
             state: ignored (kept for SB3 compatibility); ``state=None`` with ``episode_start``
                 None on a new batch size starts new episodes.
             episode_start: (n,) bools (as ``evaluate_policy`` passes them); True clears that env's
@@ -157,6 +158,7 @@ class _RecedingHorizonPolicy(abc.ABC):
             observation = self._unnormalise(observation)
         obs, goal, single = _split_observation(observation)
         n = obs.shape[0]
+        self._check_batch(n, observation)
         if n != self._n:
             self.reset(n)
         starts = np.zeros(n, dtype=bool)
@@ -184,6 +186,19 @@ class _RecedingHorizonPolicy(abc.ABC):
         self._t += 1
         self._last_actions = actions.copy()
         return (actions[0] if single else actions), state
+
+    def _check_batch(self, n: int, observation) -> None:
+        """Refuse ``n > 1`` observations where the policy was built for a single env."""
+        if self._single_env and n != 1:
+            shape = (
+                f"observation['observation'] of shape {np.shape(observation['observation'])}"
+                if isinstance(observation, dict)
+                else f"shape {np.shape(observation)}"
+            )
+            raise ValueError(
+                f"this policy was built for a single env, whose observations have shape (10,); got {shape}, "
+                f"a batch of {n}: for batches build the policy from a vector env"
+            )
 
     def _plan(self, rows: np.ndarray, obs: np.ndarray, goal: np.ndarray, horizon: int) -> np.ndarray:
         cfg = self.planner
@@ -220,8 +235,8 @@ class MPCPolicy(_RecedingHorizonPolicy):
         episode_length: steps per episode (the horizon shrinks to the steps left).
         bf16: bfloat16 for the GRU's matrix products (gates, hidden state and decoders stay
             float32); None (default): bf16 where the device is a CPU with bf16 matrix units
-            (:func:`~tradyn_agent.runtime.native_bf16_cpu`: AVX-512 bf16 or AMX; a `fast` step
-            ran 1.8-2x faster there than in float32), float32 elsewhere.
+            (:func:`~tradyn_agent.runtime.native_bf16_cpu`: AVX-512 bf16 or AMX, where bf16 plans
+            faster than float32: docs/performance.md, "Planning latency"), float32 elsewhere.
         clock: returns the env's steps since reset (an int or (n,) ints); with it the policy
             knows the steps left and notices new episodes without ``episode_start``.
         cost: what the planner minimises (:mod:`tradyn_agent.costs`): ``"paper"`` (the paper's
@@ -230,7 +245,6 @@ class MPCPolicy(_RecedingHorizonPolicy):
             ``RewardCost.from_env(env)``) or a callable ``cost(actions, states, goal)``. With an
             ensemble the cost is the mean over the members (the paper cost averages the members'
             squared terminal distances before its z-score).
-        calibrate: deprecated name of ``use_context``.
 
     Example:
         >>> import gymnasium as gym, tradyn_env
@@ -256,16 +270,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         bf16: bool | None = None,
         clock: Clock | None = None,
         cost: str | Cost = "paper",
-        *,
-        calibrate: bool | None = None,
     ) -> None:
-        if calibrate is not None:
-            warnings.warn(
-                "MPCPolicy(calibrate=...) is now use_context=...; the old name goes in the next version",
-                DeprecationWarning,
-                stacklevel=2,
-            )
-            use_context = calibrate
         members = list(model) if isinstance(model, (list, tuple)) else [model]
         bad = [type(m).__name__ for m in members if not isinstance(m, TradynModel)]
         if bad or not members:
@@ -301,8 +306,6 @@ class MPCPolicy(_RecedingHorizonPolicy):
         preset: str | PlannerConfig = "fast",
         *,
         cost: str | Cost = "paper",
-        name: str | None = None,
-        calibrate: bool | None = None,
         **kwargs,
     ) -> MPCPolicy:
         """A policy that reads the agent's (possibly noisy) maps, the episode clock and the time
@@ -320,27 +323,11 @@ class MPCPolicy(_RecedingHorizonPolicy):
             preset: planner preset or ``PlannerConfig``.
             cost: ``"paper"`` (default), ``"reward"`` (minus the return under ``env``'s reward
                 settings: ``reward_mode``, weights, bonus) or a callable (:mod:`tradyn_agent.costs`).
-            name: deprecated name of ``model``.
-            calibrate: deprecated name of ``use_context``.
             kwargs: other constructor arguments (``episode_length`` and ``clock`` default to the env's).
 
         Online calibration is on by default (:data:`ONLINE_CALIBRATION`); for the paper's protocol
         pass ``online_calibration=False`` and call :meth:`calibrate` with :func:`collect_calibration`.
         """
-        if name is not None:
-            warnings.warn(
-                "MPCPolicy.from_pretrained(name=...) is now model=...; the old name goes in the next version",
-                DeprecationWarning,
-                stacklevel=2,
-            )
-            model = name
-        if calibrate is not None:
-            warnings.warn(
-                "MPCPolicy.from_pretrained(calibrate=...) is now use_context=...; the old name goes in the next version",
-                DeprecationWarning,
-                stacklevel=2,
-            )
-            use_context = calibrate
         views = env_views(env)
         kwargs.setdefault("clock", views.clock)
         if views.episode_length is not None:
@@ -350,6 +337,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         policy = cls(resolve_models(model), views.terrain, preset=preset, use_context=use_context, cost=cost, **kwargs)
         policy._maps_at_starts_only = views.remote
         policy._unnormalise = views.unnormalise
+        policy._single_env = views.single
         return policy
 
     # -- calibration ------------------------------------------------------------------------------
@@ -368,7 +356,8 @@ class MPCPolicy(_RecedingHorizonPolicy):
             o, a, no = o[None], a[None], no[None]
         if o.ndim != 3 or o.shape[-1] not in (8, 10) or no.shape != o.shape or a.shape != o.shape[:2] + (2,):
             raise ValueError(
-                f"calibration arrays must be (K, 8|10), (K, 2), (K, 8|10) (or with a leading n), got {o.shape}, {a.shape}, {no.shape}"
+                "calibration arrays must be (K, 8|10), (K, 2), (K, 8|10) (or with a leading n), "
+                f"got {np.shape(obs)}, {np.shape(actions)}, {np.shape(next_obs)}"
             )
         if not (np.isfinite(o).all() and np.isfinite(a).all() and np.isfinite(no).all()):
             raise ValueError("calibration transitions hold non-finite values")
@@ -472,6 +461,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         """
         obs, _, single = _split_observation(observation)
         n = obs.shape[0]
+        self._check_batch(n, observation)
         u = np.asarray(actions, dtype=np.float32)
         if u.ndim == 2:
             u = u[None]
@@ -621,7 +611,9 @@ class OraclePolicy(_RecedingHorizonPolicy):
             episode_length = views.episode_length or MAX_EPISODE_STEPS
         if cost == "reward":
             cost = resolve_cost(cost, base.config)
-        return cls(source, preset=preset, seed=seed, episode_length=episode_length, clock=views.clock, cost=cost)
+        policy = cls(source, preset=preset, seed=seed, episode_length=episode_length, clock=views.clock, cost=cost)
+        policy._single_env = views.single
+        return policy
 
     def _start(self, rows: np.ndarray) -> None:
         return None  # the oracle keeps nothing per episode besides the warm starts

@@ -134,13 +134,6 @@ def test_demo_model_and_terrain_arguments(tmp_path):
     )
 
 
-def test_demo_refuses_a_removed_model_with_cli_advice(capsys):
-    with pytest.raises(SystemExit):
-        main(["demo", "--model", "tradyn-ensemble"])
-    err = capsys.readouterr().err
-    assert "no longer shipped" in err and "--model a.safetensors,b.safetensors" in err and "MPCPolicy(" not in err
-
-
 def test_demo_refuses_an_unknown_model(capsys):
     assert main(["demo", "--model", "tradyn-ensembel", "--out", "unused"]) == 2
     err = capsys.readouterr().err
@@ -153,6 +146,27 @@ def test_bad_arguments_are_rejected(capsys):
     assert "positive integer" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["demo", "--terrain", "mars"])
+
+
+def test_a_terrain_image_that_needs_conversion_gets_the_cli_remedy(tmp_path, capsys):
+    from PIL import Image
+
+    from tradyn_env import builtin_terrain
+
+    jpeg = tmp_path / "map.jpg"
+    Image.fromarray(builtin_terrain(0).rgb).save(jpeg)
+    with pytest.raises(SystemExit):
+        main(["demo", "--terrain", str(jpeg)])
+    err = capsys.readouterr().err
+    assert "JPEG is lossy" in err and "pass allow_conversion" not in err  # the command has no such flag
+    fix = f"Terrain.from_png({str(jpeg)!r}, allow_conversion=True).to_png({str(tmp_path / 'map-rgb8.png')!r})"
+    assert fix in err
+    broken = tmp_path / "broken.png"
+    broken.write_bytes(b"\x89PNG\r\n\x1a\n" + b"not a png" * 10)
+    with pytest.raises(SystemExit):
+        main(["demo", "--terrain", str(broken)])
+    err = capsys.readouterr().err
+    assert "cannot read terrain image" in err and "allow_conversion" not in err
 
 
 @pytest.mark.slow
@@ -249,3 +263,32 @@ def test_train_and_data_defaults_come_from_the_configs():
     for f in fields(DataConfig):
         if f.name in data:
             assert data[f.name] == getattr(DataConfig(), f.name), f.name
+
+
+def test_info_reads_the_header_without_torch():
+    code = (
+        "import sys\n"
+        "from tradyn_agent.cli import main\n"
+        "assert main(['info', 'tradyn']) == 0\n"
+        "print('torch loaded' if 'torch' in sys.modules else 'no torch')\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    *rows, loaded = res.stdout.strip().splitlines()
+    assert loaded == "no torch"
+    info = dict(row.split(None, 1) for row in rows)
+    assert info["config.terrain_lookup"] == "True" and info["recipe"] == "tradyn" and info["seed"] == "0"
+    assert info["rebuild"] == "tradyn train --recipe tradyn --seed 0 --threads 1"
+    assert info["recipe_check"].startswith("matches: the package's recipe tradyn has the recorded sha256")
+
+
+def test_info_of_a_file_without_recipe_metadata(tmp_path, capsys):
+    path = shipped("tradyn-no-lookup").save(tmp_path / "plain.safetensors", metadata={})
+    assert main(["info", str(path)]) == 0
+    info = dict(row.split(None, 1) for row in capsys.readouterr().out.strip().splitlines())
+    assert info["config.terrain_lookup"] == "False"
+    assert info["provenance"] == "none recorded (the file has no recipe metadata)"
+    assert info["rebuild"] == "no command: the file records no recipe"
+    assert info["recipe_check"] == "no recipe recorded"
+    assert main(["info", str(tmp_path)]) == 2
+    assert "is a folder" in capsys.readouterr().err
