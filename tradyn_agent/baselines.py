@@ -41,6 +41,7 @@ from gymnasium import spaces
 
 import tradyn_env  # registers TerrainUnicycle-v0
 from tradyn_agent.argtypes import add_threads_arg, positive_int
+from tradyn_agent.files import write_text
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.provenance import describe_file, git_commit, machine_description, package_version, run_metadata
 from tradyn_agent.tables import format_duration, text_table
@@ -446,7 +447,7 @@ def train_baseline(
             "hyperparameters": params,
             "stable_baselines3": _sb3().__version__,
         }
-        record_path.write_text(json.dumps(info, indent=2) + "\n")
+        write_text(record_path, json.dumps(info, indent=2) + "\n")
 
     class Checkpoints(CheckpointCallback):
         """Checkpoints that keep only the newest replay buffer and refresh the JSON record."""
@@ -559,7 +560,7 @@ def _finish_from(latest: tuple[int, Path, Path, Path], out: Path, prefix: str) -
         record = _read_record(out / f"{prefix}.json")
         if record is not None:
             record.update(status="done", env_steps=steps)
-            (out / f"{prefix}.json").write_text(json.dumps(record, indent=2) + "\n")
+            write_text(out / f"{prefix}.json", json.dumps(record, indent=2) + "\n")
     return final
 
 
@@ -817,6 +818,28 @@ def evaluate_agents(
     specs = {str(name): _as_agent(str(name), agent) for name, agent in agents.items()}
     taskset = make_tasks(n_episodes, seed, split)
     return {name: _run_agent(spec, taskset, reward_mode) for name, spec in specs.items()}
+
+
+def evaluate_run(
+    algo: str, seed: int, train_dir: Path, n_tasks: int, split: str, eval_seed: int, reward_mode: str
+) -> dict[str, Any]:
+    """Scores of the final model ``<algo>_seed<seed>.zip`` in ``train_dir`` on the first ``n_tasks``
+    tasks of ``split``/``eval_seed``: mean ``return`` under ``reward_mode``, success, energy, final
+    distance, decision time, and ``per_task`` lists."""
+    agent = load_sb3_agents(train_dir)[f"{algo}_seed{seed}"]
+    metrics = evaluate_agents({"agent": agent}, n_tasks, seed=eval_seed, split=split, reward_mode=reward_mode)["agent"]
+    return {
+        "env_steps": agent.train_env_steps,
+        "wall_time_s": agent.train_wall_time_s,
+        "n_tasks": n_tasks,
+        "reward_mode": reward_mode,
+        "return": metrics["return"],
+        "success_rate": metrics["success_rate"],
+        "energy": metrics["energy"],
+        "final_distance": metrics["final_distance"],
+        "decision_time_s": metrics["decision_time_s"],
+        "per_task": metrics["per_episode"],
+    }
 
 
 # ---------------------------------------------------------------------------------------------

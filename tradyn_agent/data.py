@@ -27,6 +27,7 @@ from tqdm.auto import tqdm
 
 import tradyn_env
 from tradyn_agent.calibration import record_calibration
+from tradyn_agent.files import atomic_path
 from tradyn_agent.model import ACTION_DIM, OBS_DIM
 from tradyn_env.noise import COLORED_NOISE_SCALE, colored_noise_actions
 from tradyn_env.task import noisy_map
@@ -357,9 +358,8 @@ def save_dataset(dataset: Dataset, path: str | PathLike) -> Path:
         split: Split = getattr(dataset, name)
         for key in ("obs", "actions", "params", "terrain"):
             arrays[f"{name}_{key}"] = getattr(split, key)
-    tmp = path.with_name(path.name + ".tmp.npz")
-    np.savez(tmp, **arrays)
-    tmp.replace(path)
+    with atomic_path(path) as tmp:
+        np.savez(tmp, **arrays)
     return path
 
 

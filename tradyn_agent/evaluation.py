@@ -21,6 +21,7 @@ from scipy.stats import wilcoxon
 from tqdm.auto import tqdm
 
 from tradyn_agent.costs import resolve_cost
+from tradyn_agent.files import atomic_path
 from tradyn_agent.interrupts import JobInterrupted, raise_if_stopped, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.model import OBS_DIM, TradynModel
 from tradyn_agent.planning import PlannerConfig, get_preset
@@ -283,10 +284,8 @@ def evaluate_planning(
                 res = run_planning(factory, taskset, cal, progress=progress, desc=f"{variant} seed {i}", **env_kwargs)
             except JobInterrupted as exc:
                 raise JobInterrupted(exc.signum, f"planning {exc.message} (run dropped); {stored}") from None
-            tmp = path.with_suffix(".tmp")
-            with open(tmp, "wb") as f:  # whole files only: a run file is complete or absent
+            with atomic_path(path) as tmp, open(tmp, "wb") as f:  # a run file is complete or absent
                 np.savez(f, config=np.array(key), **res)
-            tmp.replace(path)
             results[(variant, i)] = res
     provenance = run_metadata(models, taskset, preset, env=env_kwargs, bf16=bf16, cost=cost)
     return summarize_planning(results, out, taskset, provenance)

@@ -29,6 +29,7 @@ from tqdm.auto import tqdm
 
 from tradyn_agent.bf16 import bf16_autocast, bf16_products
 from tradyn_agent.data import Batch, Dataset, load_dataset, sample_batch
+from tradyn_agent.files import atomic_path
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
@@ -397,9 +398,8 @@ class Trainer:
             "gen": self.gen.get_state(),
             "config": json.dumps(asdict(self.cfg)),
         }
-        tmp = self.ckpt_path.with_suffix(".tmp")
-        torch.save(state, tmp)
-        tmp.replace(self.ckpt_path)
+        with atomic_path(self.ckpt_path) as tmp:
+            torch.save(state, tmp)
         self.model.save(self.out / "last.safetensors")
 
     def load_checkpoint(self) -> None:

@@ -33,8 +33,10 @@ from tradyn_agent.baselines import (
     HYPERPARAMS,
     REWARD_MODE,
     check_hyperparams,
+    evaluate_run,
     train_baseline,
 )
+from tradyn_agent.files import write_json
 
 if TYPE_CHECKING:
     import optuna
@@ -193,8 +195,6 @@ def run_trials(
     scores, so the retry resumes the training. A finished trial's folder keeps only
     :data:`TRAIN_FILES_KEPT`.
     """
-    from tradyn_agent.sweeps.jobs import write_json
-
     optuna = _optuna()
     states = optuna.trial.TrialState
     folder = Path(folder)
@@ -247,8 +247,6 @@ def _train_and_score(
     train_seed: int,
 ) -> tuple[float, Any, list[dict[str, Any]]]:
     """Train to each budget, report its score; ``(last score, COMPLETE or PRUNED, curve)``."""
-    from tradyn_agent.sweeps.jobs import evaluate_checkpoint, write_json
-
     states = _optuna().trial.TrialState
     train_dir = trial_dir / "train"
     curve_path = trial_dir / "curve.json"
@@ -258,7 +256,7 @@ def _train_and_score(
         done = next((point for point in curve if point["budget"] == budget), None)
         if done is None:
             train_baseline(algo, budget, train_seed, train_dir, progress=False, hyperparams=params, reward_mode=mode)
-            done = {"budget": budget, **evaluate_checkpoint(algo, train_seed, train_dir, *evaluation)}
+            done = {"budget": budget, **evaluate_run(algo, train_seed, train_dir, *evaluation)}
             done.pop("per_task")
             curve.append(done)
             write_json(curve_path, curve)

@@ -154,6 +154,25 @@ def episode_returns(
     return out
 
 
+def terminal_return(
+    start_distance: np.ndarray, final_distance: np.ndarray, energy: np.ndarray, config: EnvConfig | None = None
+) -> np.ndarray:
+    """The undiscounted return of whole episodes under ``reward_mode="terminal"`` from what every
+    evaluation records: ``w_d (d_0 - d_T) - w_e E`` plus the success bonus where ``d_T`` is within
+    the success radius (the shaping telescopes; :func:`tradyn_env.env.step_reward`).
+
+    Args:
+        start_distance: distance to the goal at the start (m), broadcast against the others.
+        final_distance: distance after the last step (m).
+        energy: sum of squared clipped throttle over the episode.
+        config: reward settings (default: the env's, in the terminal mode).
+    """
+    config = mode_config(EnvConfig() if config is None else config, "terminal")
+    d0, dt = np.asarray(start_distance, dtype=float), np.asarray(final_distance, dtype=float)
+    bonus = config.success_bonus * (dt < config.success_radius)
+    return config.distance_weight * (d0 - dt) - config.energy_weight * np.asarray(energy, dtype=float) + bonus
+
+
 @dataclass(frozen=True)
 class Evaluation:
     """Per-task scores of one policy on a task set, and their aggregates.

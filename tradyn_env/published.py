@@ -48,13 +48,15 @@ def reward_weights(config: EnvConfig | None = None) -> dict[str, Any]:
     return reward_settings(config)
 
 
-def table_header(reference: str) -> list[str]:
-    """The header and alignment lines of the benchmark table, with ``reference``'s P columns."""
+def table_header(reference: str, leading: tuple[str, ...] = ()) -> list[str]:
+    """The header and alignment lines of the benchmark table, with ``reference``'s P columns and
+    the score columns ``leading`` before the success columns."""
+    first = "".join(f"| {name} " for name in leading)
     return [
         "| agent | runs | env steps | training wall time | CPU-hours | decision time/step "
-        "| success@5cm IQM | success@5cm mean | energy IQM | energy mean "
+        f"{first}| success@5cm IQM | success@5cm mean | energy IQM | energy mean "
         f"| P({reference} better): success | P({reference} better): energy |",
-        "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|" + "---:|" * (11 + len(leading)),
     ]
 
 

@@ -25,6 +25,7 @@ import numpy as np
 import torch
 
 from tradyn_agent.data import Dataset, generate_dataset, load_dataset, save_dataset
+from tradyn_agent.files import write_text
 from tradyn_agent.model import TradynModel, interpolate_weights
 from tradyn_agent.provenance import git_commit, package_version
 from tradyn_agent.recipes.spec import InterpolateStage, Recipe, TrainStage, load_recipe
@@ -167,9 +168,7 @@ def _open_run(rec: Recipe, out: Path, seed: int) -> dict:
 
 
 def _write_state(out: Path, state: dict) -> None:
-    tmp = out / "run.json.tmp"
-    tmp.write_text(json.dumps(state, indent=2) + "\n")
-    tmp.replace(out / "run.json")
+    write_text(out / "run.json", json.dumps(state, indent=2) + "\n")
 
 
 def _dataset(

@@ -19,7 +19,6 @@ import copy
 import dataclasses
 import hashlib
 import json
-import os
 import time
 import traceback
 from collections.abc import Callable, Mapping
@@ -28,6 +27,7 @@ from pathlib import Path
 from typing import Any
 
 import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0 in every worker that runs a job
+from tradyn_agent.files import write_json
 from tradyn_agent.interrupts import JobInterrupted
 from tradyn_agent.provenance import machine_description, run_metadata
 
@@ -128,13 +128,6 @@ def check_config(kind: JobKind, config: Mapping[str, Any], job: str) -> dict[str
             )
         out[name] = float(value) if spec.types is float else value
     return out
-
-
-def write_json(path: Path, data: Any) -> None:
-    """Write ``data`` to ``path`` atomically (a killed job leaves no half-written result)."""
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, path)
 
 
 def run_job(kind: str, name: str, config: dict[str, Any], folder: str, threads: int) -> dict[str, Any]:
@@ -275,34 +268,10 @@ def _prepare_baseline(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
     return config
 
 
-def evaluate_checkpoint(
-    algo: str, seed: int, train_dir: Path, n_tasks: int, split: str, eval_seed: int, reward_mode: str
-) -> dict[str, Any]:
-    """Scores of the final model ``<algo>_seed<seed>.zip`` in ``train_dir`` on the first ``n_tasks``
-    tasks of ``split``/``eval_seed``: mean ``return`` under ``reward_mode``, success, energy, final
-    distance, decision time, and ``per_task`` lists."""
-    from tradyn_agent.baselines import evaluate_agents, load_sb3_agents
-
-    agent = load_sb3_agents(train_dir)[f"{algo}_seed{seed}"]
-    metrics = evaluate_agents({"agent": agent}, n_tasks, seed=eval_seed, split=split, reward_mode=reward_mode)["agent"]
-    return {
-        "env_steps": agent.train_env_steps,
-        "wall_time_s": agent.train_wall_time_s,
-        "n_tasks": n_tasks,
-        "reward_mode": reward_mode,
-        "return": metrics["return"],
-        "success_rate": metrics["success_rate"],
-        "energy": metrics["energy"],
-        "final_distance": metrics["final_distance"],
-        "decision_time_s": metrics["decision_time_s"],
-        "per_task": metrics["per_episode"],
-    }
-
-
 def _run_baseline(config: dict[str, Any], folder: Path) -> dict[str, Any]:
     """Train to each budget in turn (``train_baseline`` resumes from the previous one), evaluating
     every checkpoint; evaluations are kept in ``curve.json`` so a killed job resumes too."""
-    from tradyn_agent.baselines import train_baseline
+    from tradyn_agent.baselines import evaluate_run, train_baseline
 
     algo, seed = config["algo"], config["seed"]
     train_dir = folder / "train"
@@ -316,11 +285,11 @@ def _run_baseline(config: dict[str, Any], folder: Path) -> dict[str, Any]:
         train_baseline(
             algo, budget, seed, train_dir, progress=False, hyperparams=config["hyperparams"], reward_mode=mode
         )
-        curve.append({"budget": budget, **evaluate_checkpoint(algo, seed, train_dir, *evaluation)})
+        curve.append({"budget": budget, **evaluate_run(algo, seed, train_dir, *evaluation)})
         write_json(curve_path, curve)
     final = None
     if config["final_tasks"] is not None:
-        final = evaluate_checkpoint(algo, seed, train_dir, config["final_tasks"], *evaluation[1:])
+        final = evaluate_run(algo, seed, train_dir, config["final_tasks"], *evaluation[1:])
     return {
         "algo": algo,
         "seed": seed,

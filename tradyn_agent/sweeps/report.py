@@ -37,9 +37,11 @@ from tradyn_agent.provenance import git_commit, machine_description, short_commi
 from tradyn_agent.sweeps.jobs import RESULT_FILE
 from tradyn_agent.sweeps.runner import SWEEP_RECORD, sweep_status
 from tradyn_agent.tables import format_duration
+from tradyn_env.benchmark import terminal_return
 from tradyn_env.published import score_cells, table_header
-from tradyn_env.stats import Interval, iqm, score_summary, stratified_bootstrap_ci
+from tradyn_env.stats import Interval, format_interval, iqm, mean, score_summary, stratified_bootstrap_ci
 from tradyn_env.task import EnvConfig
+from tradyn_env.tasks import make_tasks
 
 SUCCESS_RADIUS_M = EnvConfig.success_radius
 """Success: final distance to the goal below this (m), the env's ``is_success``."""
@@ -69,6 +71,8 @@ class AgentRuns:
         name: e.g. ``"ppo"``, ``"MPC +T+C"``, ``"oracle"``, ``"random"``.
         success: (runs, tasks) 1.0 where the final distance is below :data:`SUCCESS_RADIUS_M`.
         energy: (runs, tasks) sum of squared throttle per episode.
+        returns: (runs, tasks) episode return under the benchmark's objective
+            (``reward_mode="terminal"``, default weights; :func:`~tradyn_env.benchmark.terminal_return`).
         jobs: the sweep jobs the scores come from.
         env_steps: training env steps per run (empty: no online training).
         dataset_env_steps: env steps of the dataset its dynamics model was trained on (MPC).
@@ -81,6 +85,7 @@ class AgentRuns:
     name: str
     success: np.ndarray
     energy: np.ndarray
+    returns: np.ndarray
     jobs: tuple[str, ...] = ()
     env_steps: tuple[int, ...] = ()
     dataset_env_steps: int | None = None
@@ -93,12 +98,13 @@ class AgentRuns:
 @dataclass(frozen=True)
 class Curve:
     """A baseline's learning curve: ``env_steps`` (checkpoints,) mean over seeds, and per-task
-    ``success`` / ``energy`` of shape (checkpoints, seeds, tasks)."""
+    ``success`` / ``energy`` / ``returns`` of shape (checkpoints, seeds, tasks)."""
 
     algo: str
     env_steps: np.ndarray
     success: np.ndarray
     energy: np.ndarray
+    returns: np.ndarray
 
 
 @dataclass
@@ -157,6 +163,18 @@ def _success(distance: Any) -> np.ndarray:
     return (np.asarray(distance, dtype=float) < SUCCESS_RADIUS_M).astype(float)
 
 
+def start_distances(split: str, seed: int, n_tasks: int) -> np.ndarray:
+    """(n_tasks,) distance from start to goal (m) of the first ``n_tasks`` tasks of ``split``/``seed``."""
+    tasks = make_tasks(n_tasks, seed, split).tasks
+    return np.array([np.hypot(*(np.asarray(t.state[:2], dtype=float) - t.goal)) for t in tasks])
+
+
+def _returns(distance: Any, energy: Any, start: np.ndarray) -> np.ndarray:
+    """Returns under the benchmark's objective of episodes (..., tasks) from the first tasks of a set."""
+    distance = np.asarray(distance, dtype=float)
+    return terminal_return(start[: distance.shape[-1]], distance, energy)
+
+
 def _cpu_seconds(records: list[dict[str, Any]]) -> float | None:
     if any("threads" not in r for r in records):
         return None
@@ -193,10 +211,15 @@ def _baseline(algo: str, records: list[dict[str, Any]]) -> tuple[AgentRuns, Curv
     }
     if len(tasksets) != 1:
         raise ValueError(f"the final evaluations of {algo} ({names}) use different task sets {sorted(tasksets)}")
+    split, seed, n_tasks = next(iter(tasksets))
+    start = start_distances(split, seed, n_tasks)
+    distance = np.array([f["per_task"]["final_distance"] for f in final], dtype=float)
+    energy = np.array([f["per_task"]["energy"] for f in final], dtype=float)
     row = AgentRuns(
         name=algo,
-        success=np.array([_success(f["per_task"]["final_distance"]) for f in final]),
-        energy=np.array([f["per_task"]["energy"] for f in final], dtype=float),
+        success=_success(distance),
+        energy=energy,
+        returns=_returns(distance, energy, start),
         jobs=tuple(names),
         env_steps=tuple(int(f["env_steps"]) for f in final),
         train_wall_time_s=tuple(float(f["wall_time_s"]) for f in final),
@@ -214,6 +237,7 @@ def _baseline(algo: str, records: list[dict[str, Any]]) -> tuple[AgentRuns, Curv
         np.mean([[c["env_steps"] for c in r["result"]["checkpoints"]] for r in records], axis=0),
         _success(per_task("final_distance")),
         per_task("energy"),
+        _returns(per_task("final_distance"), per_task("energy"), start),
     )
     return row, curve, tasksets.pop(), curve_tasks.pop()
 
@@ -252,9 +276,10 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
         return None, taskset, f"{variant}: its done shards {list(names)} cover {len(owner)} of {n_tasks} tasks"
     model = first["result"]["model"]
     row = AgentRuns(
-        name="oracle" if variant == "oracle" else f"MPC {variant}",
+        name=_planning_name(variant, first["result"].get("cost", "paper")),
         success=_success(distance)[None],
         energy=energy[None],
+        returns=_returns(distance, energy, start_distances(*taskset))[None],
         jobs=names,
         dataset_env_steps=recipe_env_steps(model),
         cpu_seconds=_cpu_seconds(records),
@@ -262,6 +287,13 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
         batched=True,
     )
     return row, taskset, None
+
+
+def _planning_name(variant: str, cost: str) -> str:
+    """The table's name of a planning variant: the reward cost is the benchmark's; the paper
+    cost gets a tag (MPC with ``cost="paper"`` is a row of its own)."""
+    name = "oracle" if variant == "oracle" else f"MPC {variant}"
+    return name if cost == "reward" else f"{name} (paper cost)"
 
 
 def _read(reader: Callable[[str, list[dict[str, Any]]], Any], group: str, records: list[dict[str, Any]]) -> Any:
@@ -282,10 +314,12 @@ def random_agent(tasks: tuple[str, int, int], seed: int = 0) -> AgentRuns:
     policy = RandomPolicy(env.action_space, seed=seed)
     env.close()
     m = evaluate_agents({"random": policy}, n_tasks, seed=task_seed, split=split)["random"]
+    distance, energy = m["per_episode"]["final_distance"], m["per_episode"]["energy"]
     return AgentRuns(
         name="random",
-        success=_success(m["per_episode"]["final_distance"])[None],
-        energy=np.array(m["per_episode"]["energy"], dtype=float)[None],
+        success=_success(distance)[None],
+        energy=np.array(energy, dtype=float)[None],
+        returns=_returns(distance, energy, start_distances(split, task_seed, n_tasks))[None],
         decision_time_s=m["decision_time_s"],
     )
 
@@ -302,12 +336,12 @@ def load_results(out: str | Path, random: bool = True) -> SweepResults:
     counts = {state: sum(s.status == state for s in statuses) for state in ("done", "failed", "pending")}
     records = [json.loads((s.folder / RESULT_FILE).read_text()) for s in statuses if s.status == "done"]
     baselines: dict[str, list[dict]] = {}
-    planning: dict[str, list[dict]] = {}
+    planning: dict[tuple[str, str], list[dict]] = {}  # (variant, cost): a cost is a row of its own
     for r in records:
         if r["kind"] == "baseline":
             baselines.setdefault(r["result"]["algo"], []).append(r)
         elif r["kind"] == "planning":
-            planning.setdefault(r["result"]["variant"], []).append(r)
+            planning.setdefault((r["result"]["variant"], r["result"].get("cost", "paper")), []).append(r)
     if not baselines and not planning:
         raise ValueError(f"{out} has no done baseline or planning job ({counts})")
     agents: dict[str, AgentRuns] = {}
@@ -320,7 +354,7 @@ def load_results(out: str | Path, random: bool = True) -> SweepResults:
         agents[algo] = row
         tasksets.setdefault(taskset, []).append(algo)
         curve_tasks.setdefault(n_curve, []).append(algo)
-    for variant, shards in planning.items():
+    for (variant, _), shards in planning.items():
         row, taskset, why = _read(_planning, variant, shards)
         if row is None:
             left_out.append(why)
@@ -370,9 +404,13 @@ def load_results(out: str | Path, random: bool = True) -> SweepResults:
 def summarize(agent: AgentRuns, reference: AgentRuns | None, reps: int = 2000, seed: int = 0) -> dict[str, Interval]:
     """:func:`tradyn_env.stats.score_summary` of ``agent``: IQM and mean of success and energy
     with 95 % stratified bootstrap intervals over runs, and the probability that ``reference``
-    (when given and not ``agent``) improves on it (keys ``p_success``, ``p_energy``)."""
+    (when given and not ``agent``) improves on it (keys ``p_success``, ``p_energy``); and the
+    same IQM and mean of the return (``return_iqm``, ``return_mean``)."""
     ref = None if reference is None or reference is agent else (reference.success, reference.energy)
-    return score_summary(agent.success, agent.energy, ref, reps=reps, seed=seed)
+    summary = score_summary(agent.success, agent.energy, ref, reps=reps, seed=seed)
+    for name, aggregate in (("return_iqm", iqm), ("return_mean", mean)):
+        summary[name] = stratified_bootstrap_ci(aggregate, agent.returns, reps=reps, seed=seed)
+    return summary
 
 
 # ---------------------------------------------------------------------------------------------
@@ -402,8 +440,14 @@ def cost_cells(agent: AgentRuns) -> list[str]:
     ]
 
 
+RETURN_COLUMNS = ("return IQM", "return mean")
+"""The table's first score columns: the return under the benchmark's objective."""
+
+
 def _row(agent: AgentRuns, s: dict[str, Interval]) -> str:
-    return "| " + " | ".join([agent.name, *cost_cells(agent), *score_cells(s, agent.success.shape[0])]) + " |"
+    runs = agent.success.shape[0]
+    returns = [format_interval(s["return_iqm"], runs, 1, 2), format_interval(s["return_mean"], runs, 1, 2)]
+    return "| " + " | ".join([agent.name, *cost_cells(agent), *returns, *score_cells(s, runs)]) + " |"
 
 
 def _provenance(results: SweepResults, commit: str | None = None) -> str:
@@ -453,12 +497,16 @@ def report_markdown(
         MARKER_START,
         _provenance(results, commit),
         "",
-        *table_header(REFERENCE),
+        *table_header(REFERENCE, RETURN_COLUMNS),
     ]
     lines += [_row(agent, summarize(agent, reference, reps)) for agent in results.agents.values()]
     notes = [
         f"Every agent on the same {n_tasks} tasks of the {split}/{seed} set, {EPISODE_STEPS} steps, no early "
-        f"termination. Success: final distance below {100 * SUCCESS_RADIUS_M:.0f} cm; energy: sum of squared "
+        "termination. Return: the undiscounted episode return under the objective every agent is asked for, "
+        '`reward_mode="terminal"` with its default weights (25 x the decrease of the distance to the goal, in m, '
+        "minus 0.5 x the throttle energy; higher is better): the baselines train on it, MPC and the oracle plan "
+        'with `cost="reward"` for it, rows marked "paper cost" plan with the paper\'s cost instead. '
+        f"Success: final distance below {100 * SUCCESS_RADIUS_M:.0f} cm; energy: sum of squared "
         "throttle per episode (lower is better). A run is one training seed (baselines: the final model); "
         f"MPC, oracle and random have one run. IQM and mean over runs x tasks, with 95 % stratified bootstrap "
         f"intervals over runs ({reps} replicates; none for one run). "
@@ -506,7 +554,7 @@ def _cost_note(results: SweepResults) -> str:
 def _caption(results: SweepResults) -> str:
     split, seed, _ = results.tasks
     return (
-        f"*Learning curves: success at {100 * SUCCESS_RADIUS_M:.0f} cm and throttle energy of each checkpoint on "
+        f"*Learning curves: return, success at {100 * SUCCESS_RADIUS_M:.0f} cm and throttle energy of each checkpoint on "
         f"the first {results.curve_tasks} tasks of the {split}/{seed} set against training env steps (log axis); "
         "lines: IQM over seeds x tasks, bands: 95 % stratified bootstrap intervals over seeds. "
         f"{REFERENCE}: one point at the env steps of the datasets its model's recipe generates "
@@ -520,19 +568,20 @@ def _caption(results: SweepResults) -> str:
 
 
 def plot_learning_curves(results: SweepResults, path: str | Path, reps: int = 2000) -> Path:
-    """Success and energy against env steps (log x): IQM over seeds with 95 % stratified bootstrap
+    """Return, success and energy against env steps (log x): IQM over seeds with 95 % stratified bootstrap
     bands per algorithm, and MPC +T+C as a point at its model's training env steps. Returns ``path``."""
     if not results.curves:
         raise ValueError("no baseline results: nothing to plot")
     from matplotlib.figure import Figure
 
-    fig = Figure(figsize=(10.0, 4.0), layout="constrained")
+    fig = Figure(figsize=(14.0, 4.0), layout="constrained")
     panels = (
+        ("returns", 'return (reward_mode="terminal")', 1.0),
         ("success", f"success within {100 * SUCCESS_RADIUS_M:.0f} cm [%]", 100.0),
         ("energy", "throttle energy [sum of u^2]", 1.0),
     )
     reference = results.agents.get(REFERENCE)
-    for ax, (metric, label, scale) in zip(fig.subplots(1, 2), panels, strict=True):
+    for ax, (metric, label, scale) in zip(fig.subplots(1, len(panels)), panels, strict=True):
         for curve in results.curves.values():
             values = (
                 np.array([stratified_bootstrap_ci(iqm, scores, reps=reps) for scores in getattr(curve, metric)]) * scale
@@ -553,7 +602,7 @@ def plot_learning_curves(results: SweepResults, path: str | Path, reps: int = 20
         if metric == "success":
             ax.set_ylim(-2, 102)
             ax.legend(fontsize=8)
-        else:
+        elif metric == "energy":
             ax.set_ylim(bottom=0)
     split, seed, _ = results.tasks
     fig.suptitle(
