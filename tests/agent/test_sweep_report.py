@@ -17,6 +17,7 @@ from tradyn_agent.sweeps.report import (
     cluster_hours,
     load_results,
     recipe_env_steps,
+    start_distances,
     summarize,
     write_sweep_report,
 )
@@ -63,9 +64,12 @@ def _baseline(algo: str, seed: int, success: list[int], energy: list[float], wal
     }
 
 
-def _planning(variant: str, start: int, stop: int, success: list[int], energy: list[float], seconds: float) -> dict:
+def _planning(
+    variant: str, start: int, stop: int, success: list[int], energy: list[float], seconds: float, cost="reward"
+) -> dict:
     return {
         "variant": variant,
+        "cost": cost,
         "model": None if variant == "oracle" else "tradyn",
         "planner": {"population": 16},
         "split": "test",
@@ -118,6 +122,8 @@ def _jobs() -> dict[str, tuple[str, dict | None, float]]:
     jobs["plan-oracle"] = ("planning", _planning("oracle", 0, 8, [1] * N_TASKS, [0.4] * N_TASKS, 0.5), 1.0)
     jobs["plan-T-C-tasks0"] = ("planning", _planning("-T-C", 0, 4, [1] * N_TASKS, [0.6] * N_TASKS, 2.0), 10.0)
     jobs["plan-T-C-tasks4"] = ("planning", None, 0.0)  # pending: -T-C is incomplete
+    paper = _planning("+T+C", 0, 8, [1] * N_TASKS, [0.45] * N_TASKS, 4.0, cost="paper")
+    jobs["plan+T+C-paper"] = ("planning", paper, 5.0)  # the paper's cost: a row of its own
     return jobs
 
 
@@ -128,8 +134,8 @@ def sweep_out(tmp_path) -> Path:
 
 def test_results_and_aggregates_by_hand(sweep_out):
     results = load_results(sweep_out, random=False)
-    assert results.counts == {"done": 9, "failed": 1, "pending": 1}
-    assert list(results.agents) == ["sac", "ppo", REFERENCE, "oracle"]
+    assert results.counts == {"done": 10, "failed": 1, "pending": 1}
+    assert list(results.agents) == ["sac", "ppo", REFERENCE, "oracle", f"{REFERENCE} (paper cost)"]
     assert results.tasks == ("test", 0, N_TASKS) and results.curve_tasks == CURVE_TASKS
     assert results.left_out == ["-T-C: its done shards ['plan-T-C-tasks0'] cover 4 of 8 tasks"]
     sac, mpc = results.agents["sac"], results.agents[REFERENCE]
@@ -141,6 +147,12 @@ def test_results_and_aggregates_by_hand(sweep_out):
     )
     # Two datasets (paper, from rest), each (10,000 + 5,000 settings) x 2 trajectories x 100 steps.
     assert recipe_env_steps("tradyn") == 6_000_000
+    # The objective's return, 25 (d_0 - d_T) - 0.5 E, from each task's start distance.
+    start = start_distances("test", 0, N_TASKS)
+    assert start.shape == (N_TASKS,) and np.all((start > 0) & (start < np.sqrt(2)))
+    sac_distance = np.array([_distances(row) for row in SAC_SUCCESS])
+    np.testing.assert_allclose(sac.returns, 25.0 * (start - sac_distance) - 0.5 * sac.energy)
+    assert mpc.returns.shape == (1, N_TASKS)
 
     s = summarize(sac, mpc, reps=500)
     # 16 ones, 8 zeros: the IQM drops 6 zeros and 6 ones, leaving 2 zeros and 10 ones.
@@ -150,6 +162,8 @@ def test_results_and_aggregates_by_hand(sweep_out):
     p = (0.5 + 2 / 3 + 2 / 3 + 1 + 0.5 + 5 / 6 + 0.5 + 1 / 6) / 8
     assert s["p_success"][0] == pytest.approx(p)
     assert s["p_energy"][0] == pytest.approx(7 / 8)  # lower energy on every task but 7
+    assert s["return_mean"][0] == pytest.approx(sac.returns.mean())
+    assert s["return_iqm"][0] == pytest.approx(np.sort(sac.returns.ravel())[6:18].mean())
     for value in s.values():
         assert value[1] <= value[0] <= value[2]
     assert "p_success" not in summarize(mpc, mpc, reps=10)
@@ -160,29 +174,38 @@ def test_results_and_aggregates_by_hand(sweep_out):
     np.testing.assert_array_equal(curve.energy[0, 1], [9 + 6.0, 10 + 6.0, 11 + 6.0, 12 + 6.0])
 
 
+def results_sac(sweep_out):
+    return load_results(sweep_out, random=False).agents["sac"]
+
+
 def test_cli_writes_table_and_figure_next_to_the_report(sweep_out, capsys):
     assert main(["sweep", "report", str(sweep_out), "--reps", "300"]) == 0
     printed = capsys.readouterr().out
-    assert "9 of 11 jobs done; left out: 1 failed, 1 pending" in printed and "-T-C: its done shards" in printed
+    assert "10 of 12 jobs done; left out: 1 failed, 1 pending" in printed and "-T-C: its done shards" in printed
     text = (sweep_out / "report.md").read_text()
     assert (sweep_out / "report-learning-curves.png").stat().st_size > 0
     assert "![learning curves](report-learning-curves.png)" in text
-    assert "9 of 11 jobs done (1 failed, 1 pending: left out)" in text and "sha256 abababababab" in text
+    assert "10 of 12 jobs done (1 failed, 1 pending: left out)" in text and "sha256 abababababab" in text
     assert "jobs ran at commit abc1234, tradyn 0.2.0, 2-core CPU (x86_64), 2 thread(s) per job" in text
     rows = {line.split(" | ")[0][2:]: line.split(" | ") for line in text.splitlines() if line.startswith("| ")}
     sac = rows["sac"]
     assert sac[1:6] == ["3", "10,000", "15.0 min", "6.00", "0.30 ms"]  # wall 600/900/1200 s, 3 x 1 h x 2 threads
-    assert sac[6].startswith("83.3 % [") and sac[7].startswith("66.7 % [") and sac[9].startswith("12.50 [")
+    assert sac[6].startswith(f"{summarize(results_sac(sweep_out), None, 300)['return_iqm'][0]:.2f} [")
+    assert sac[8].startswith("83.3 % [") and sac[9].startswith("66.7 % [") and sac[11].startswith("12.50 [")
     mpc = rows[REFERENCE]
     assert mpc[1:6] == ["1", "6,000,000 (dataset)", "-", "0.02", "12.50 ms (batched)"]
     # 8 entries: the IQM drops the lowest 2 and the highest 2 (0/1 and 0.5/30 on task 7).
-    assert mpc[6:] == ["100.0 %", "87.5 %", "0.50", "4.19", "-", "- |"]  # one run: no intervals
-    assert rows["ppo"][6] == "0.0 % [0.0, 0.0]" and rows["ppo"][10] == "0.94 [0.94, 0.94]"  # (7 + 0.5) / 8
+    assert mpc[8:] == ["100.0 %", "87.5 %", "0.50", "4.19", "-", "- |"]  # one run: no intervals
+    assert "[" not in mpc[6] and "[" not in mpc[7]
+    assert rows["ppo"][8] == "0.0 % [0.0, 0.0]" and rows["ppo"][12] == "0.94 [0.94, 0.94]"  # (7 + 0.5) / 8
+    assert rows[f"{REFERENCE} (paper cost)"][8] == "100.0 %"
+    assert "| return IQM | return mean | success@5cm IQM |" in text and 'reward_mode="terminal"' in text
     assert rows["oracle"][2] == "-"
     random = rows["random"]
-    assert random[1] == "1" and random[5].endswith(" ms") and 0 <= float(random[7].split()[0]) <= 100
+    assert random[1] == "1" and random[5].endswith(" ms") and 0 <= float(random[9].split()[0]) <= 100
+    assert float(random[7]) < 0  # random actions drive away from the goal on average
     # Done jobs x 2 threads: 3 SAC x 3600 s, 2 PPO x 90 s, planning 10 + 20 + 1 + 10 s.
-    assert "Cost: the 9 done jobs took 6.1 CPU-hours" in text and "the longest, `sac-seed0`, 2.00 h" in text
+    assert "Cost: the 10 done jobs took 6.1 CPU-hours" in text and "the longest, `sac-seed0`, 2.00 h" in text
     assert "2 cores 4.0 h, 4 cores 2.0 h, 8 cores 2.0 h" in text  # 2 cores: two SAC jobs on one
 
 
@@ -274,6 +297,7 @@ vary = { seed = [0, 1] }
 kind = "planning"
 name = "plan{variant}-{tasks[0]}"
 n_tasks = 3
+cost = "reward"
 planner = { horizon = 4, population = 8, elites = 2, iterations = 1 }
 vary = { variant = ["+T+C", "oracle"], tasks = [[0, 2], [2, 3]] }
 """
