@@ -31,7 +31,7 @@ import torch.nn.functional as F
 
 import tradyn_env  # noqa: F401 - registers the env
 from tradyn_agent import MPCPolicy, bf16
-from tradyn_agent.benchmarking import write_section
+from tradyn_agent.files import write_marked_section
 from tradyn_agent.provenance import machine_description, short_commit
 from tradyn_agent.runtime import native_bf16_cpu
 
@@ -111,7 +111,7 @@ def main() -> None:
     body = "\n".join(lines)
     print(body)
     if not args.no_write:
-        write_section(Path(__file__).resolve().parents[1] / "docs" / "bf16.md", "bench-bf16", body)
+        write_marked_section(Path(__file__).resolve().parents[1] / "docs" / "bf16.md", "bench-bf16", body)
 
 
 if __name__ == "__main__":

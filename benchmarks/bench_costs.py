@@ -90,7 +90,7 @@ def main() -> None:
         print(json.dumps(worker(cost, int(tasks), int(steps), int(threads))))
         return
 
-    from tradyn_agent.benchmarking import write_section
+    from tradyn_agent.files import write_marked_section
     from tradyn_agent.provenance import machine_description, short_commit
 
     with tempfile.TemporaryDirectory() as tmp:
@@ -135,7 +135,7 @@ def main() -> None:
     table = "\n".join(lines)
     print(table)
     if args.write_docs:
-        write_section(ROOT / "docs" / "performance.md", "bench-costs", table)
+        write_marked_section(ROOT / "docs" / "performance.md", "bench-costs", table)
 
 
 if __name__ == "__main__":

@@ -35,12 +35,12 @@ import gymnasium as gym
 import numpy as np
 
 import tradyn_env
+from tradyn_agent.files import write_marked_section
 from tradyn_agent.provenance import short_commit
 from tradyn_env.dynamics import RobotParams, exact_step_arrays
 from tradyn_env.terrain import TRAIN_TERRAINS, builtin_terrain
 
-START = "<!-- env-bench:start -->"
-END = "<!-- env-bench:end -->"
+SECTION = "env-bench"
 DOC = Path(__file__).resolve().parents[1] / "docs" / "performance.md"
 VECTOR_SIZES = (1, 64, 1024, 4096)
 
@@ -188,7 +188,6 @@ def run_benchmarks(quick: bool, repeats: int, note: str = DEFAULT_NOTE) -> str:
 
     date = _dt.datetime.now().strftime("%Y-%m-%d %H:%M")
     lines = [
-        START,
         "## Environment",
         "",
         f"Measured by `python benchmarks/bench_env.py`{' --quick' if quick else ''} on {date} "
@@ -208,24 +207,8 @@ def run_benchmarks(quick: bool, repeats: int, note: str = DEFAULT_NOTE) -> str:
         + f"; load average (1/5/15 min) {load_before} before, {load_after} after.",
         "",
         note,
-        END,
     ]
     return "\n".join(lines)
-
-
-def write_section(section: str, path: Path = DOC) -> None:
-    if path.exists():
-        text = path.read_text()
-        if START in text and END in text and text.index(START) < text.index(END):
-            head, rest = text.split(START, 1)
-            _, tail = rest.split(END, 1)
-            text = head + section + tail
-        else:
-            text = text.rstrip("\n") + "\n\n" + section + "\n"
-    else:
-        path.parent.mkdir(parents=True, exist_ok=True)
-        text = "# Performance\n\n" + section + "\n"
-    path.write_text(text)
 
 
 def main() -> None:
@@ -240,7 +223,7 @@ def main() -> None:
     section = run_benchmarks(args.quick, args.repeats, args.note)
     print(section)
     if not args.no_write:
-        write_section(section)
+        write_marked_section(DOC, SECTION, section, title="# Performance")
         print(f"\nupdated {DOC}")
 
 

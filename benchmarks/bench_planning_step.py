@@ -41,7 +41,7 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
 import tradyn_env  # noqa: F401 - registers the env
-from tradyn_agent.benchmarking import write_section
+from tradyn_agent.files import write_marked_section
 from tradyn_agent.model import TradynModel
 from tradyn_agent.policy import MPCPolicy
 from tradyn_agent.pretrained import load_pretrained
@@ -248,7 +248,7 @@ def main() -> None:
     body = report(args, results, commit, (load_before, load_after))
     print(body)
     if not args.no_write:
-        write_section(ROOT / "docs" / "performance.md", args.section, body)
+        write_marked_section(ROOT / "docs" / "performance.md", args.section, body)
 
 
 if __name__ == "__main__":

@@ -16,7 +16,6 @@ import numpy as np
 import torch
 
 from tradyn_agent import load_pretrained
-from tradyn_agent.benchmarking import write_section
 from tradyn_agent.evaluation import (
     SPLITS,
     failure_counts,
@@ -25,6 +24,7 @@ from tradyn_agent.evaluation import (
     oracle_factory,
     run_planning,
 )
+from tradyn_agent.files import write_marked_section
 from tradyn_agent.provenance import machine_description, model_origin, short_commit
 
 
@@ -80,7 +80,7 @@ def main() -> None:
         f"`paper` uses {ratio:.0f}x the model evaluations of `fast`; `fast` energy / `paper` energy = {energy:.3f}.",
     ]
     if not args.no_write:
-        write_section(
+        write_marked_section(
             Path(__file__).resolve().parents[1] / "docs" / "performance.md",
             "bench-presets-oracle" if oracle else "bench-presets",
             "\n".join(body),

@@ -16,7 +16,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from tradyn_agent.benchmarking import write_section
+from tradyn_agent.files import write_marked_section
 from tradyn_agent.provenance import machine_description, short_commit
 from tradyn_agent.sweeps import run_sweep
 
@@ -85,7 +85,7 @@ def main() -> None:
         ]
     )
     if not args.no_write:
-        write_section(ROOT / "docs" / "performance.md", "bench-sweeps", body)
+        write_marked_section(ROOT / "docs" / "performance.md", "bench-sweeps", body)
 
 
 if __name__ == "__main__":

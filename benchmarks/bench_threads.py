@@ -31,8 +31,8 @@ import torch
 
 import tradyn_env  # noqa: F401 - registers the env
 from tradyn_agent import MPCPolicy, collect_calibration, load_pretrained
-from tradyn_agent.benchmarking import write_section
 from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
+from tradyn_agent.files import write_marked_section
 from tradyn_agent.model import TradynModel
 from tradyn_agent.provenance import short_commit
 from tradyn_agent.runtime import available_cores, default_threads
@@ -207,7 +207,7 @@ def main() -> None:
     )
     print(body)
     if args.write_docs:
-        write_section(Path(__file__).resolve().parents[1] / "docs" / "performance.md", "bench-threads", body)
+        write_marked_section(Path(__file__).resolve().parents[1] / "docs" / "performance.md", "bench-threads", body)
 
 
 if __name__ == "__main__":

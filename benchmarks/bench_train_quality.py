@@ -31,8 +31,8 @@ import numpy as np
 import torch
 
 from tradyn_agent import bf16
-from tradyn_agent.benchmarking import write_section
 from tradyn_agent.data import DataConfig, generate_dataset
+from tradyn_agent.files import write_marked_section
 from tradyn_agent.provenance import machine_description, short_commit
 from tradyn_agent.train import TrainConfig, Trainer
 
@@ -137,7 +137,7 @@ def main() -> None:
     body = "\n".join(lines)
     print(body)
     if not args.no_write:
-        write_section(Path(__file__).resolve().parents[1] / "docs" / "bf16.md", args.section, body)
+        write_marked_section(Path(__file__).resolve().parents[1] / "docs" / "bf16.md", args.section, body)
 
 
 if __name__ == "__main__":

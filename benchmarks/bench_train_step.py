@@ -38,9 +38,9 @@ import numpy as np
 import torch
 from torch.profiler import ProfilerActivity, profile, record_function
 
-from tradyn_agent.benchmarking import write_section
 from tradyn_agent.bf16 import Bf16ProductsInFloat32
 from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
+from tradyn_agent.files import write_marked_section
 from tradyn_agent.model import TradynModel
 from tradyn_agent.provenance import machine_description, short_commit
 from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
@@ -408,7 +408,7 @@ def main() -> None:
     body = "\n".join(lines)
     print(body)
     if not args.no_write:
-        write_section(Path(__file__).resolve().parents[1] / args.page, args.section, body)
+        write_marked_section(Path(__file__).resolve().parents[1] / args.page, args.section, body)
 
 
 if __name__ == "__main__":

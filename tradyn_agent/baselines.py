@@ -41,7 +41,7 @@ from gymnasium import spaces
 
 import tradyn_env  # registers TerrainUnicycle-v0
 from tradyn_agent.argtypes import add_threads_arg, positive_int
-from tradyn_agent.files import write_text
+from tradyn_agent.files import markers, write_marked_section, write_text
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.provenance import describe_file, git_commit, machine_description, package_version, run_metadata
 from tradyn_agent.tables import format_duration, text_table
@@ -846,8 +846,7 @@ def evaluate_run(
 # Report
 # ---------------------------------------------------------------------------------------------
 
-MARKER_START = "<!-- baselines:start -->"
-MARKER_END = "<!-- baselines:end -->"
+MARKER_START, MARKER_END = markers("baselines")
 _REPORT_KEYS = ("return", "success_rate", "energy", "final_distance", "decision_time_s")
 
 
@@ -955,19 +954,10 @@ def write_between_markers(path: str | Path, block: str) -> Path:
     A missing file is created with a ``# Benchmarks`` title; a file with one marker only, or the
     end marker first, is refused.
     """
-    md = Path(path)
-    text = md.read_text() if md.is_file() else "# Benchmarks\n"
-    has_start, has_end = MARKER_START in text, MARKER_END in text
-    if has_start != has_end or (has_start and text.index(MARKER_START) > text.index(MARKER_END)):
-        raise ValueError(f"{md} has a broken pair of markers {MARKER_START} / {MARKER_END}")
-    if has_start:
-        head, rest = text.split(MARKER_START, 1)
-        text = head + block + rest.split(MARKER_END, 1)[1]
-    else:
-        text = text.rstrip("\n") + "\n\n" + block + "\n"
-    md.parent.mkdir(parents=True, exist_ok=True)
-    md.write_text(text)
-    return md
+    if not (block.startswith(MARKER_START + "\n") and block.endswith("\n" + MARKER_END)):
+        raise ValueError(f"block must start with {MARKER_START} and end with {MARKER_END}")
+    body = block[len(MARKER_START) + 1 : -len(MARKER_END) - 1]
+    return write_marked_section(path, "baselines", body, title="# Benchmarks")
 
 
 # ---------------------------------------------------------------------------------------------

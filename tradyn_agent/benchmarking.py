@@ -20,6 +20,7 @@ import torch
 
 from tradyn_agent.argtypes import positive_int
 from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
+from tradyn_agent.files import write_marked_section
 from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
 from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
 
@@ -185,19 +186,6 @@ def _markdown(results: dict) -> str:
     return "\n".join(lines)
 
 
-def write_section(path: Path, name: str, body: str) -> None:
-    """Replace (or append) the section between ``<!-- name:start -->`` and ``<!-- name:end -->``."""
-    start, end = f"<!-- {name}:start -->", f"<!-- {name}:end -->"
-    text = path.read_text() if path.exists() else "# Performance\n"
-    block = f"{start}\n{body}\n{end}"
-    if start in text and end in text:
-        text = text[: text.index(start)] + block + text[text.index(end) + len(end) :]
-    else:
-        text = text.rstrip() + "\n\n" + block + "\n"
-    path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(text)
-
-
 BENCHMARKS = {
     "data": bench_data,
     "training": bench_training,
@@ -264,7 +252,7 @@ def cmd_benchmark(args: argparse.Namespace) -> None:
     stamp = time.strftime("%Y-%m-%d")
     for page in pages:
         for name, res in results.items():
-            write_section(
+            write_marked_section(
                 page,
                 f"bench-{name}",
                 f"Measured {stamp}, `tradyn benchmark {name}`, {_threads_in_words()}, commit "

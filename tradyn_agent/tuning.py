@@ -150,6 +150,16 @@ def open_study(
     )
 
 
+def load_existing_study(storage: str | Path, study: str) -> optuna.Study | None:
+    """The study ``study`` of ``storage``, or None where no job has created it yet (reading
+    creates nothing, unlike :func:`open_study`)."""
+    optuna = _optuna()
+    try:
+        return optuna.load_study(study_name=study, storage=make_storage(storage))
+    except KeyError:
+        return None
+
+
 def eval_budgets(total_timesteps: int, n_evaluations: int) -> list[int]:
     """``n_evaluations`` evenly spaced env-step budgets ending at ``total_timesteps``."""
     if n_evaluations < 1 or total_timesteps < n_evaluations:
@@ -162,8 +172,13 @@ def _digest(params: Mapping[str, Any]) -> str:
 
 
 def _finished(study: optuna.Study) -> int:
+    """Trials that count toward the study's ``n_trials``: complete, pruned, and failed ones other
+    than those a stop interrupted (those are tried again)."""
     states = _optuna().trial.TrialState
-    return sum(t.state in (states.COMPLETE, states.PRUNED) for t in study.get_trials(deepcopy=False))
+    return sum(
+        t.state in (states.COMPLETE, states.PRUNED) or (t.state == states.FAIL and not t.user_attrs.get("stopped"))
+        for t in study.get_trials(deepcopy=False)
+    )
 
 
 def _running(study: optuna.Study) -> list[optuna.trial.FrozenTrial]:
@@ -184,8 +199,8 @@ def run_trials(
     train_seed: int = 0,
     reward_mode: str = REWARD_MODE,
 ) -> list[dict[str, Any]]:
-    """Run trials of ``study`` until it holds ``n_trials`` finished (complete or pruned) or running
-    trials; returns the trials this call ran.
+    """Run trials of ``study`` until it holds ``n_trials`` finished (complete, pruned or failed) or
+    running trials; returns the trials this call ran.
 
     Each trial trains ``algo`` (seed ``train_seed``) to ``total_timesteps`` env steps, scored at
     :func:`eval_budgets` by the mean return under ``reward_mode`` on the first ``eval_tasks``
@@ -201,6 +216,7 @@ def run_trials(
     for stale in _running(study):
         if stale.user_attrs.get("worker") == worker:
             # Optuna's public API fails stale trials by heartbeat only; this worker knows its own.
+            study._storage.set_trial_user_attr(stale._trial_id, "stopped", True)
             study._storage.set_trial_state_values(stale._trial_id, states.FAIL)
             study.enqueue_trial(stale.params, user_attrs={"retry_of": stale.number}, skip_if_exists=False)
     budgets = eval_budgets(total_timesteps, n_evaluations)
@@ -218,10 +234,9 @@ def run_trials(
             value, state, curve = _train_and_score(
                 algo, params, budgets, trial, trial_dir, (eval_tasks, "tuning", eval_seed, reward_mode), train_seed
             )
-        except (
-            ValueError,
-            RuntimeError,
-        ) as exc:  # a sampled combination SB3 refuses: the trial fails, the study goes on
+        # A sampled combination SB3 refuses: the trial fails (and counts), the study goes on.
+        except (ValueError, RuntimeError) as exc:
+            trial.set_user_attr("error", f"{type(exc).__name__}: {exc}")
             study.tell(trial, state=states.FAIL)
             ran.append({"number": trial.number, "state": "FAIL", "error": f"{type(exc).__name__}: {exc}"})
             continue
@@ -326,5 +341,5 @@ def _yaml_value(key: str, value: Any) -> str:
     if value is None:
         return "null"
     if isinstance(value, float):
-        return f"!!float {value:.6g}"
+        return f"!!float {value!r}"
     return json.dumps(value)

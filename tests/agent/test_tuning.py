@@ -85,6 +85,14 @@ def test_tune_sweep_runs_a_shared_study_and_resumes_a_stopped_trial(tmp_path, mo
     assert summary["best"]["value"] == max(t.value for t in done if t.state.name == "COMPLETE")
     assert [t["state"] for t in summary["trials"]][:2] == ["FAIL", "RUNNING"] and len(summary["trials"]) == 4
 
+    # The report: the study's counts, best trial and trials table, into a file of the user's choice.
+    md = tmp_path / "tune.md"
+    assert main(["sweep", "report", str(tmp_path / "out"), "--out-md", str(md)]) in (None, 0)
+    text = md.read_text()
+    assert text.count("<!-- tune:start -->") == 1 and "**sac** (study `sac`, jobs sac-w0)" in text
+    assert "1 failed and 1 running of 3 trials" in text and f"return {summary['best']['value']:.3f}" in text
+    assert "rl-zoo3 2.9.2" in text and "batch_size" in text
+
 
 def test_run_trials_records_a_refused_combination_as_failed(tmp_path, monkeypatch):
     import tradyn_agent.tuning as tuning
@@ -93,9 +101,10 @@ def test_run_trials_records_a_refused_combination_as_failed(tmp_path, monkeypatc
         tuning, "sample_hyperparams", lambda trial, algo: {"learning_startz": trial.suggest_int("x", 1, 2)}
     )
     study = open_study(tmp_path / "s.journal", "sac", 0, 1, 0)
-    ran = run_trials("sac", study, 1, 10, tmp_path, "w", n_evaluations=1, eval_tasks=1)
-    assert ran[0]["state"] == "FAIL" and "learning_startz" in ran[0]["error"]
-    assert study.trials[0].state.name == "FAIL"
+    ran = run_trials("sac", study, 2, 10, tmp_path, "w", n_evaluations=1, eval_tasks=1)
+    assert [r["state"] for r in ran] == ["FAIL", "FAIL"] and "learning_startz" in ran[0]["error"]
+    assert [t.state.name for t in study.trials] == ["FAIL", "FAIL"]  # failed trials count: no endless retries
+    assert "learning_startz" in study.trials[0].user_attrs["error"]
 
 
 def test_bad_tune_jobs_are_refused_when_read(tmp_path, capsys):

@@ -55,7 +55,11 @@ def _cmd_status(args: argparse.Namespace) -> None:
 
 def _cmd_report(args: argparse.Namespace) -> None:
     from tradyn_agent.sweeps.report import load_results, write_sweep_report
+    from tradyn_agent.sweeps.tune_report import tune_studies
 
+    if tune_studies(args.out):
+        _tune_report(args)
+        return
     results = load_results(args.out, random=not args.no_random)
     counts = results.counts
     print(
@@ -75,6 +79,20 @@ def _cmd_report(args: argparse.Namespace) -> None:
     runs = {name: agent.success.shape[0] for name, agent in results.agents.items()}
     print(", ".join(f"{name} ({n} run{'s' * (n != 1)})" for name, n in runs.items()))
     print("wrote " + ", ".join(str(p) for p in (md, png) if p is not None))
+
+
+def _tune_report(args: argparse.Namespace) -> None:
+    """The study summary of a folder of ``tune`` jobs: docs/benchmarks.md's tune section, or a file."""
+    from tradyn_agent.files import write_marked_section
+    from tradyn_agent.sweeps.tune_report import tune_report_markdown
+
+    md = Path("docs") / "benchmarks.md" if args.write_docs else Path(args.out_md or Path(args.out) / "tune-report.md")
+    if args.write_docs and not md.is_file():
+        raise FileNotFoundError("--write-docs writes docs/benchmarks.md: run it from the repository's root")
+    block = tune_report_markdown(args.out)
+    write_marked_section(md, "tune", block.split("\n", 1)[1].rsplit("\n", 1)[0], title="# Tuning")
+    print(block)
+    print(f"wrote {md}")
 
 
 def register_cli(subparsers: argparse._SubParsersAction) -> None:
@@ -99,7 +117,9 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("out", help="the sweep's output folder")
     s.set_defaults(func=_cmd_status)
 
-    rep = sub.add_parser("report", help="the table and learning curves of a baselines sweep's output folder")
+    rep = sub.add_parser(
+        "report", help="the table and learning curves of a baselines sweep's output folder, or a tune sweep's studies"
+    )
     rep.add_argument("out", help="the sweep's output folder")
     where = rep.add_mutually_exclusive_group()
     where.add_argument(

@@ -46,7 +46,14 @@ from tradyn_env.tasks import make_tasks
 SUCCESS_RADIUS_M = EnvConfig.success_radius
 """Success: final distance to the goal below this (m), the env's ``is_success``."""
 REFERENCE = "MPC +T+C"
-"""The agent whose probability of improving on each other agent the table gives."""
+"""The agent whose probability of improving on each other agent the table gives (where a sweep
+has it with the paper's cost only, that row: :func:`reference_name`)."""
+
+
+def reference_name(agents: dict[str, Any]) -> str:
+    """:data:`REFERENCE`, or its paper-cost row where the sweep planned +T+C with that cost only."""
+    paper = f"{REFERENCE} (paper cost)"
+    return paper if REFERENCE not in agents and paper in agents else REFERENCE
 
 
 def recipe_env_steps(model: str) -> int | None:
@@ -491,13 +498,14 @@ def report_markdown(
         figure: path of the learning-curve figure relative to the markdown file (None: no figure).
         commit: the commit the report names as its own (None: this checkout's, now).
     """
-    reference = results.agents.get(REFERENCE)
+    name = reference_name(results.agents)
+    reference = results.agents.get(name)
     split, seed, n_tasks = results.tasks
     lines = [
         MARKER_START,
         _provenance(results, commit),
         "",
-        *table_header(REFERENCE, RETURN_COLUMNS),
+        *table_header(name, RETURN_COLUMNS),
     ]
     lines += [_row(agent, summarize(agent, reference, reps)) for agent in results.agents.values()]
     notes = [
@@ -510,7 +518,7 @@ def report_markdown(
         "throttle per episode (lower is better). A run is one training seed (baselines: the final model); "
         f"MPC, oracle and random have one run. IQM and mean over runs x tasks, with 95 % stratified bootstrap "
         f"intervals over runs ({reps} replicates; none for one run). "
-        f"P({REFERENCE} better): the probability that {REFERENCE} does better than a run of the agent on a "
+        f"P({name} better): the probability that {name} does better than a run of the agent on a "
         "task (ties count half; energy: lower), averaged over tasks (rliable's probability of improvement), "
         "with its interval.",
         "",
@@ -525,7 +533,7 @@ def report_markdown(
     if cost:
         notes += ["", cost]
     if reference is None:
-        notes += ["", f"No {REFERENCE} evaluation is complete: no probabilities of improvement."]
+        notes += ["", f"No {name} evaluation is complete: no probabilities of improvement."]
     if results.left_out:
         notes += ["", "Left out (incomplete): " + "; ".join(results.left_out) + "."]
     lines += ["", *notes]
@@ -557,7 +565,7 @@ def _caption(results: SweepResults) -> str:
         f"*Learning curves: return, success at {100 * SUCCESS_RADIUS_M:.0f} cm and throttle energy of each checkpoint on "
         f"the first {results.curve_tasks} tasks of the {split}/{seed} set against training env steps (log axis); "
         "lines: IQM over seeds x tasks, bands: 95 % stratified bootstrap intervals over seeds. "
-        f"{REFERENCE}: one point at the env steps of the datasets its model's recipe generates "
+        f"{reference_name(results.agents)}: one point at the env steps of the datasets its model's recipe generates "
         "(`tradyn_agent.sweeps.report.recipe_env_steps`), IQM on the same tasks.*"
     )
 
@@ -580,7 +588,8 @@ def plot_learning_curves(results: SweepResults, path: str | Path, reps: int = 20
         ("success", f"success within {100 * SUCCESS_RADIUS_M:.0f} cm [%]", 100.0),
         ("energy", "throttle energy [sum of u^2]", 1.0),
     )
-    reference = results.agents.get(REFERENCE)
+    name = reference_name(results.agents)
+    reference = results.agents.get(name)
     for ax, (metric, label, scale) in zip(fig.subplots(1, len(panels)), panels, strict=True):
         for curve in results.curves.values():
             values = (
@@ -594,7 +603,7 @@ def plot_learning_curves(results: SweepResults, path: str | Path, reps: int = 20
             and results.curve_tasks <= reference.success.shape[1]
         ):
             scores = getattr(reference, metric)[:, : results.curve_tasks]  # the checkpoints' tasks
-            ax.plot([reference.dataset_env_steps], [scale * iqm(scores)], "k*", markersize=12, label=REFERENCE)
+            ax.plot([reference.dataset_env_steps], [scale * iqm(scores)], "k*", markersize=12, label=name)
         ax.set_xscale("log")
         ax.set_xlabel("env steps")
         ax.set_ylabel(label)
