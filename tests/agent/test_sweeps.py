@@ -259,6 +259,20 @@ def test_baselines_sweep_file_is_valid():
     assert shards == sorted((v, start) for v in ("+T+C", "-T-C", "oracle") for start in (0, 50, 100))
 
 
+def test_final_and_tune_sweep_files_are_valid():
+    jobs = load_sweep(SMOKE.with_name("final.toml")).jobs
+    baselines = [j for j in jobs if j.kind == "baseline"]
+    assert sorted({j.config["algo"] for j in baselines}) == ["ppo", "sac", "sac-her", "td3"]
+    assert all(j.config["reward_mode"] == "terminal" for j in jobs)
+    costs = sorted({(j.config["variant"], j.config["cost"]) for j in jobs if j.kind == "planning"})
+    assert costs == [("+T+C", "paper"), ("+T+C", "reward"), ("-T-C", "reward"), ("oracle", "reward")]
+    tune = load_sweep(SMOKE.with_name("tune.toml")).jobs
+    assert sorted({j.config["algo"] for j in tune}) == ["ppo", "sac", "sac-her", "td3"]
+    assert {j.config["storage"] for j in tune} == {str(SMOKE.with_name("results") / "tune" / "optuna.journal")}
+    assert all(j.config["n_trials"] == 20 and j.config["eval_tasks"] == 50 for j in tune)
+    assert all(j.config["reward_mode"] == "terminal" for j in load_sweep(SMOKE.with_name("tune.toml")).jobs)
+
+
 def test_checkpoint_budgets():
     assert checkpoint_budgets(3_000_000, 8) == [23438, 46875, 93750, 187500, 375000, 750000, 1_500_000, 3_000_000]
     assert checkpoint_budgets(100, [10, 100]) == [10, 100]
