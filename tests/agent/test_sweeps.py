@@ -273,6 +273,19 @@ def test_final_and_tune_sweep_files_are_valid():
     assert all(j.config["reward_mode"] == "terminal" for j in load_sweep(SMOKE.with_name("tune.toml")).jobs)
 
 
+def test_mpc_curve_recipes_name_their_dataset_sizes():
+    from tradyn_agent.recipes import load_recipe
+
+    jobs = load_sweep(SMOKE.with_name("mpc-curve.toml")).jobs
+    sizes = {}
+    for job in jobs:
+        recipe = load_recipe(job.config["recipe"])
+        sizes[recipe.name] = sum(recipe.data_config(n, recipe.seed).env_steps for n in recipe.datasets)
+    assert sizes == {
+        f"tradyn-data{k}": v for k, v in (("1e5", 10**5), ("3e5", 3 * 10**5), ("1e6", 10**6), ("3e6", 3 * 10**6))
+    }
+
+
 def test_checkpoint_budgets():
     assert checkpoint_budgets(3_000_000, 8) == [23438, 46875, 93750, 187500, 375000, 750000, 1_500_000, 3_000_000]
     assert checkpoint_budgets(100, [10, 100]) == [10, 100]
