@@ -47,6 +47,9 @@ SEARCH_SPACE_CHANGES = {
     "n_envs (PPO)": "4, 8 or 16 envs (rl-zoo3 keeps its config's n_envs)",
     "normalize (PPO)": "VecNormalize off, on observations, or on observations and rewards (rl-zoo3 keeps its "
     "config's choice)",
+    "use_sde (PPO)": "state-dependent exploration on or off (rl-zoo3 keeps its config's; the PPO preset has it on, "
+    "from rl-zoo3's Pendulum-v1 config, and with it a configuration that learns the task without it scored a "
+    "return of -22 after 125,000 steps)",
     "net_arch (SAC + HER)": "adds 'verybig' (512x512x512), as rl-zoo3's sampler notes for HER",
 }
 """Where the space departs from rl-zoo3 2.9.2's ``hyperparams_opt.py``, and why."""
@@ -68,6 +71,7 @@ def sample_hyperparams(trial: optuna.Trial, algo: str) -> dict[str, Any]:
         net = _PPO_NETS[trial.suggest_categorical("net_arch", list(_PPO_NETS))]
         return {
             "n_envs": trial.suggest_categorical("n_envs", [4, 8, 16]),
+            "use_sde": trial.suggest_categorical("use_sde", [False, True]),
             "normalize": _NORMALIZE[trial.suggest_categorical("normalize", list(_NORMALIZE))],
             "n_steps": 2 ** trial.suggest_int("n_steps_pow", 5, 12),
             "batch_size": 2 ** trial.suggest_int("batch_size_pow", 5, 10),
