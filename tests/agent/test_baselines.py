@@ -255,10 +255,26 @@ def test_zoo_files_match_hyperparams(name):
     env_id = "TerrainUnicycleGoal-v0" if name == "sac_her" else "TerrainUnicycle-v0"
     entry = yaml.safe_load(path.read_text())[env_id]
     entry.pop("n_timesteps")
-    for key in ("policy_kwargs", "replay_buffer_kwargs"):  # rl-zoo3 evaluates these strings
-        if key in entry:
-            entry[key] = eval(entry[key], {"__builtins__": {}, "dict": dict})
+    for key in ("policy_kwargs", "replay_buffer_kwargs", "normalize"):  # rl-zoo3 evaluates these strings
+        if isinstance(entry.get(key), str):
+            entry[key] = eval(entry[key], {"__builtins__": {}, "dict": dict, "nn": torch.nn})
+    activation = entry.get("policy_kwargs", {}).get("activation_fn")
+    if activation is not None:  # HYPERPARAMS names it (JSON); rl-zoo3's file gives the class
+        names = {torch.nn.Tanh: "tanh", torch.nn.ReLU: "relu", torch.nn.ELU: "elu", torch.nn.LeakyReLU: "leaky_relu"}
+        entry["policy_kwargs"]["activation_fn"] = names[activation]
     assert entry == HYPERPARAMS[name.replace("_", "-")]
+
+
+@pytest.mark.parametrize("algo", ALGOS)
+def test_zoo_files_are_written_by_zoo_config(algo):
+    from tradyn_agent.tuning import zoo_config
+
+    path = Path(__file__).parents[2] / "tradyn_agent" / "zoo_hyperparams" / f"{algo.replace('-', '_')}.yml"
+    text = path.read_text()
+    body = "\n".join(line for line in text.splitlines() if not line.startswith("#"))
+    budget = 3_000_000 if algo == "ppo" else 100_000
+    generated = zoo_config(algo, {}, budget, "x")
+    assert body.strip() == "\n".join(generated.splitlines()[1:]).strip()
 
 
 # -- evaluation -------------------------------------------------------------------------------------

@@ -3,14 +3,14 @@
 #   python -m rl_zoo3.train --algo sac --env TerrainUnicycle-v0 --gym-packages tradyn_env \
 #     -conf tradyn_agent/zoo_hyperparams/sac.yml -n 100000 --log-folder runs/zoo
 TerrainUnicycle-v0:
-  n_timesteps: !!float 1e5
+  n_timesteps: !!float 1e+05
   policy: 'MlpPolicy'
-  learning_rate: !!float 1e-3
+  learning_rate: !!float 0.001
   buffer_size: 200000
   learning_starts: 1000
   batch_size: 256
-  tau: 0.005
-  gamma: 0.98
+  tau: !!float 0.005
+  gamma: !!float 0.98
   train_freq: 1
   gradient_steps: 1
   ent_coef: 'auto'

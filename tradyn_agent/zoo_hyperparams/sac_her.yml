@@ -3,17 +3,17 @@
 #   python -m rl_zoo3.train --algo sac --env TerrainUnicycleGoal-v0 --gym-packages tradyn_env \
 #     -conf tradyn_agent/zoo_hyperparams/sac_her.yml -n 100000 --log-folder runs/zoo-her
 TerrainUnicycleGoal-v0:
-  n_timesteps: !!float 1e5
+  n_timesteps: !!float 1e+05
   policy: 'MultiInputPolicy'
-  learning_rate: !!float 1.5e-3
+  learning_rate: !!float 0.0015
   buffer_size: 200000
   learning_starts: 500
   batch_size: 512
-  tau: 0.005
-  gamma: 0.98
+  tau: !!float 0.005
+  gamma: !!float 0.98
   train_freq: 1
   gradient_steps: 1
   ent_coef: 'auto'
-  replay_buffer_class: HerReplayBuffer
+  replay_buffer_class: 'HerReplayBuffer'
   replay_buffer_kwargs: "dict(goal_selection_strategy='future', n_sampled_goal=4, copy_info_dict=True)"
   policy_kwargs: "dict(net_arch=[256, 256])"
