@@ -283,7 +283,7 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
         return None, taskset, f"{variant}: its done shards {list(names)} cover {len(owner)} of {n_tasks} tasks"
     model = first["result"]["model"]
     row = AgentRuns(
-        name=_planning_name(variant, first["result"].get("cost", "paper")),
+        name=_planning_name(variant, first["result"].get("cost")),
         success=_success(distance)[None],
         energy=energy[None],
         returns=_returns(distance, energy, start_distances(*taskset))[None],
@@ -296,11 +296,12 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
     return row, taskset, None
 
 
-def _planning_name(variant: str, cost: str) -> str:
+def _planning_name(variant: str, cost: str | None) -> str:
     """The table's name of a planning variant: the reward cost is the benchmark's; the paper
-    cost gets a tag (MPC with ``cost="paper"`` is a row of its own)."""
+    cost gets a tag (MPC with ``cost="paper"`` is a row of its own). Results that record no cost
+    (made before jobs had the field; they planned with the paper's) keep the variant's name."""
     name = "oracle" if variant == "oracle" else f"MPC {variant}"
-    return name if cost == "reward" else f"{name} (paper cost)"
+    return f"{name} (paper cost)" if cost == "paper" else name
 
 
 def _read(reader: Callable[[str, list[dict[str, Any]]], Any], group: str, records: list[dict[str, Any]]) -> Any:
@@ -343,12 +344,12 @@ def load_results(out: str | Path, random: bool = True) -> SweepResults:
     counts = {state: sum(s.status == state for s in statuses) for state in ("done", "failed", "pending")}
     records = [json.loads((s.folder / RESULT_FILE).read_text()) for s in statuses if s.status == "done"]
     baselines: dict[str, list[dict]] = {}
-    planning: dict[tuple[str, str], list[dict]] = {}  # (variant, cost): a cost is a row of its own
+    planning: dict[tuple[str, str | None], list[dict]] = {}  # (variant, cost): a cost is a row of its own
     for r in records:
         if r["kind"] == "baseline":
             baselines.setdefault(r["result"]["algo"], []).append(r)
         elif r["kind"] == "planning":
-            planning.setdefault((r["result"]["variant"], r["result"].get("cost", "paper")), []).append(r)
+            planning.setdefault((r["result"]["variant"], r["result"].get("cost")), []).append(r)
     if not baselines and not planning:
         raise ValueError(f"{out} has no done baseline or planning job ({counts})")
     agents: dict[str, AgentRuns] = {}
