@@ -84,19 +84,26 @@ HYPERPARAMS: dict[str, dict[str, Any]] = {
         "ent_coef": "auto",  # SB3 default (learned temperature)
         "policy_kwargs": {"net_arch": [256, 256]},  # SB3 default (sac.yml Pendulum-v1 keeps it)
     },
+    # PPO: the best of 20 trials of the study in benchmarks/sweeps/tune.toml (trial 21, mean return
+    # 9.27 on the first 50 tasks of tuning/0 at 500,000 env steps), searched on top of rl-zoo3's
+    # PPO Pendulum-v1 preset (n_envs 4, n_steps 512, batch 64, 10 epochs, lr 1e-3, gamma 0.98,
+    # gae_lambda 0.95, clip 0.2, ent_coef 0, use_sde with sde_sample_freq 4), which reached 34 %
+    # at 5 cm on test/0 under the distance reward. Summary in docs/benchmarks.md, "Tuning".
     "ppo": {
         "policy": "MlpPolicy",
-        "n_envs": 4,  # ppo.yml Pendulum-v1
-        "n_steps": 512,  # Pendulum-v1 uses 1024 x 4 envs for 200-step episodes; 512 x 4 = SB3's 2048 per rollout
-        "batch_size": 64,  # SB3 default (Pendulum-v1 keeps it)
-        "n_epochs": 10,  # ppo.yml Pendulum-v1
-        "learning_rate": 1e-3,  # ppo.yml Pendulum-v1
-        "gamma": 0.98,  # Pendulum-v1 uses 0.9; 0.98 spans the 50-step episode like the other baselines
-        "gae_lambda": 0.95,  # ppo.yml Pendulum-v1
-        "clip_range": 0.2,  # ppo.yml Pendulum-v1
-        "ent_coef": 0.0,  # ppo.yml Pendulum-v1
-        "use_sde": True,  # ppo.yml Pendulum-v1: state-dependent exploration noise
-        "sde_sample_freq": 4,  # ppo.yml Pendulum-v1
+        "n_envs": 16,
+        "normalize": True,  # VecNormalize on observations and rewards
+        "n_steps": 128,
+        "batch_size": 64,
+        "n_epochs": 5,
+        "learning_rate": 0.00016035901589828838,
+        "gamma": 0.9849243671461503,
+        "gae_lambda": 0.9710622501073933,
+        "clip_range": 0.2,
+        "ent_coef": 3.382476067927209e-08,
+        "max_grad_norm": 0.4097062135768213,
+        "use_sde": False,
+        "policy_kwargs": {"net_arch": {"pi": [256, 256], "vf": [256, 256]}, "activation_fn": "tanh"},
     },
     "td3": {
         "policy": "MlpPolicy",

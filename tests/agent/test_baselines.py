@@ -130,7 +130,7 @@ def test_interrupted_training_checkpoints_and_resumes(tmp_path, monkeypatch):
 
 
 def test_budgets_round_up_to_whole_rollouts():
-    assert rollout_steps("ppo") == 512 * 4 and rollout_steps("sac") == 1
+    assert rollout_steps("ppo") == 128 * 16 and rollout_steps("sac") == 1
     assert planned_env_steps("ppo", 3000) == 4096
     assert planned_env_steps("ppo", 5000, start_steps=4096) == 4096 + 2048
     assert planned_env_steps("sac", 3000) == 3000 and planned_env_steps("ppo", 10, start_steps=20) == 20
