@@ -297,6 +297,8 @@ def study_summary(study: optuna.Study) -> dict[str, Any]:
             "value": t.value,
             "env_steps": t.user_attrs.get("env_steps"),
             "wall_time_s": t.user_attrs.get("wall_time_s"),
+            "stopped": bool(t.user_attrs.get("stopped")),
+            "enqueued": t.user_attrs.get("enqueued"),
             "params": t.params,
         }
         for t in trials

@@ -17,13 +17,15 @@ MARKER_START, MARKER_END = markers("tune")
 def tune_studies(out: str | Path) -> list[dict[str, Any]]:
     """The studies the ``tune`` jobs of the sweep output folder ``out`` ran: one dict per
     ``(storage, study)`` with its ``algo``, trial budget (``total_timesteps``, ``n_trials``,
-    ``eval_tasks``, ``eval_seed``) and its jobs' names."""
+    ``eval_tasks``, ``eval_seed``) and its jobs' names. A journal file missing where the jobs
+    wrote it is looked for in ``out`` and beside it (an output folder copied with its journal)."""
     record = json.loads((Path(out) / SWEEP_RECORD).read_text())
     studies: dict[tuple[str, str], dict[str, Any]] = {}
     for job in record["jobs"]:
         if job["kind"] != "tune":
             continue
-        c = job["config"]
+        c = dict(job["config"])
+        c["storage"] = _find_storage(c["storage"], Path(out))
         entry = studies.setdefault(
             (c["storage"], c["study"]),
             {k: c[k] for k in ("algo", "storage", "study", "total_timesteps", "n_trials", "eval_tasks", "eval_seed")}
@@ -31,6 +33,17 @@ def tune_studies(out: str | Path) -> list[dict[str, Any]]:
         )
         entry["jobs"].append(job["name"])
     return list(studies.values())
+
+
+def _find_storage(storage: str, out: Path) -> str:
+    """The recorded storage, or, for a journal file that is not where the jobs wrote it (a copied
+    output folder), the file of that name in ``out`` or beside it."""
+    if "://" in storage or Path(storage).is_file():
+        return storage
+    for folder in (out, out.parent):
+        if (folder / Path(storage).name).is_file():
+            return str(folder / Path(storage).name)
+    raise ValueError(f"the study storage {storage} is missing (nor is {Path(storage).name} in or beside {out})")
 
 
 def _cell(value: Any) -> str:
@@ -46,16 +59,28 @@ def study_markdown(spec: dict[str, Any]) -> str:
         return f"**{spec['algo']}** (study `{spec['study']}`, jobs {', '.join(spec['jobs'])}): not started."
     summary = study_summary(study)
     trials = summary["trials"]
-    states = {s: sum(t["state"] == s for t in trials) for s in ("COMPLETE", "PRUNED", "FAIL", "RUNNING")}
+    states = {
+        s: sum(t["state"] == s and not t["stopped"] for t in trials) for s in ("COMPLETE", "PRUNED", "FAIL", "RUNNING")
+    }
+    stopped = sum(t["stopped"] for t in trials)
     wall = sum(t["wall_time_s"] or 0.0 for t in trials)
     lines = [
         f"**{spec['algo']}** (study `{spec['study']}`, jobs {', '.join(spec['jobs'])}): "
         f"{states['COMPLETE']} complete, {states['PRUNED']} pruned, {states['FAIL']} failed and "
-        f"{states['RUNNING']} running of {spec['n_trials']} trials; {spec['total_timesteps']:,} env steps per "
-        f"trial, scored by the mean return on the first {spec['eval_tasks']} tasks of tuning/{spec['eval_seed']}; "
-        f"{wall / 3600:.2f} CPU-hours of finished trials (one thread each).",
+        f"{states['RUNNING']} running of {spec['n_trials']} trials (and {stopped} stopped by a stop of their job, "
+        f"tried again); {spec['total_timesteps']:,} env steps per trial, scored by the mean return on the first "
+        f"{spec['eval_tasks']} tasks of tuning/{spec['eval_seed']}; {wall / 3600:.2f} h of finished trials' wall "
+        "time, one thread each.",
         "",
     ]
+    enqueued = [t for t in trials if t["enqueued"]]
+    if enqueued:
+        lines += [
+            "Trials given by hand (Optuna's `enqueue_trial`): "
+            + "; ".join(f"trial {t['number']}: {t['enqueued']}" for t in enqueued)
+            + ".",
+            "",
+        ]
     best = summary["best"]
     if best is None:
         return "\n".join([*lines, "No complete trial yet."])
