@@ -90,7 +90,10 @@ def test_tune_sweep_runs_a_shared_study_and_resumes_a_stopped_trial(tmp_path, mo
     assert main(["sweep", "report", str(tmp_path / "out"), "--out-md", str(md)]) in (None, 0)
     text = md.read_text()
     assert text.count("<!-- tune:start -->") == 1 and "**sac** (study `sac`, jobs sac-w0)" in text
-    assert "0 failed and 1 running of 3 trials (and 1 stopped by a stop of their job, tried again)" in text and f"return {summary['best']['value']:.3f}" in text
+    assert (
+        "0 failed and 1 running of 3 trials (and 1 stopped by a stop of their job, tried again)" in text
+        and f"return {summary['best']['value']:.3f}" in text
+    )
     assert "rl-zoo3 2.9.2" in text and "batch_size" in text
 
 
