@@ -244,7 +244,8 @@ def test_write_docs_replaces_only_the_marked_block(sweep_out, tmp_path, monkeypa
     after = (root / "docs" / "benchmarks.md").read_text()
     head, tail = before.split(MARKER_START)[0], before.split(MARKER_END)[1]
     assert after.startswith(head + MARKER_START) and after.endswith(MARKER_END + tail)
-    assert after.count(MARKER_START) == 1 and "| sac | 3 |" in after and "| random |" not in after
+    block = after.split(MARKER_START)[1].split(MARKER_END)[0]  # the page has tables of its own elsewhere
+    assert after.count(MARKER_START) == 1 and "| sac | 3 |" in block and "| random |" not in block
     assert "![learning curves](img/benchmarks-learning-curves.png)" in after
     assert (root / "docs" / "img" / "benchmarks-learning-curves.png").stat().st_size > 0
 
