@@ -68,7 +68,7 @@ def published_data(sweep: str | Path, docs: str | Path, reps: int = 2000) -> dic
             "docs_line": docs_provenance_line(docs),
             "note": (
                 f"the table of docs/benchmarks.md, recomputed from the per-task results of the sweep output "
-                f"{source} (sweep sha256 {str(results.sweep.get('sha256', '?'))[:12]}), packaged by "
+                f"{source} (sweep sha256 {str(results.sweeps[0].get('sha256', '?'))[:12]}), packaged by "
                 f"`tradyn package-data published` at commit {git_commit() or 'unknown'}, {machine_description()}."
             ),
             "jobs": sorted(job for agent in results.agents.values() for job in agent.jobs),

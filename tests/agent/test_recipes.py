@@ -1,4 +1,5 @@
 import json
+from pathlib import Path
 
 import pytest
 import torch
@@ -9,6 +10,7 @@ from tradyn_agent.pretrained import read_model_header
 from tradyn_agent.recipes import (
     SHIPPED_RECIPES,
     load_recipe,
+    model_recipe,
     rebuild_command,
     recipe_check,
     recipe_path,
@@ -16,6 +18,9 @@ from tradyn_agent.recipes import (
 )
 from tradyn_agent.recipes.spec import parse_recipe, tomllib
 from tradyn_agent.train import Trainer
+
+
+TINY_RECIPE_FILE = Path(__file__).resolve().parents[2] / "benchmarks" / "sweeps" / "tiny-recipe.toml"
 
 
 def tiny(
@@ -73,6 +78,22 @@ def test_recipe_runs_end_to_end_with_provenance(tmp_path, capsys):
     assert "recipe_sha256" in printed and meta["recipe_sha256"] in printed
     # a rerun has nothing left to train and rewrites the same weights
     assert_same_weights(run_recipe(tiny_recipe(), tmp_path / "run", seed=3, progress=False), path)
+
+
+def test_the_recipe_of_a_model_file_is_the_one_beside_it_with_its_hash(tmp_path):
+    path = run_recipe(TINY_RECIPE_FILE, tmp_path / "run", progress=False)
+    recipe = model_recipe(path)
+    # One dataset of (12 + 6) settings x 2 trajectories x 60 steps.
+    assert recipe.name == "tiny" and recipe.env_steps == 2160
+    assert recipe.sha256 == read_model_header(path)["recipe_sha256"]
+    assert model_recipe("tradyn").env_steps == 6_000_000  # a shipped model: the package's recipe
+    elsewhere = tmp_path / "copy" / "model.safetensors"  # no recipe beside it, and not a shipped one's
+    elsewhere.parent.mkdir()
+    elsewhere.write_bytes(path.read_bytes())
+    assert model_recipe(elsewhere) is None
+    (elsewhere.parent / "recipe.toml").write_text(TINY_RECIPE_FILE.read_text() + "# edited\n")
+    assert model_recipe(elsewhere) is None  # another hash
+    assert model_recipe(tmp_path / "missing.safetensors") is None
 
 
 @pytest.mark.slow

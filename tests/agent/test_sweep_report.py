@@ -15,7 +15,9 @@ from tradyn_agent.cli import main
 from tradyn_agent.sweeps.report import (
     REFERENCE,
     cluster_hours,
+    equal_steps_markdown,
     load_results,
+    model_points,
     recipe_env_steps,
     start_distances,
     summarize,
@@ -178,13 +180,17 @@ def results_sac(sweep_out):
     return load_results(sweep_out, random=False).agents["sac"]
 
 
-def test_cli_writes_table_and_figure_next_to_the_report(sweep_out, capsys):
+def test_cli_writes_table_and_figure_next_to_the_report(sweep_out, tmp_path, capsys, monkeypatch):
+    here = tmp_path / "here"
+    here.mkdir()
+    monkeypatch.chdir(here)  # by default the report goes to the current folder, not into the results
     assert main(["sweep", "report", str(sweep_out), "--reps", "300"]) == 0
     printed = capsys.readouterr().out
     assert "10 of 12 jobs done; left out: 1 failed, 1 pending" in printed and "-T-C: its done shards" in printed
-    text = (sweep_out / "report.md").read_text()
-    assert (sweep_out / "report-learning-curves.png").stat().st_size > 0
-    assert "![learning curves](report-learning-curves.png)" in text
+    assert sorted(p.name for p in sweep_out.iterdir()) == ["jobs", "sweep.json"]
+    text = (here / "sweep-report.md").read_text()
+    assert (here / "sweep-report-learning-curves.png").stat().st_size > 0
+    assert "![learning curves](sweep-report-learning-curves.png)" in text
     assert "10 of 12 jobs done (1 failed, 1 pending: left out)" in text and "sha256 abababababab" in text
     assert "jobs ran at commit abc1234, tradyn 0.2.0, 2-core CPU (x86_64), 2 thread(s) per job" in text
     rows = {line.split(" | ")[0][2:]: line.split(" | ") for line in text.splitlines() if line.startswith("| ")}
@@ -256,9 +262,13 @@ def test_overlapping_and_inconsistent_shards_are_refused(tmp_path):
     with pytest.raises(ValueError, match=r"'plan\+T\+C-tasks0' and 'plan\+T\+C-tasks4' .* both hold task 3"):
         load_results(_write_sweep(tmp_path / "overlap", jobs), random=False)
     jobs = _jobs()
+    jobs["plan+T+C-tasks4"][1]["planner"] = {"population": 32}
+    with pytest.raises(ValueError, match="differ in 'planner'"):
+        load_results(_write_sweep(tmp_path / "planner", jobs), random=False)
+    jobs = _jobs()  # shards of other models are other agents: two incomplete ones here
     jobs["plan+T+C-tasks4"][1]["model"] = "tradyn-no-lookup"
-    with pytest.raises(ValueError, match="differ in 'model'"):
-        load_results(_write_sweep(tmp_path / "model", jobs), random=False)
+    results = load_results(_write_sweep(tmp_path / "model", jobs), random=False)
+    assert REFERENCE not in results.agents and len(results.left_out) == 3
 
 
 def test_inconsistent_results_are_refused(tmp_path):
@@ -333,3 +343,31 @@ def test_help_and_exclusive_options(sweep_out, capsys):
     with pytest.raises(SystemExit) as exit_info:
         main(["sweep", "report", str(sweep_out), "--write-docs", "--out-md", "x.md"])
     assert exit_info.value.code == 2 and "not allowed with" in capsys.readouterr().err
+
+
+def test_models_of_other_data_sizes_are_points_of_one_curve_beside_the_baselines(sweep_out, tmp_path):
+    """A second sweep folder plans with a model trained on 1,000 env steps (a recipe run's file):
+    its row is named by its recipe, is a point of MPC +T+C's curve, and sits in the "equal env
+    steps" table beside the baselines' 1,000-step checkpoints."""
+    small = _planning("+T+C", 0, 8, [1, 0, 1, 0, 1, 0, 1, 0], [2.0] * N_TASKS, 4.0)
+    small["model"] = "/runs/curve/jobs/tradyn-data1e3/run/model.safetensors"
+    small["model_recipe"] = {"name": "tradyn-data1e3", "sha256": "cd" * 32, "env_steps": 1000}
+    curve_out = _write_sweep(tmp_path / "curve", {"plan-data1e3": ("planning", small, 60.0)})
+    results = load_results([sweep_out, curve_out], random=False)
+    assert results.counts == {"done": 11, "failed": 1, "pending": 1} and len(results.sweeps) == 2
+    point = results.agents[f"{REFERENCE} [tradyn-data1e3]"]
+    assert point.family == REFERENCE and point.dataset_env_steps == 1000
+    assert [p.name for p in model_points(results)] == [point.name, REFERENCE]  # by env steps
+    lines = equal_steps_markdown(results, reps=100)
+    rows = [line.split(" | ") for line in lines if line.startswith("| 1,000 |") or line.startswith("| 6,000,000 |")]
+    # At 1,000: the model and the 1,000-step checkpoint of each baseline; at 6,000,000 none is near.
+    assert [r[1] for r in rows] == [point.name, "sac", "ppo", REFERENCE]
+    assert rows[1][2:4] == ["3", "1,000"] and rows[0][3] == "1,000 (dataset)"
+    # The curves' 4 tasks: successes 1, 0, 1, 0 -> 50 %; SAC's first 4 tasks hold 7 of 12.
+    assert rows[0][5] == "50.0 %" and rows[1][5].startswith("58.3 % [")
+    md, png = write_sweep_report(results, tmp_path / "r.md", tmp_path / "r.png", reps=50)
+    text = md.read_text()
+    assert png.stat().st_size > 0 and "At equal env steps" in text
+    assert "Sweeps `baselines.toml` (sha256 abababababab) + `baselines.toml` (sha256 abababababab)" in text
+    with pytest.raises(ValueError, match="job 'plan-data1e3' is in both"):
+        load_results([curve_out, curve_out], random=False)

@@ -43,7 +43,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 from tradyn_agent.data import DataConfig
-from tradyn_agent.recipes.files import recipe_path
+from tradyn_agent.recipes.files import SHIPPED_RECIPES, recipe_path
 from tradyn_agent.train import TrainConfig
 
 STAGE_KINDS = ("train", "interpolate")
@@ -102,6 +102,11 @@ class Recipe:
         """The dataset ``name`` of a run with ``seed`` (the dataset's own ``seed`` wins if set)."""
         return DataConfig(**({"seed": seed} | self.datasets[name]))
 
+    @property
+    def env_steps(self) -> int:
+        """Env steps of every dataset the recipe generates: the interaction its model learned from."""
+        return sum(self.data_config(name, self.seed).env_steps for name in self.datasets)
+
     def train_steps(self, stage: str | None = None) -> int:
         """Optimiser steps behind a stage's weights (default: the output), summed over its ancestry."""
         s = self.stage(stage or self.output)
@@ -134,6 +139,32 @@ def load_recipe(name_or_file: str | Path) -> Recipe:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"recipe {str(path)!r} is not valid TOML: {exc}") from None
     return parse_recipe(raw, text, str(path))
+
+
+def model_recipe(model: str | Path) -> Recipe | None:
+    """The recipe a model was made from, or None where it cannot be told.
+
+    ``model`` is a shipped model's name (its recipe is the package's recipe of that name) or a
+    model file: the ``recipe.toml`` that a recipe run writes beside its ``model.safetensors``, or
+    else the package's recipe of the recorded name, in both cases only if its sha256 is the one in
+    the file's header.
+    """
+    from tradyn_agent.modelfile import read_header
+
+    if isinstance(model, str) and model in SHIPPED_RECIPES:
+        return load_recipe(model)
+    path = Path(model)
+    if not path.is_file():
+        return None
+    header = read_header(path)
+    recorded = header.get("recipe_sha256")
+    candidates = [path.parent / "recipe.toml"]
+    if header.get("recipe") in SHIPPED_RECIPES:
+        candidates.append(recipe_path(header["recipe"]))
+    for candidate in candidates:
+        if candidate.is_file() and hashlib.sha256(candidate.read_bytes()).hexdigest() == recorded:
+            return load_recipe(candidate)
+    return None
 
 
 def parse_recipe(raw: dict[str, Any], text: bytes, source: str) -> Recipe:

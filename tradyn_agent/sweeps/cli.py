@@ -16,6 +16,12 @@ from tradyn_agent.argtypes import positive_int
 from tradyn_agent.sweeps.executors import EXECUTORS
 from tradyn_agent.sweeps.runner import JobStatus, run_sweep, sweep_status
 
+DEFAULT_REPORT = "sweep-report.md"
+"""Where ``tradyn sweep report`` writes without ``--out-md``: the current folder (never into the
+results it reads, which may be a tracked folder), the figure beside it."""
+DEFAULT_TUNE_REPORT = "tune-report.md"
+"""The same for a tune sweep's study summary."""
+
 
 def _report(statuses: list[JobStatus]) -> None:
     """Print one line per job, the failures' errors, and exit 1 unless every job is done."""
@@ -57,7 +63,9 @@ def _cmd_report(args: argparse.Namespace) -> None:
     from tradyn_agent.sweeps.report import load_results, write_sweep_report
     from tradyn_agent.sweeps.tune_report import tune_studies
 
-    if tune_studies(args.out):
+    if any(tune_studies(out) for out in args.out):
+        if len(args.out) > 1:
+            raise ValueError(f"a tune sweep's studies are reported one folder at a time, got {args.out}")
         _tune_report(args)
         return
     results = load_results(args.out, random=not args.no_random)
@@ -73,7 +81,7 @@ def _cmd_report(args: argparse.Namespace) -> None:
         if not md.is_file():
             raise FileNotFoundError("--write-docs writes docs/benchmarks.md: run it from the repository's root")
     else:
-        md = Path(args.out_md) if args.out_md else Path(args.out) / "report.md"
+        md = Path(args.out_md) if args.out_md else Path(DEFAULT_REPORT)
         figure = md.with_name(f"{md.stem}-learning-curves.png")
     md, png = write_sweep_report(results, md, figure, args.reps)
     runs = {name: agent.success.shape[0] for name, agent in results.agents.items()}
@@ -86,10 +94,10 @@ def _tune_report(args: argparse.Namespace) -> None:
     from tradyn_agent.files import write_marked_section
     from tradyn_agent.sweeps.tune_report import tune_report_markdown
 
-    md = Path("docs") / "benchmarks.md" if args.write_docs else Path(args.out_md or Path(args.out) / "tune-report.md")
+    md = Path("docs") / "benchmarks.md" if args.write_docs else Path(args.out_md or DEFAULT_TUNE_REPORT)
     if args.write_docs and not md.is_file():
         raise FileNotFoundError("--write-docs writes docs/benchmarks.md: run it from the repository's root")
-    block = tune_report_markdown(args.out)
+    block = tune_report_markdown(args.out[0])
     write_marked_section(md, "tune", block.split("\n", 1)[1].rsplit("\n", 1)[0], title="# Tuning")
     print(block)
     print(f"wrote {md}")
@@ -120,12 +128,18 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     rep = sub.add_parser(
         "report", help="the table and learning curves of a baselines sweep's output folder, or a tune sweep's studies"
     )
-    rep.add_argument("out", help="the sweep's output folder")
+    rep.add_argument(
+        "out", nargs="+", help="the sweep's output folder, or several that make one comparison (final, mpc-curve)"
+    )
     where = rep.add_mutually_exclusive_group()
     where.add_argument(
         "--write-docs", action="store_true", help="write docs/benchmarks.md and docs/img/ (from the repository root)"
     )
-    where.add_argument("--out-md", default=None, help="markdown file (default: OUT/report.md; figure next to it)")
+    where.add_argument(
+        "--out-md",
+        default=None,
+        help=f"markdown file (default: ./{DEFAULT_REPORT}, or ./{DEFAULT_TUNE_REPORT} for studies; figure next to it)",
+    )
     rep.add_argument("--reps", type=positive_int, default=2000, help="bootstrap replicates (default: %(default)s)")
     rep.add_argument("--no-random", action="store_true", help="do not evaluate a random policy on the task set")
     rep.set_defaults(func=_cmd_report)

@@ -325,7 +325,8 @@ register_kind(
 # planning: one shard of a planning evaluation
 # ---------------------------------------------------------------------------------------------
 
-_DEFAULT_MODELS = {"+T": "tradyn", "-T": "tradyn-no-lookup"}
+DEFAULT_MODELS = {"+T": "tradyn", "-T": "tradyn-no-lookup"}
+"""The shipped model a planning job of a variant plans with when it names none (by lookup: ``+T`` / ``-T``)."""
 
 
 def _planner(config: dict[str, Any]):
@@ -351,7 +352,7 @@ def _prepare_planning(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
         if model is not None:
             raise ValueError("field 'model' must be absent for variant 'oracle' (it plans on the true simulator)")
     elif model is None:
-        config["model"] = _DEFAULT_MODELS[variant[:2]]
+        config["model"] = DEFAULT_MODELS[variant[:2]]
     elif model not in PRETRAINED:
         path = Path(model) if Path(model).is_absolute() else base_dir / model
         if not path.is_file():
@@ -382,6 +383,18 @@ def _prepare_planning(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
     return config
 
 
+def _model_recipe_record(model: str) -> dict[str, Any] | None:
+    """The recipe a model was made from (name, sha256, env steps of its datasets), or None where
+    :func:`~tradyn_agent.recipes.model_recipe` cannot tell; recorded so that reports need not find
+    the model file again."""
+    from tradyn_agent.recipes import model_recipe
+
+    recipe = model_recipe(model)
+    if recipe is None:
+        return None
+    return {"name": recipe.name, "sha256": recipe.sha256, "env_steps": recipe.env_steps}
+
+
 def _run_planning(config: dict[str, Any], folder: Path) -> dict[str, Any]:
     from tradyn_agent.evaluation import make_tasks, model_policy_factory, oracle_factory, run_planning
     from tradyn_agent.pretrained import load_model
@@ -401,6 +414,7 @@ def _run_planning(config: dict[str, Any], folder: Path) -> dict[str, Any]:
     return {
         "variant": variant,
         "model": config["model"],
+        "model_recipe": None if variant == "oracle" else _model_recipe_record(config["model"]),
         "planner": dataclasses.asdict(planner),
         "split": config["split"],
         "seed": config["seed"],

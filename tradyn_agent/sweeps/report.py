@@ -15,7 +15,7 @@ import heapq
 import json
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,7 +34,7 @@ from tradyn_agent.baselines import (
 )
 from tradyn_agent.pretrained import PRETRAINED
 from tradyn_agent.provenance import git_commit, machine_description, short_commit
-from tradyn_agent.sweeps.jobs import RESULT_FILE
+from tradyn_agent.sweeps.jobs import DEFAULT_MODELS, RESULT_FILE
 from tradyn_agent.sweeps.runner import SWEEP_RECORD, sweep_status
 from tradyn_agent.tables import format_duration
 from tradyn_env.benchmark import terminal_return
@@ -57,17 +57,16 @@ def reference_name(agents: dict[str, Any]) -> str:
 
 
 def recipe_env_steps(model: str) -> int | None:
-    """Env steps of every dataset the recipe of a shipped model generates (its training
-    interaction), or None for a model that is not shipped."""
-    if model not in PRETRAINED:
-        return None
-    from tradyn_agent.recipes import load_recipe
+    """Env steps of every dataset the recipe of ``model`` generates (its training interaction):
+    a shipped model's name or a model file whose recipe is known
+    (:func:`tradyn_agent.recipes.model_recipe`); None otherwise."""
+    from tradyn_agent.recipes import model_recipe
 
-    recipe = load_recipe(model)
-    return sum(recipe.data_config(name, recipe.seed).env_steps for name in recipe.datasets)
+    recipe = model_recipe(model)
+    return None if recipe is None else recipe.env_steps
 
 
-_PLANNING_KEYS = ("model", "planner", "split", "seed")
+_PLANNING_KEYS = ("planner", "split", "seed")
 
 
 @dataclass(frozen=True)
@@ -87,6 +86,8 @@ class AgentRuns:
         cpu_seconds: sum over its jobs of job wall time x threads (None: threads not recorded).
         decision_time_s: mean time of one decision per step and task (s).
         batched: the decision time is a batched planner's: shard wall time / (tasks x steps).
+        family: for planning rows, the name without the model's label (rows of one family differ
+            only in their model: points of one curve over dataset sizes); None for others.
     """
 
     name: str
@@ -100,6 +101,7 @@ class AgentRuns:
     cpu_seconds: float | None = None
     decision_time_s: float | None = None
     batched: bool = False
+    family: str | None = None
 
 
 @dataclass(frozen=True)
@@ -119,8 +121,8 @@ class SweepResults:
     """What :func:`load_results` read from a sweep output folder.
 
     Attributes:
-        out: the output folder.
-        sweep: its ``sweep.json`` record (``sha256``, ``source``).
+        outs: the output folders.
+        sweeps: their ``sweep.json`` records (``sha256``, ``source``), in the same order.
         counts: jobs per state (``done``, ``failed``, ``pending``).
         tasks: the final task set ``(split, seed, n_tasks)``.
         curve_tasks: tasks of each checkpoint evaluation (the first ones of the set); None: no baselines.
@@ -134,8 +136,8 @@ class SweepResults:
             recorded no thread count.
     """
 
-    out: Path
-    sweep: dict[str, Any]
+    outs: tuple[Path, ...]
+    sweeps: tuple[dict[str, Any], ...]
     counts: dict[str, int]
     tasks: tuple[str, int, int]
     curve_tasks: int | None
@@ -282,13 +284,16 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
     if len(owner) != n_tasks:
         return None, taskset, f"{variant}: its done shards {list(names)} cover {len(owner)} of {n_tasks} tasks"
     model = first["result"]["model"]
+    recorded = first["result"].get("model_recipe")  # None: recorded without one, or none known
+    recipe_name = recorded["name"] if recorded else None
     row = AgentRuns(
-        name=_planning_name(variant, first["result"].get("cost")),
+        name=_planning_name(variant, first["result"].get("cost"), model, recipe_name),
+        family=_planning_name(variant, first["result"].get("cost")),
         success=_success(distance)[None],
         energy=energy[None],
         returns=_returns(distance, energy, start_distances(*taskset))[None],
         jobs=names,
-        dataset_env_steps=recipe_env_steps(model),
+        dataset_env_steps=recorded["env_steps"] if recorded else (None if model is None else recipe_env_steps(model)),
         cpu_seconds=_cpu_seconds(records),
         decision_time_s=sum(r["result"]["seconds"] for r in records) / (n_tasks * EPISODE_STEPS),
         batched=True,
@@ -296,11 +301,16 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
     return row, taskset, None
 
 
-def _planning_name(variant: str, cost: str | None) -> str:
+def _planning_name(variant: str, cost: str | None, model: str | None = None, recipe: str | None = None) -> str:
     """The table's name of a planning variant: the reward cost is the benchmark's; the paper
     cost gets a tag (MPC with ``cost="paper"`` is a row of its own). Results that record no cost
-    (made before jobs had the field; they planned with the paper's) keep the variant's name."""
+    (made before jobs had the field; they planned with the paper's) keep the variant's name. A
+    model other than the variant's shipped default is named in brackets: its recipe's name, or
+    else its file."""
     name = "oracle" if variant == "oracle" else f"MPC {variant}"
+    if model is not None and model != DEFAULT_MODELS.get(variant[:2]):
+        label = recipe or (model if model in PRETRAINED else "/".join(Path(model).parts[-3:]))
+        name += f" [{label}]"
     return f"{name} (paper cost)" if cost == "paper" else name
 
 
@@ -332,26 +342,43 @@ def random_agent(tasks: tuple[str, int, int], seed: int = 0) -> AgentRuns:
     )
 
 
-def load_results(out: str | Path, random: bool = True) -> SweepResults:
-    """Read the done jobs of the sweep output folder ``out`` (failed and pending ones are counted
-    and left out) and, with ``random``, score a random policy on the same final task set.
+def load_results(out: str | Path | Sequence[str | Path], random: bool = True) -> SweepResults:
+    """Read the done jobs of one sweep output folder, or of several that make one comparison
+    (e.g. ``final`` and ``mpc-curve``), leaving failed and pending jobs counted and out; with
+    ``random``, also score a random policy on the same final task set.
 
     Raises ValueError for results that do not make one comparison: overlapping or inconsistent
-    planning shards, baselines without a final evaluation, agents on different task sets.
+    planning shards, baselines without a final evaluation, agents on different task sets, a job
+    name in two folders.
     """
-    out = Path(out).resolve()
-    statuses = sweep_status(out)
-    counts = {state: sum(s.status == state for s in statuses) for state in ("done", "failed", "pending")}
-    records = [json.loads((s.folder / RESULT_FILE).read_text()) for s in statuses if s.status == "done"]
+    outs = [Path(out).resolve()] if isinstance(out, (str, Path)) else [Path(o).resolve() for o in out]
+    if not outs:
+        raise ValueError("no sweep output folder given")
+    counts = {"done": 0, "failed": 0, "pending": 0}
+    records: list[dict[str, Any]] = []
+    folder_of: dict[str, Path] = {}
+    for folder in outs:
+        for status in sweep_status(folder):
+            counts[status.status] += 1
+            if status.name in folder_of:
+                raise ValueError(
+                    f"job {status.name!r} is in both {folder_of[status.name]} and {folder}: one comparison names "
+                    "each job once"
+                )
+            folder_of[status.name] = folder
+            if status.status == "done":
+                records.append(json.loads((status.folder / RESULT_FILE).read_text()))
     baselines: dict[str, list[dict]] = {}
-    planning: dict[tuple[str, str | None], list[dict]] = {}  # (variant, cost): a cost is a row of its own
+    planning: dict[tuple[str, str | None, str | None], list[dict]] = {}  # a cost or a model is a row of its own
     for r in records:
         if r["kind"] == "baseline":
             baselines.setdefault(r["result"]["algo"], []).append(r)
         elif r["kind"] == "planning":
-            planning.setdefault((r["result"]["variant"], r["result"].get("cost")), []).append(r)
+            res = r["result"]
+            planning.setdefault((res["variant"], res.get("cost"), res["model"]), []).append(r)
     if not baselines and not planning:
-        raise ValueError(f"{out} has no done baseline or planning job ({counts})")
+        described = ", ".join(str(o) for o in outs)
+        raise ValueError(f"{described} has no done baseline or planning job ({counts})")
     agents: dict[str, AgentRuns] = {}
     curves: dict[str, Curve] = {}
     tasksets: dict[tuple[str, int, int], list[str]] = {}
@@ -362,7 +389,7 @@ def load_results(out: str | Path, random: bool = True) -> SweepResults:
         agents[algo] = row
         tasksets.setdefault(taskset, []).append(algo)
         curve_tasks.setdefault(n_curve, []).append(algo)
-    for (variant, _), shards in planning.items():
+    for (variant, _, _), shards in planning.items():
         row, taskset, why = _read(_planning, variant, shards)
         if row is None:
             left_out.append(why)
@@ -375,7 +402,7 @@ def load_results(out: str | Path, random: bool = True) -> SweepResults:
     if len(curve_tasks) > 1:
         raise ValueError(f"the learning curves use different task counts per checkpoint: {curve_tasks}")
     if not agents:
-        raise ValueError(f"{out} has no agent with a complete evaluation: {'; '.join(left_out)}")
+        raise ValueError(f"{', '.join(map(str, outs))} has no agent with a complete evaluation: {'; '.join(left_out)}")
     (tasks,) = tasksets
     if random:
         agents["random"] = random_agent(tasks)
@@ -389,8 +416,8 @@ def load_results(out: str | Path, random: bool = True) -> SweepResults:
         for r in records
     }
     return SweepResults(
-        out=out,
-        sweep=json.loads((out / SWEEP_RECORD).read_text()),
+        outs=tuple(outs),
+        sweeps=tuple(json.loads((o / SWEEP_RECORD).read_text()) for o in outs),
         counts=counts,
         tasks=tasks,
         curve_tasks=next(iter(curve_tasks)) if curve_tasks else None,
@@ -459,12 +486,14 @@ def _row(agent: AgentRuns, s: dict[str, Interval]) -> str:
 
 
 def _provenance(results: SweepResults, commit: str | None = None) -> str:
-    sweep = results.sweep
-    source = Path(str(sweep.get("source", "?")))
-    try:
-        source_text = source.relative_to(Path.cwd()).as_posix()
-    except ValueError:
-        source_text = source.name
+    named = []
+    for sweep in results.sweeps:
+        source = Path(str(sweep.get("source", "?")))
+        try:
+            source_text = source.relative_to(Path.cwd()).as_posix()
+        except ValueError:
+            source_text = source.name
+        named.append(f"`{source_text}` (sha256 {str(sweep.get('sha256', '?'))[:12]})")
     split, seed, n_tasks = results.tasks
     counts = results.counts
     skipped = counts["failed"] + counts["pending"]
@@ -474,7 +503,7 @@ def _provenance(results: SweepResults, commit: str | None = None) -> str:
     made = "; ".join(f"commit {short_commit(c)}, tradyn {v}, {m}" for c, v, m in results.job_provenance)
     threads = "/".join(str(t) for t in results.threads) or "not recorded"
     parts = [
-        f"*Sweep `{source_text}` (sha256 {str(sweep.get('sha256', '?'))[:12]}) · {jobs}",
+        f"*{'Sweep' if len(named) == 1 else 'Sweeps'} {' + '.join(named)} · {jobs}",
         f"jobs ran at {made}, {threads} thread(s) per job",
         f"task set {split}/{seed}, {n_tasks} tasks"
         + ("" if results.curve_tasks is None else f" (learning curves: the first {results.curve_tasks})"),
@@ -523,8 +552,8 @@ def report_markdown(
         "task (ties count half; energy: lower), averaged over tasks (rliable's probability of improvement), "
         "with its interval.",
         "",
-        "Env steps: those of training (baselines), the final checkpoint's; for MPC with a shipped model, the "
-        "transitions of the datasets its recipe generates (for `tradyn`: the paper's dataset and the "
+        "Env steps: those of training (baselines), the final checkpoint's; for MPC, the "
+        "transitions of the datasets its model's recipe generates (for `tradyn`: the paper's dataset and the "
         "from-rest dataset, each (10,000 + 5,000 settings) x 2 trajectories x 100 steps). "
         "Training wall time: mean per run. CPU-hours: the sum over the agent's jobs of job wall time "
         "(training and every evaluation) x torch threads ('-': threads not recorded). Decision time: mean `predict` time per step; "
@@ -538,10 +567,72 @@ def report_markdown(
     if results.left_out:
         notes += ["", "Left out (incomplete): " + "; ".join(results.left_out) + "."]
     lines += ["", *notes]
+    equal = equal_steps_markdown(results, reps)
+    if equal:
+        lines += ["", *equal]
     if figure is not None:
         lines += ["", f"![learning curves]({figure})", "", _caption(results)]
     lines.append(MARKER_END)
     return "\n".join(lines)
+
+
+EQUAL_STEPS_FACTOR = 1.5
+"""A baseline checkpoint counts as "at equal env steps" with an MPC model when their env steps
+differ by at most this factor (the nearest checkpoint on a log scale)."""
+
+
+def model_points(results: SweepResults) -> list[AgentRuns]:
+    """The rows of the reference's family (:func:`reference_name`) that know their model's
+    dataset env steps, by env steps: MPC's points against interaction."""
+    family = reference_name(results.agents)
+    rows = [a for a in results.agents.values() if a.family == family and a.dataset_env_steps is not None]
+    return sorted(rows, key=lambda a: a.dataset_env_steps)
+
+
+def equal_steps_markdown(results: SweepResults, reps: int = 2000) -> list[str]:
+    """The table "at equal env steps": each MPC point of :func:`model_points` beside every
+    baseline checkpoint within :data:`EQUAL_STEPS_FACTOR` of its env steps, scored on the
+    curves' tasks (the first ``curve_tasks`` of the set). Empty without both."""
+    points, curve_tasks = model_points(results), results.curve_tasks
+    if not points or not results.curves:
+        return []
+    lines = [
+        f"At equal env steps (the first {curve_tasks} tasks of the learning curves; baselines: the checkpoint "
+        f"nearest the model's dataset, within a factor {EQUAL_STEPS_FACTOR}; IQM and mean over runs x tasks, "
+        "95 % stratified bootstrap intervals over runs):",
+        "",
+        "| MPC's env steps | agent | runs | env steps | return IQM | success@5cm mean | energy IQM |",
+        "|---:|---|---:|---:|---:|---:|---:|",
+    ]
+
+    def cells(returns: np.ndarray, success: np.ndarray, energy: np.ndarray) -> list[str]:
+        runs = returns.shape[0]
+        return [
+            format_interval(stratified_bootstrap_ci(iqm, returns, reps=reps), runs),
+            format_interval(stratified_bootstrap_ci(mean, success, reps=reps), runs, 100, 1, " %"),
+            format_interval(stratified_bootstrap_ci(iqm, energy, reps=reps), runs),
+        ]
+
+    for point in points:
+        steps = point.dataset_env_steps
+        first = slice(0, curve_tasks)
+        row = [point.returns[:, first], point.success[:, first], point.energy[:, first]]
+        lines.append(
+            f"| {steps:,} | {point.name} | {point.success.shape[0]} | {steps:,} (dataset) | "
+            + " | ".join(cells(*row))
+            + " |"
+        )
+        for curve in results.curves.values():
+            k = int(np.argmin(np.abs(np.log(curve.env_steps / steps))))
+            if max(curve.env_steps[k], steps) / min(curve.env_steps[k], steps) > EQUAL_STEPS_FACTOR:
+                continue
+            scores = [curve.returns[k], curve.success[k], curve.energy[k]]
+            lines.append(
+                f"| {steps:,} | {curve.algo} | {scores[0].shape[0]} | {int(round(curve.env_steps[k])):,} | "
+                + " | ".join(cells(*scores))
+                + " |"
+            )
+    return lines
 
 
 def _cost_note(results: SweepResults) -> str:
@@ -566,8 +657,8 @@ def _caption(results: SweepResults) -> str:
         f"*Learning curves: return, success at {100 * SUCCESS_RADIUS_M:.0f} cm and throttle energy of each checkpoint on "
         f"the first {results.curve_tasks} tasks of the {split}/{seed} set against training env steps (log axis); "
         "lines: IQM over seeds x tasks, bands: 95 % stratified bootstrap intervals over seeds. "
-        f"{reference_name(results.agents)}: one point at the env steps of the datasets its model's recipe generates "
-        "(`tradyn_agent.sweeps.report.recipe_env_steps`), IQM on the same tasks.*"
+        f"{reference_name(results.agents)}: one point per model at the env steps of the datasets its recipe "
+        "generates (`tradyn_agent.sweeps.report.recipe_env_steps`), IQM on the same tasks.*"
     )
 
 
@@ -578,7 +669,8 @@ def _caption(results: SweepResults) -> str:
 
 def plot_learning_curves(results: SweepResults, path: str | Path, reps: int = 2000) -> Path:
     """Return, success and energy against env steps (log x): IQM over seeds with 95 % stratified bootstrap
-    bands per algorithm, and MPC +T+C as a point at its model's training env steps. Returns ``path``."""
+    bands per algorithm, and MPC +T+C as one point per model at its datasets' env steps
+    (:func:`model_points`). Returns ``path``."""
     if not results.curves:
         raise ValueError("no baseline results: nothing to plot")
     from matplotlib.figure import Figure
@@ -590,7 +682,6 @@ def plot_learning_curves(results: SweepResults, path: str | Path, reps: int = 20
         ("energy", "throttle energy [sum of u^2]", 1.0),
     )
     name = reference_name(results.agents)
-    reference = results.agents.get(name)
     for ax, (metric, label, scale) in zip(fig.subplots(1, len(panels)), panels, strict=True):
         for curve in results.curves.values():
             values = (
@@ -598,13 +689,10 @@ def plot_learning_curves(results: SweepResults, path: str | Path, reps: int = 20
             )
             (line,) = ax.plot(curve.env_steps, values[:, 0], marker="o", markersize=3, label=curve.algo)
             ax.fill_between(curve.env_steps, values[:, 1], values[:, 2], color=line.get_color(), alpha=0.2)
-        if (
-            reference is not None
-            and reference.dataset_env_steps is not None
-            and results.curve_tasks <= reference.success.shape[1]
-        ):
-            scores = getattr(reference, metric)[:, : results.curve_tasks]  # the checkpoints' tasks
-            ax.plot([reference.dataset_env_steps], [scale * iqm(scores)], "k*", markersize=12, label=name)
+        points = [p for p in model_points(results) if results.curve_tasks <= p.success.shape[1]]
+        if points:  # the checkpoints' tasks
+            values = [scale * iqm(getattr(p, metric)[:, : results.curve_tasks]) for p in points]
+            ax.plot([p.dataset_env_steps for p in points], values, "k*-", markersize=12, label=name)
         ax.set_xscale("log")
         ax.set_xlabel("env steps")
         ax.set_ylabel(label)
