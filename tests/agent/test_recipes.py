@@ -19,7 +19,6 @@ from tradyn_agent.recipes import (
 from tradyn_agent.recipes.spec import parse_recipe, tomllib
 from tradyn_agent.train import Trainer
 
-
 TINY_RECIPE_FILE = Path(__file__).resolve().parents[2] / "benchmarks" / "sweeps" / "tiny-recipe.toml"
 
 
