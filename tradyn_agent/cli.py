@@ -1,7 +1,8 @@
 """The ``tradyn`` command: one subcommand per job. Run ``tradyn <command> --help`` for options.
 
 Importing this module does not load torch: the commands import what they run, and ``tradyn
-info``, which only reads a model file's header, never loads it (:data:`LIGHT_COMMANDS`).
+info`` (a model file's header) and ``tradyn sweep status`` (JSON records) never load it
+(:data:`LIGHT_COMMANDS`).
 """
 
 from __future__ import annotations
@@ -440,9 +441,19 @@ def _add_info_command(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=cmd_info)
 
 
-LIGHT_COMMANDS: dict[str, Callable[[argparse._SubParsersAction], None]] = {"info": _add_info_command}
-"""Commands that only read files, each with the function that adds it to the parser: ``main``
-parses them without building the other commands, whose defaults come from modules that load torch."""
+def _add_sweep_command(subparsers: argparse._SubParsersAction) -> None:
+    from tradyn_agent.sweeps.cli import register_cli
+
+    register_cli(subparsers)
+
+
+LIGHT_COMMANDS: dict[str, Callable[[argparse._SubParsersAction], None]] = {
+    "info": _add_info_command,
+    "sweep": _add_sweep_command,
+}
+"""Commands whose parser loads no torch, each with the function that adds it to the parser:
+``main`` parses them without building the other commands, some of whose parsers come from modules
+that load torch. ``tradyn sweep status`` then reads its JSON files without torch."""
 
 
 def _root_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]:
@@ -453,10 +464,7 @@ def _root_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from tradyn_agent.costs import COST_NAMES
-    from tradyn_agent.data import DataConfig
-    from tradyn_agent.planning import PRESETS
-    from tradyn_agent.train import TrainConfig
+    from tradyn_agent.configs import COST_NAMES, PRESETS, DataConfig, TrainConfig
     from tradyn_env import REWARD_MODES
 
     parser, sub = _root_parser()
@@ -723,12 +731,11 @@ def build_parser() -> argparse.ArgumentParser:
     from tradyn_agent.benchmarking import register_cli as register_benchmark
     from tradyn_agent.diagnostics import register_cli as register_diagnose
     from tradyn_agent.package_data import register_cli as register_package_data
-    from tradyn_agent.sweeps.cli import register_cli as register_sweep
 
     register_benchmark(sub)
     register_baselines(sub)
     register_diagnose(sub)
-    register_sweep(sub)
+    _add_sweep_command(sub)
     register_package_data(sub)
     return parser
 

@@ -21,13 +21,11 @@ from typing import Protocol, runtime_checkable
 
 import torch
 
+from tradyn_agent.configs import COST_NAMES as COST_NAMES  # re-exported
 from tradyn_agent.envaccess import env_config
 from tradyn_agent.planning import planning_cost, throttle_energy, zscore
 from tradyn_env.env import step_reward
 from tradyn_env.task import REWARD_SETTINGS, EnvConfig, reward_settings
-
-COST_NAMES = ("paper", "reward")
-"""The costs the policies know by name."""
 
 
 @runtime_checkable

@@ -16,9 +16,8 @@ levels, ``n_steps`` and the split sizes.
 from __future__ import annotations
 
 import json
-import math
 from collections.abc import Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass
 from os import PathLike
 from pathlib import Path
 
@@ -27,105 +26,17 @@ from tqdm.auto import tqdm
 
 import tradyn_env
 from tradyn_agent.calibration import record_calibration
+from tradyn_agent.configs import PLANNED_EPISODE_STEPS, DataConfig
 from tradyn_agent.files import atomic_path
 from tradyn_agent.model import ACTION_DIM, OBS_DIM
 from tradyn_env.noise import COLORED_NOISE_SCALE, colored_noise_actions
 from tradyn_env.task import noisy_map
 from tradyn_env.tasks import N_CALIBRATION
-from tradyn_env.terrain import N_BUILTIN, TRAIN_TERRAINS, TerrainStack, builtin_terrain
+from tradyn_env.terrain import N_BUILTIN, TerrainStack, builtin_terrain
 from tradyn_env.vector import TerrainUnicycleVectorEnv
 
 FORMAT_VERSION = 1
-PLANNED_EPISODE_STEPS = tradyn_env.MAX_EPISODE_STEPS
-"""Length of one planning episode in planned trajectories (the evaluation's episode length)."""
 SPLITS = ("train", "val")
-
-
-@dataclass(frozen=True)
-class DataConfig:
-    """Settings of a generated dataset (paper scale by default)."""
-
-    n_train: int = 10_000
-    """Training settings (terrain, robot) pairs."""
-    n_val: int = 5_000
-    """Validation settings."""
-    n_steps: int = 100
-    """Actions per trajectory."""
-    seed: int = 0
-    """Seeds the env (sub-env i gets seed + i) and the action noise."""
-    action_noise: float = 0.0
-    """Std of the action noise inside the dynamics."""
-    observation_noise: float = 0.0
-    """Physical observation noise level (see ``tradyn_env.wrappers``)."""
-    map_noise: float = 0.0
-    """Terrain-map noise level. One noisy map is drawn per layout and split (seeded by ``seed``)
-    and shared by all its settings, as one robot fleet would share one noisy survey of a site;
-    the sub-envs' own per-env maps would need a map copy per trajectory."""
-    terrains: tuple[int, ...] = field(default=TRAIN_TERRAINS)
-    """Built-in layouts the settings are drawn from."""
-    rest_fraction: float = 0.0
-    """Fraction of trajectories that start at rest (v = 0) instead of at a speed in [-5, 5).
-    Planning tasks start at rest, and on high friction a robot at rest stays there until the
-    throttle passes a threshold; the paper's initial speeds rarely show that (about 2 % of its
-    transitions are at rest)."""
-    action_scale_min: float = 1.0
-    """Each trajectory's actions (the colored noise above, std 0.5, clipped to [-1, 1]) are
-    multiplied by a factor drawn uniformly from [action_scale_min, 1]; below 1, more of the data
-    lies at the small throttles that planning uses. 1 = the paper's data."""
-    planned_fraction: float = 0.0
-    """Fraction of settings whose two trajectories are driven by a planner (the ``fast`` preset;
-    the oracle on the true simulator unless ``planned_model`` is set) to random goals instead of
-    by colored noise: each trajectory is a sequence of planning episodes of up to
-    ``PLANNED_EPISODE_STEPS`` steps on the setting's own training layout and robot, the first
-    from rest at a start drawn as the env draws evaluation tasks, each later one from where the
-    previous ended. This is the state distribution planning visits (starts from rest, slow final
-    approaches), which the paper's data rarely shows. 0 = the paper's data."""
-    planned_perturbation: float = 0.2
-    """Each planned trajectory adds colored noise of std drawn uniformly from [0, this] to the
-    planner's actions (clipped to [-1, 1]), so the data also shows throttles near the planned
-    ones and the planner's reactions to them."""
-    planned_model: str = ""
-    """Who plans the planned trajectories: "" = the oracle (true simulator); otherwise a shipped
-    model name (``"tradyn"``) or a ``.safetensors`` path, planned on by ``MPCPolicy`` (``fast``
-    preset, bf16) calibrated at each episode start with 10 colored-noise transitions, as in the
-    evaluation. Such on-policy data shows the model its errors where its planner exploits them
-    (the usual iteration of model-based RL). The planner reads the true terrain map."""
-
-    def __post_init__(self) -> None:
-        for name in ("n_train", "n_val", "n_steps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < (1 if name != "n_val" else 0):
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
-        if self.n_steps < 2:
-            raise ValueError(f"n_steps must be >= 2, got {self.n_steps}")
-        for name in ("action_noise", "observation_noise", "map_noise"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-        if not isinstance(self.rest_fraction, (int, float)) or not 0.0 <= self.rest_fraction <= 1.0:
-            raise ValueError(f"rest_fraction must be in [0, 1], got {self.rest_fraction!r}")
-        if not isinstance(self.action_scale_min, (int, float)) or not 0.0 < self.action_scale_min <= 1.0:
-            raise ValueError(f"action_scale_min must be in (0, 1], got {self.action_scale_min!r}")
-        if not isinstance(self.planned_fraction, (int, float)) or not 0.0 <= self.planned_fraction <= 1.0:
-            raise ValueError(f"planned_fraction must be in [0, 1], got {self.planned_fraction!r}")
-        if (
-            not isinstance(self.planned_perturbation, (int, float))
-            or not math.isfinite(self.planned_perturbation)
-            or self.planned_perturbation < 0
-        ):
-            raise ValueError(f"planned_perturbation must be finite and >= 0, got {self.planned_perturbation!r}")
-        if not isinstance(self.planned_model, str):
-            raise TypeError(f"planned_model must be a str (model name or path), got {self.planned_model!r}")
-        if self.planned_model and self.planned_fraction == 0:
-            raise ValueError(f"planned_model={self.planned_model!r} has no effect with planned_fraction 0")
-        if len(self.terrains) == 0 or any(not 0 <= int(t) < 100 for t in self.terrains):
-            raise ValueError(f"terrains must be built-in indices in 0..99, got {self.terrains!r}")
-
-    @property
-    def env_steps(self) -> int:
-        """Env steps the dataset records: (training + validation settings) x 2 trajectories x
-        ``n_steps`` (3,000,000 for the paper's data, the defaults)."""
-        return (self.n_train + self.n_val) * 2 * self.n_steps
 
 
 @dataclass

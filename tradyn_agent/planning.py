@@ -7,7 +7,6 @@ Candidates are colored noise (PSD 1/f^beta along the horizon) around a per-task 
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -15,126 +14,11 @@ import numpy as np
 import torch
 from colorednoise import powerlaw_psd_gaussian
 
+from tradyn_agent.configs import PRESETS as PRESETS  # re-exported: the presets live with the configs
+from tradyn_agent.configs import PlannerConfig
+from tradyn_agent.configs import get_preset as get_preset
+
 Objective = Callable[[torch.Tensor], torch.Tensor]
-
-
-@dataclass(frozen=True)
-class PlannerConfig:
-    """CEM / iCEM settings.
-
-    ``"cem"`` samples ``population`` candidates per iteration, refits mean and std to the
-    ``elites`` best. ``"icem"`` (Pinneri et al. 2020) adds population decay, elites kept between
-    iterations, a shifted warm start, momentum and the mean as a candidate. Both execute the
-    first action of the final mean (iCEM's paper executes the best candidate; the mean spends
-    less throttle, since the best candidate carries its sampling noise).
-    """
-
-    method: str = "icem"
-    horizon: int = 30
-    """Planning horizon in steps (shrunk to the steps left in the episode by the policy)."""
-    population: int = 1000
-    elites: int = 50
-    iterations: int = 20
-    init_std: float = 0.5
-    noise_beta: float = 0.5
-    """Exponent of the colored candidate noise."""
-    population_decay: float = 1.0
-    """iCEM: population at iteration i is ``population / decay**i`` (at least ``2 * elites``)."""
-    keep_elites: float = 0.0
-    """iCEM: fraction of the previous iteration's elites added to the next population."""
-    momentum: float = 0.0
-    """iCEM: ``mean = momentum * old_mean + (1 - momentum) * elite_mean`` (same for std)."""
-    warm_start: bool = False
-    """Start from the previous solution shifted by one step (else from zero mean)."""
-    add_mean: bool = False
-    """Add the current mean as a candidate in the last iteration."""
-    warm_std: float | None = None
-    """Initial std when the plan is warm-started (None: ``init_std``); a warm-started mean is
-    already close to the optimum, so less exploration wastes less throttle."""
-    explore_fraction: float = 0.0
-    """Fraction of the first iteration's candidates drawn with ``explore_std`` instead of the
-    current std: a few wide candidates find pushes that a narrow search around a warm start
-    misses (e.g. past a friction threshold when the plan is at rest)."""
-    explore_std: float | None = None
-    """Std of the exploring candidates (None: ``init_std``)."""
-
-    def __post_init__(self) -> None:
-        if self.method not in ("cem", "icem"):
-            raise ValueError(f"method must be 'cem' or 'icem', got {self.method!r}")
-        if self.warm_std is not None and not (math.isfinite(self.warm_std) and self.warm_std >= 0):
-            raise ValueError(f"warm_std must be None or finite and >= 0, got {self.warm_std!r}")
-        if self.explore_std is not None and not (math.isfinite(self.explore_std) and self.explore_std >= 0):
-            raise ValueError(f"explore_std must be None or finite and >= 0, got {self.explore_std!r}")
-        if not (isinstance(self.explore_fraction, (int, float)) and 0.0 <= self.explore_fraction <= 1.0):
-            raise ValueError(f"explore_fraction must be in [0, 1], got {self.explore_fraction!r}")
-        for name in ("horizon", "population", "elites", "iterations"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
-        if self.elites > self.population:
-            raise ValueError(f"elites ({self.elites}) must not exceed population ({self.population})")
-        for name in ("init_std", "noise_beta"):
-            v = getattr(self, name)
-            if not math.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
-        if not (self.population_decay >= 1.0 and math.isfinite(self.population_decay)):
-            raise ValueError(f"population_decay must be >= 1, got {self.population_decay!r}")
-        if not 0.0 <= self.keep_elites <= 1.0 or not 0.0 <= self.momentum < 1.0:
-            raise ValueError(
-                f"keep_elites must be in [0, 1] and momentum in [0, 1), got {self.keep_elites!r}, {self.momentum!r}"
-            )
-
-    def populations(self) -> list[int]:
-        """Candidates sampled in each iteration."""
-        return [
-            max(int(self.population / self.population_decay**i), 2 * self.elites)
-            if self.method == "icem"
-            else self.population
-            for i in range(self.iterations)
-        ]
-
-    def evaluations(self) -> int:
-        """Candidate rollouts per planning call (sampled, kept elites and the mean)."""
-        kept = int(self.keep_elites * self.elites) if self.method == "icem" else 0
-        return sum(self.populations()) + kept * (self.iterations - 1) + (1 if self.add_mean else 0)
-
-
-PRESETS: dict[str, PlannerConfig] = {
-    # The authors' CEM settings (reference notes, "Planning (MPC)").
-    "paper": PlannerConfig(method="cem", population=1000, elites=50, iterations=20, init_std=0.5),
-    # iCEM with 1/46 of the samples; see docs/results.md for how it compares. Executing the mean
-    # and exploring little (0.15 at an episode's first step, 0.05 around a warm start) cut the
-    # throttle energy: the executed action carries the candidates' noise. Exploring that little
-    # alone left the oracle stuck at rest on high friction (3 of 150 tasks: no candidate pushed
-    # past the friction threshold), so 5 % of the first iteration's candidates explore at 0.3.
-    # With the warm start carrying the optimisation from step to step, two wide iterations beat
-    # more narrow ones at equal cost (tuned on tasks that overlapped the test set, re-checked on
-    # the tuning split; record in docs/research-log.md, "Planner presets").
-    "fast": PlannerConfig(
-        method="icem",
-        population=256,
-        elites=16,
-        iterations=2,
-        init_std=0.15,
-        population_decay=1.5,
-        keep_elites=0.3,
-        momentum=0.1,
-        warm_start=True,
-        add_mean=True,
-        warm_std=0.05,
-        explore_fraction=0.05,
-        explore_std=0.3,
-    ),
-}
-
-
-def get_preset(preset: str | PlannerConfig) -> PlannerConfig:
-    """A preset by name (``"paper"``, ``"fast"``) or a given ``PlannerConfig``."""
-    if isinstance(preset, PlannerConfig):
-        return preset
-    if preset not in PRESETS:
-        raise ValueError(f"unknown planner preset {preset!r}; choose one of {sorted(PRESETS)} or pass a PlannerConfig")
-    return PRESETS[preset]
 
 
 def colored_candidates(rng: np.random.Generator, shape: tuple[int, int, int, int], beta: float) -> np.ndarray:

@@ -158,7 +158,7 @@ def short_commit(commit: str | None = None) -> str:
 
 
 def _preset_record(preset: Any) -> dict[str, Any]:
-    from tradyn_agent.planning import get_preset
+    from tradyn_agent.configs import get_preset
 
     return {"name": preset if isinstance(preset, str) else "custom", **dataclasses.asdict(get_preset(preset))}
 

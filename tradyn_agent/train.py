@@ -19,7 +19,7 @@ import json
 import math
 import time
 import warnings
-from dataclasses import asdict, dataclass
+from dataclasses import asdict
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +28,7 @@ from torch.profiler import record_function
 from tqdm.auto import tqdm
 
 from tradyn_agent.bf16 import bf16_autocast, bf16_products
+from tradyn_agent.configs import TrainConfig
 from tradyn_agent.data import Batch, Dataset, load_dataset, sample_batch
 from tradyn_agent.files import atomic_path
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
@@ -35,91 +36,6 @@ from tradyn_agent.lookup import TerrainTable
 from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
 from tradyn_env.dynamics import PAPER_PARAM_RANGES
 from tradyn_env.terrain import builtin_terrain
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """Training settings (the CLI's ``tradyn train`` options)."""
-
-    data: str = "data/tradyn-data.npz"
-    """Dataset file from ``tradyn generate-data``."""
-    out: str = "runs/tradyn"
-    """Run folder: checkpoints, ``log.csv``, ``config.json``."""
-    terrain_lookup: bool = True
-    steps: int = 5000
-    batch_size: int = 128
-    lr: float = 1e-3
-    lr_final: float | None = None
-    """Learning rate reached at ``steps`` by a cosine decay from ``lr`` over the whole run (None =
-    constant ``lr``)."""
-    adam_eps: float = 1e-4
-    grad_clip: float = 1000.0
-    window: int = 50
-    max_context: int = 50
-    kl_weight: float = 5.0
-    free_bits: float = 0.1
-    kl_warmup_steps: int = 1500
-    """Steps over which ``kl_weight`` ramps linearly from ``kl_warmup_start * kl_weight`` (0 = off);
-    a low weight early lets the posterior carry information before the decoder ignores beta."""
-    kl_warmup_start: float = 0.1
-    beta_noise_warmup: bool = True
-    """Ramp the reparameterisation noise of beta from 0 to 1 over the warm-up as well."""
-    prior_weight: float = 1.0
-    prior_free_bits: float = 0.1
-    param_weight: float = 0.0
-    """Weight of an auxiliary loss that is not in the paper (0 = off, the paper's ELBO): the squared
-    error between the first two dimensions of the posterior belief mean and the robot's
-    standardised ``log(k_throttle / mass)`` and ``k_steer`` (:func:`param_targets`). Only the ratio
-    ``k_throttle / mass`` enters the dynamics. Without it, training settled on a context that
-    encodes the steer gain and not this ratio (docs/training.md)."""
-    pretrain_context_steps: int = 0
-    """Before the first step of a run, train only the context path for this many steps so that
-    the belief's first two dimensions give :func:`param_targets` (:func:`pretrain_context`);
-    meant for fine-tuning (``init_from``) with ``param_weight`` > 0. 0 = off."""
-    bf16: bool = False
-    """Autocast matrix products to bfloat16 (CPU AVX-512 / AMX, CUDA). On a CPU without bf16
-    matrix units they run as float32 products rounded to bf16 (:mod:`tradyn_agent.bf16`): the
-    same numerics, at close to float32 speed."""
-    val_every: int = 250
-    val_size: int = 512
-    checkpoint_every: int = 100
-    seed: int = 0
-    device: str = "cpu"
-    init_from: str = ""
-    """Start from these weights (a model file) instead of a random initialisation (fine-tuning)."""
-    time_budget_s: float = 0.0
-    """Stop (with a checkpoint) once this much wall time has passed in this invocation; 0 = no limit."""
-
-    def __post_init__(self) -> None:
-        for name in ("kl_warmup_steps", "pretrain_context_steps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
-        if not 0.0 <= self.kl_warmup_start <= 1.0:
-            raise ValueError(f"kl_warmup_start must be in [0, 1], got {self.kl_warmup_start!r}")
-        for name in ("steps", "batch_size", "window", "val_every", "val_size", "checkpoint_every"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
-        for name in (
-            "lr",
-            "adam_eps",
-            "grad_clip",
-            "kl_weight",
-            "free_bits",
-            "prior_weight",
-            "prior_free_bits",
-            "param_weight",
-            "time_budget_s",
-        ):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
-        if self.lr_final is not None:
-            if isinstance(self.lr_final, bool) or not isinstance(self.lr_final, (int, float)):
-                raise TypeError(f"lr_final must be a number or None, got {self.lr_final!r}")
-            if not math.isfinite(self.lr_final) or not 0 <= self.lr_final <= self.lr:
-                raise ValueError(f"lr_final must be finite and in [0, lr={self.lr}], got {self.lr_final!r}")
 
 
 def batch_to_torch(batch: Batch, device: torch.device) -> dict[str, torch.Tensor]:

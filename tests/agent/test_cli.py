@@ -1,3 +1,4 @@
+import json
 import subprocess
 import sys
 
@@ -280,6 +281,25 @@ def test_info_reads_the_header_without_torch():
     assert info["config.terrain_lookup"] == "True" and info["recipe"] == "tradyn" and info["seed"] == "0"
     assert info["rebuild"] == "tradyn train --recipe tradyn --seed 0 --threads 1"
     assert info["recipe_check"].startswith("matches: the package's recipe tradyn has the recorded sha256")
+
+
+def test_sweep_status_and_the_option_defaults_load_no_torch(tmp_path):
+    out = tmp_path / "out"
+    (out / "jobs" / "a").mkdir(parents=True)
+    (out / "sweep.json").write_text(json.dumps({"jobs": [{"name": "a", "kind": "planning", "config": {}}]}))
+    code = (
+        "import sys\n"
+        "from tradyn_agent.cli import main\n"
+        "try:\n"
+        f"    main(['sweep', 'status', {str(out)!r}])\n"
+        "except SystemExit as exc:\n"
+        "    assert exc.code == 1  # one pending job\n"
+        "import tradyn_agent.configs\n"
+        "print('torch loaded' if 'torch' in sys.modules else 'no torch')\n"
+    )
+    res = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert res.returncode == 0, res.stderr
+    assert res.stdout.strip().splitlines()[-1] == "no torch" and "0 done, 0 failed, 1 pending of 1 jobs" in res.stdout
 
 
 def test_info_of_a_file_without_recipe_metadata(tmp_path, capsys):

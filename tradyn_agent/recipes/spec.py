@@ -42,9 +42,8 @@ if sys.version_info >= (3, 11):
 else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
-from tradyn_agent.data import DataConfig
+from tradyn_agent.configs import DataConfig, TrainConfig
 from tradyn_agent.recipes.files import SHIPPED_RECIPES, recipe_path
-from tradyn_agent.train import TrainConfig
 
 STAGE_KINDS = ("train", "interpolate")
 _RUNNER_FIELDS = frozenset({"data", "out", "init_from", "device", "seed"})

@@ -330,7 +330,7 @@ DEFAULT_MODELS = {"+T": "tradyn", "-T": "tradyn-no-lookup"}
 
 
 def _planner(config: dict[str, Any]):
-    from tradyn_agent.planning import get_preset
+    from tradyn_agent.configs import get_preset
 
     cfg = get_preset(config["preset"])
     try:
@@ -362,7 +362,7 @@ def _prepare_planning(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
         config["model"] = str(path.resolve())
     check_split(config["split"])
     _check_reward_mode(config)
-    from tradyn_agent.costs import COST_NAMES
+    from tradyn_agent.configs import COST_NAMES
 
     if config["cost"] not in COST_NAMES:
         raise ValueError(f"field 'cost' must be one of {list(COST_NAMES)}, got {config['cost']!r}")
