@@ -249,9 +249,14 @@ def check_hyperparams(algo: str, params: Mapping[str, Any]) -> None:
     taken = set(inspect.signature(_algo_class(algo).__init__).parameters) - {"self", "env"}
     unknown = sorted(set(params) - taken - set(_ZOO_ONLY))
     if unknown:
+        import difflib
+
+        known = sorted(taken | set(_ZOO_ONLY))
+        close = {name: difflib.get_close_matches(name, known, n=1) for name in unknown}
+        hint = "; ".join(f"did you mean {match[0]!r} for {name!r}?" for name, match in close.items() if match)
         raise ValueError(
             f"hyperparams {unknown} are not arguments of {algo}'s constructor "
-            f"({_algo_class(algo).__name__}) nor rl-zoo3 entries {list(_ZOO_ONLY)}"
+            f"({_algo_class(algo).__name__}) nor rl-zoo3 entries {list(_ZOO_ONLY)}" + (f"; {hint}" if hint else "")
         )
     if "n_envs" in params:
         _check_positive_int("hyperparams['n_envs']", params["n_envs"])

@@ -143,11 +143,59 @@ n_tasks = 1
     assert "broken failed: ValueError" in printed and "broken.safetensors" in printed
 
 
+def _job_table(name: str, variant: str, model: str | None = None) -> str:
+    model_line = "" if model is None else f'model = "{model}"\n'
+    return (
+        f'[[job]]\nkind = "planning"\nname = "{name}"\nvariant = "{variant}"\n{model_line}n_tasks = 1\n{TINY_PLANNER}\n'
+    )
+
+
+def test_a_fixed_sweep_file_takes_over_its_folder_while_no_job_is_done(tmp_path, monkeypatch):
+    from tradyn_agent.sweeps import runner
+
+    (tmp_path / "broken.safetensors").write_text("not a model")
+    out = tmp_path / "out"
+    first = _write(tmp_path, _job_table("a", "+T+C", "broken.safetensors") + _job_table("b", "oracle"))
+    monkeypatch.setattr(runner, "run_local", lambda todo, *a, **k: (o for o in ()))  # nothing runs: b stays pending
+    run_sweep(first, out, progress=False)
+    (out / "jobs" / "a").mkdir(parents=True)
+    (out / "jobs" / "a" / "error.json").write_text("{}")  # a failed
+    (out / "jobs" / "b").mkdir()
+    (out / "jobs" / "b" / "state.json").write_text("{}")  # b stopped with partial work, unchanged below
+    fixed = _write(tmp_path, _job_table("a", "+T-C", "broken.safetensors") + _job_table("b", "oracle"))
+    run_sweep(fixed, out, progress=False)
+    record = json.loads((out / "sweep.json").read_text())
+    assert record["jobs"][0]["config"]["variant"] == "+T-C" and (out / "sweep.toml").read_text() == fixed.read_text()
+    assert not (out / "jobs" / "a").exists() and (out / "jobs" / "b" / "state.json").is_file()
+    # A changed job with partial work is refused, naming it; so is any edit once a job is done.
+    edited = _write(
+        tmp_path, _job_table("a", "+T-C", "broken.safetensors") + _job_table("b", "oracle") + "# 2\n", "e.toml"
+    )
+    (out / "jobs" / "b" / "state.json").unlink()
+    (out / "jobs" / "a").mkdir()
+    (out / "jobs" / "a" / "ckpt.zip").write_text("")
+    with pytest.raises(
+        ValueError, match=r"job 'a' differs in the new file and its folder holds partial work \['ckpt.zip'\]"
+    ):
+        run_sweep(
+            _write(tmp_path, _job_table("a", "-T-C", "broken.safetensors") + _job_table("b", "oracle"), "c.toml"), out
+        )
+    (out / "jobs" / "b" / "result.json").write_text("{}")
+    with pytest.raises(ValueError, match=r"another sweep file .* and its jobs \['b'\] are done"):
+        run_sweep(edited, out, progress=False)
+
+
 def test_hyperparams_are_checked_when_the_file_is_read(tmp_path, capsys):
     job = 'kind = "baseline"\nalgo = "sac"\ntotal_timesteps = 10\ncheckpoints = 1\n'
     sweep = _write(tmp_path, f"[[job]]\n{job}hyperparams = {{ learning_startz = 1 }}\n")
     assert main(["sweep", "run", str(sweep), "--out", str(tmp_path / "out"), "--quiet"]) == 2
     assert "field 'hyperparams'" in capsys.readouterr().err and not (tmp_path / "out").exists()
+    # A misspelt n_envs of PPO is named as such, before the checkpoints are spaced by its rollout.
+    ppo = 'kind = "baseline"\nalgo = "ppo"\n'
+    sweep = _write(tmp_path, f"[[job]]\n{ppo}total_timesteps = 1000\nhyperparams = {{ n_env = 4 }}\n")
+    assert main(["sweep", "run", str(sweep), "--out", str(tmp_path / "out"), "--quiet"]) == 2
+    err = capsys.readouterr().err
+    assert "did you mean 'n_envs' for 'n_env'?" in err and "checkpoints" not in err
 
 
 def test_status_lists_pending_jobs(tmp_path, capsys):

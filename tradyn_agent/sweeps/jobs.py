@@ -247,6 +247,15 @@ def _prepare_baseline(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
     if config["seed"] < 0 or config["eval_seed"] < 0:
         raise ValueError(f"fields 'seed' and 'eval_seed' must be >= 0, got {config['seed']}, {config['eval_seed']}")
     check_split(config["eval_split"])
+    # The hyperparameters first: a misspelt key (n_env) is named, not seen as a rollout length.
+    try:
+        json.dumps(config["hyperparams"])
+    except TypeError as exc:
+        raise TypeError(f"field 'hyperparams' must be JSON-serialisable: {exc}") from None
+    try:
+        check_hyperparams(config["algo"], {**HYPERPARAMS[config["algo"]], **config["hyperparams"]})
+    except (TypeError, ValueError) as exc:
+        raise type(exc)(f"field 'hyperparams': {exc}") from None
     config["checkpoints"] = checkpoint_budgets(config["total_timesteps"], config["checkpoints"])
     if config["algo"] == "ppo":  # PPO trains whole rollouts: two budgets in one rollout are one checkpoint
         params = {**HYPERPARAMS["ppo"], **config["hyperparams"]}
@@ -257,14 +266,6 @@ def _prepare_baseline(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
                 f"field 'checkpoints': PPO trains whole rollouts of {rollout} env steps, so budgets "
                 f"{config['checkpoints']} reach {reached}; space them at least a rollout apart"
             )
-    try:
-        json.dumps(config["hyperparams"])
-    except TypeError as exc:
-        raise TypeError(f"field 'hyperparams' must be JSON-serialisable: {exc}") from None
-    try:
-        check_hyperparams(config["algo"], {**HYPERPARAMS[config["algo"]], **config["hyperparams"]})
-    except (TypeError, ValueError) as exc:
-        raise type(exc)(f"field 'hyperparams': {exc}") from None
     return config
 
 

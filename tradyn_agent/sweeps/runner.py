@@ -2,7 +2,8 @@
 
 The output folder holds ``sweep.toml`` (a copy of the sweep file), ``sweep.json`` (its SHA-256,
 source path and the expanded jobs) and ``jobs/<name>/`` per job. A job whose ``result.json``
-exists is done and skipped on rerun; failed (``error.json``) and pending jobs run again.
+exists is done and skipped on rerun; failed (``error.json``) and pending jobs run again. An
+edited sweep file may take over the folder while none of its jobs is done (a fixed typo).
 """
 
 from __future__ import annotations
@@ -42,18 +43,15 @@ def job_folder(out: Path, name: str) -> Path:
 
 
 def _claim(out: Path, sweep_path: Path, sha256: str, jobs: list[JobSpec]) -> None:
-    """Record the sweep in ``out``, or check that ``out`` was made from the same sweep file."""
+    """Record the sweep in ``out``, or check that ``out`` was made from the same sweep file (or
+    from an earlier version of it none of whose jobs is done: :func:`_check_reclaim`)."""
     record = out / SWEEP_RECORD
     if record.is_file():
         previous = json.loads(record.read_text())
-        if previous.get("sha256") != sha256:
-            raise ValueError(
-                f"{out} holds a sweep made from another sweep file ({previous.get('source')}, sha256 "
-                f"{str(previous.get('sha256'))[:12]}...), not {sweep_path} (sha256 {sha256[:12]}...); "
-                "use a new --out folder rather than mix results"
-            )
-        return
-    if out.exists() and any(out.iterdir()):
+        if previous.get("sha256") == sha256:
+            return
+        _check_reclaim(out, previous, sweep_path, sha256, jobs)
+    elif out.exists() and any(out.iterdir()):
         raise ValueError(f"{out} is not empty and holds no {SWEEP_RECORD}: use a new or empty --out folder")
     out.mkdir(parents=True, exist_ok=True)
     (out / "sweep.toml").write_bytes(sweep_path.read_bytes())
@@ -61,6 +59,35 @@ def _claim(out: Path, sweep_path: Path, sha256: str, jobs: list[JobSpec]) -> Non
         record,
         {"sha256": sha256, "source": str(sweep_path), "jobs": [asdict(job) for job in jobs]},
     )
+
+
+def _check_reclaim(out: Path, previous: dict[str, Any], sweep_path: Path, sha256: str, jobs: list[JobSpec]) -> None:
+    """Let an edited sweep file take over ``out`` while none of the old sweep's jobs is done.
+
+    A job whose expanded config is unchanged keeps its folder (a stopped job resumes); a changed
+    or removed job's folder may hold only its ``error.json``, which is removed (failed jobs run
+    again anyway). Anything else is refused with a ValueError that names it.
+    """
+    mixed = (
+        f"{out} holds a sweep made from another sweep file ({previous.get('source')}, sha256 "
+        f"{str(previous.get('sha256'))[:12]}...), not {sweep_path} (sha256 {sha256[:12]}...)"
+    )
+    old = {job["name"]: job for job in previous.get("jobs", [])}
+    done = [name for name in old if (job_folder(out, name) / RESULT_FILE).is_file()]
+    if done:
+        raise ValueError(f"{mixed}, and its jobs {done} are done: use a new --out folder rather than mix results")
+    new = {job.name: json.loads(json.dumps(asdict(job))) for job in jobs}
+    stale = [name for name, job in old.items() if new.get(name) != job and job_folder(out, name).exists()]
+    for name in stale:
+        leftovers = sorted(p.name for p in job_folder(out, name).iterdir() if p.name != ERROR_FILE)
+        if leftovers:
+            raise ValueError(
+                f"{mixed}; no job is done, but job {name!r} differs in the new file and its folder holds "
+                f"partial work {leftovers}: use a new --out folder, or delete {job_folder(out, name)}"
+            )
+    for name in stale:
+        (job_folder(out, name) / ERROR_FILE).unlink(missing_ok=True)
+        job_folder(out, name).rmdir()
 
 
 def run_sweep(
