@@ -54,7 +54,19 @@ def cmd_merge_data(args: argparse.Namespace) -> None:
     print(f"wrote {path}: {len(ds.train)} train + {len(ds.val)} val settings")
 
 
-_RECIPE_FLAGS = ("out", "seed", "threads", "quiet", "device", "recipe", "resume", "resume_flags", "command", "func")
+_RECIPE_FLAGS = (
+    "out",
+    "seed",
+    "threads",
+    "quiet",
+    "device",
+    "recipe",
+    "set",
+    "resume",
+    "resume_flags",
+    "command",
+    "func",
+)
 """Options that apply with --recipe (a recipe run resumes by itself; --resume is accepted)."""
 
 
@@ -67,6 +79,8 @@ def cmd_train(args: argparse.Namespace) -> None:
     if args.recipe:
         _train_recipe(args)
         return
+    if args.set:
+        raise ValueError(f"--set changes a recipe's fields and needs --recipe, got --set {' '.join(args.set)}")
     if _nothing_left(args):
         return
     cfg = TrainConfig(
@@ -96,15 +110,22 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 
 def _train_recipe(args: argparse.Namespace) -> None:
-    from tradyn_agent.recipes import load_recipe, run_recipe
+    from tradyn_agent.recipes import load_recipe, override_recipe, run_recipe
 
     defaults = vars(build_parser().parse_args(["train"]))
     given = sorted(k for k, v in vars(args).items() if k not in _RECIPE_FLAGS and v != defaults.get(k))
     if given:
         flags = ", ".join("--" + k.replace("_", "-") for k in given)
-        raise ValueError(f"--recipe sets every training option itself; drop {flags}")
+        raise ValueError(
+            f"--recipe sets every training option itself; drop {flags}, or change the recipe's own fields "
+            "with --set (e.g. --set base.steps=200)"
+        )
     recipe = load_recipe(args.recipe)
-    out = args.out if args.out is not None else f"runs/recipe-{recipe.name}"
+    if args.set:
+        recipe = override_recipe(recipe, args.set)
+    # A modified recipe gets a folder of its own by default: its hash differs from the recipe's.
+    default_out = f"runs/recipe-{recipe.name}" + (f"-{recipe.sha256[:12]}" if args.set else "")
+    out = args.out if args.out is not None else default_out
     path = run_recipe(recipe, out, seed=args.seed, progress=not args.quiet, device=args.device)
     print(
         f"wrote {path} (recipe {recipe.name}, sha256 {recipe.sha256[:12]}, seed {recipe.seed if args.seed is None else args.seed})"
@@ -554,8 +575,16 @@ def build_parser() -> argparse.ArgumentParser:
         "--recipe",
         default=None,
         help="run this recipe (a shipped name: tradyn, tradyn-no-lookup; or a .toml file) from nothing into --out "
-        "(default folder runs/recipe-<name>); rerunning into the same folder resumes; only --seed, --out, --threads, "
-        "--device and --quiet apply",
+        "(default folder runs/recipe-<name>); rerunning the same command resumes (--resume is accepted, not needed); "
+        "with it only --set, --seed, --out, --threads, --device and --quiet apply",
+    )
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="with --recipe: change a recipe field, e.g. base.steps=200, datasets.paper.n_train=100 or final.alpha=0.3 "
+        "(repeatable; the run's recipe hash then differs from the recipe's, default folder runs/recipe-<name>-<sha>)",
     )
     p.add_argument("--data", default=TrainConfig.data, help="dataset from generate-data (default: %(default)s)")
     p.add_argument("--out", default=None, help="run folder (default: runs/tradyn, or runs/recipe-<name> with --recipe)")

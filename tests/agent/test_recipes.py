@@ -11,6 +11,7 @@ from tradyn_agent.recipes import (
     SHIPPED_RECIPES,
     load_recipe,
     model_recipe,
+    override_recipe,
     rebuild_command,
     recipe_check,
     recipe_path,
@@ -201,6 +202,33 @@ def test_recipe_files_and_names(tmp_path, capsys):
         load_recipe(bad)
     assert main(["train", "--recipe", "tradyn", "--steps", "5"]) == 2
     assert "drop --steps" in capsys.readouterr().err
+
+
+def test_set_overrides_fields_and_changes_the_hash(tmp_path, capsys, monkeypatch):
+    shipped = load_recipe("tradyn")
+    changed = override_recipe(shipped, ["base.steps=200", "datasets.paper.n_train=100", "final.alpha=0.3", "seed=4"])
+    assert changed.stage("base").config["steps"] == 200 and changed.datasets["paper"]["n_train"] == 100
+    assert changed.stage("final").alpha == 0.3 and changed.seed == 4 and changed.sha256 != shipped.sha256
+    assert changed.train_steps() == 200 + shipped.stage("rest").config["steps"]
+    assert changed.description.endswith(
+        "(modified: base.steps=200, datasets.paper.n_train=100, final.alpha=0.3, seed=4)"
+    )
+    assert override_recipe(shipped, []).stage("base").config == shipped.stage("base").config
+    with pytest.raises(ValueError, match=r"unknown TrainConfig fields \['stepz'\]"):
+        override_recipe(shipped, ["base.stepz=3"])
+    with pytest.raises(ValueError, match=r"KEY must be <stage>.<field> \(stages \['base', 'rest', 'final'\]\)"):
+        override_recipe(shipped, ["bogus.steps=3"])
+    with pytest.raises(ValueError, match="has no dataset 'other'"):
+        override_recipe(shipped, ["datasets.other.n_train=3"])
+    with pytest.raises(ValueError, match="takes KEY=VALUE"):
+        override_recipe(shipped, ["base.steps"])
+    # On the CLI: the run's recipe.toml is the modified recipe, found again from the model file.
+    monkeypatch.chdir(tmp_path)
+    assert main(["train", "--recipe", str(TINY_RECIPE_FILE), "--set", "tuned.steps=1", "--quiet"]) == 0
+    (folder,) = (tmp_path / "runs").iterdir()
+    recipe = model_recipe(folder / "model.safetensors")
+    assert folder.name == f"recipe-tiny-{recipe.sha256[:12]}" and recipe.stage("tuned").config["steps"] == 1
+    assert main(["train", "--set", "base.steps=3"]) == 2 and "needs --recipe" in capsys.readouterr().err
 
 
 def test_rebuild_command_and_recipe_check_from_a_header():

@@ -18,7 +18,14 @@ from typing import TYPE_CHECKING, Any
 if TYPE_CHECKING:
     from tradyn_agent.recipes.files import SHIPPED_RECIPES, rebuild_command, recipe_check, recipe_path
     from tradyn_agent.recipes.runner import data_fingerprint, provenance, run_recipe
-    from tradyn_agent.recipes.spec import InterpolateStage, Recipe, TrainStage, load_recipe, model_recipe
+    from tradyn_agent.recipes.spec import (
+        InterpolateStage,
+        Recipe,
+        TrainStage,
+        load_recipe,
+        model_recipe,
+        override_recipe,
+    )
 
 _HOMES = {
     "SHIPPED_RECIPES": "files",
@@ -28,6 +35,7 @@ _HOMES = {
     "data_fingerprint": "runner",
     "load_recipe": "spec",
     "model_recipe": "spec",
+    "override_recipe": "spec",
     "provenance": "runner",
     "rebuild_command": "files",
     "recipe_check": "files",
@@ -44,6 +52,7 @@ __all__ = [
     "data_fingerprint",
     "load_recipe",
     "model_recipe",
+    "override_recipe",
     "provenance",
     "rebuild_command",
     "recipe_check",

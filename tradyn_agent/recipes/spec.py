@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import hashlib
 import sys
+from collections.abc import Sequence
 from dataclasses import dataclass, fields
 from pathlib import Path
 from typing import Any
@@ -138,6 +139,59 @@ def load_recipe(name_or_file: str | Path) -> Recipe:
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise ValueError(f"recipe {str(path)!r} is not valid TOML: {exc}") from None
     return parse_recipe(raw, text, str(path))
+
+
+def override_recipe(recipe: Recipe, sets: Sequence[str]) -> Recipe:
+    """``recipe`` with ``KEY=VALUE`` overrides, checked as a recipe file is (``tradyn train
+    --recipe R --set base.steps=200``).
+
+    KEY is ``<stage>.<field>`` (a train stage's config field, such as ``base.steps``, or an
+    interpolate stage's own field, such as ``final.alpha``), ``datasets.<name>.<field>`` or
+    ``seed``. VALUE is a TOML value (``200``, ``1e-4``, ``true``, ``"text"``; a bare word is a
+    string). The result is written out as TOML, so its sha256 differs from the recipe's: a model
+    made from it does not match the shipped recipe (``tradyn info``), and its run folder's
+    ``recipe.toml`` rebuilds it. Its description lists the overrides.
+    """
+    import tomli_w
+
+    raw = tomllib.loads(recipe.text.decode("utf-8"))
+    applied = []
+    for item in sets:
+        if not isinstance(item, str) or "=" not in item:
+            raise ValueError(f"--set takes KEY=VALUE (e.g. base.steps=200), got {item!r}")
+        key, text = (part.strip() for part in item.split("=", 1))
+        try:
+            value = tomllib.loads(f"v = {text}")["v"]
+        except tomllib.TOMLDecodeError:
+            value = text  # a bare word: a string
+        _set_key(raw, key, value, recipe)
+        applied.append(f"{key}={text}")
+    raw["description"] = f"{raw.get('description', '')} (modified: {', '.join(applied)})".strip()
+    text = tomli_w.dumps(raw).encode("utf-8")
+    return parse_recipe(raw, text, f"{recipe.source} with --set {' '.join(applied)}")
+
+
+def _set_key(raw: dict[str, Any], key: str, value: Any, recipe: Recipe) -> None:
+    parts = key.split(".")
+    stages = {stage.get("name"): stage for stage in raw.get("stages", [])}
+    if parts == ["seed"]:
+        raw["seed"] = value
+    elif len(parts) == 3 and parts[0] == "datasets":
+        if parts[1] not in raw.get("datasets", {}):
+            raise ValueError(
+                f"--set {key}: recipe {recipe.name!r} has no dataset {parts[1]!r}; its datasets are {sorted(raw.get('datasets', {}))}"
+            )
+        raw["datasets"][parts[1]][parts[2]] = value
+    elif len(parts) == 2 and parts[0] in stages:
+        stage = stages[parts[0]]
+        if stage.get("kind") == "train":
+            stage.setdefault("config", {})[parts[1]] = value
+        else:
+            stage[parts[1]] = value
+    else:
+        raise ValueError(
+            f"--set {key}: KEY must be <stage>.<field> (stages {list(stages)}), datasets.<name>.<field> or seed"
+        )
 
 
 def model_recipe(model: str | Path) -> Recipe | None:
