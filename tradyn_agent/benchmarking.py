@@ -2,8 +2,8 @@
 
 Each benchmark measures the fast path against a baseline in the same run and reports ratios, since
 the machine is shared and noisy. Results print as a table and go to ``--out``/``benchmark.json``
-(default ``results/benchmark``); ``--write-docs`` also puts them into ``docs/performance.md``
-between markers (``--write FILE`` into another page).
+(default ``results/benchmark``). The package writes no docs: ``benchmarks/bench_core.py`` in the
+repository runs the same benchmarks and writes their sections of ``docs/performance.md``.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import torch
 
 from tradyn_agent.argtypes import positive_int
 from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
-from tradyn_agent.files import write_marked_section
+from tradyn_agent.files import write_json
 from tradyn_agent.model import STATE_DIM, TradynModel, gaussian_nll, kl_diag
 from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
 
@@ -163,29 +163,6 @@ def bench_planning(presets: tuple[str, ...] = ("fast", "paper"), steps: int = 3)
     return out
 
 
-def _unit(measure: str) -> str:
-    """The unit a measure's name ends in (``ms_per_step`` -> ms, ``seconds`` -> s, ...)."""
-    name = measure.rsplit(".", 1)[-1]
-    if name.startswith("ms_") or name.endswith("_ms"):
-        return "ms"
-    if name.endswith("_mb"):
-        return "MB"
-    if name.endswith("_per_s"):
-        return "1/s"
-    if name.endswith("_s") or name == "seconds":
-        return "s"
-    return ""
-
-
-def _markdown(results: dict) -> str:
-    """A benchmark's results as a markdown table: case, measure, value (4 significant digits), unit."""
-    lines = ["| case | measure | value | unit |", "|---|---|---:|---|"]
-    for measure, value in _flatten(results):
-        case, _, name = measure.rpartition(".")
-        lines.append(f"| {case or '-'} | {name} | {float(value):,.4g} | {_unit(name)} |")
-    return "\n".join(lines)
-
-
 BENCHMARKS = {
     "data": bench_data,
     "training": bench_training,
@@ -194,11 +171,12 @@ BENCHMARKS = {
 }
 
 
-def _flatten(results: dict, prefix: str = "") -> list[tuple[str, float]]:
+def flatten(results: dict, prefix: str = "") -> list[tuple[str, float]]:
+    """``(dotted measure name, value)`` of nested results (``{"fast": {"ms_per_step": 4}}`` -> ``fast.ms_per_step``)."""
     rows = []
     for key, value in results.items():
         if isinstance(value, dict):
-            rows += _flatten(value, f"{prefix}{key}.")
+            rows += flatten(value, f"{prefix}{key}.")
         else:
             rows.append((f"{prefix}{key}", value))
     return rows
@@ -208,7 +186,7 @@ def results_table(results: dict) -> str:
     """Benchmark results as a text table (units are in the measure names: ``_s``, ``_ms``, ``_mb``)."""
     from tradyn_agent.tables import text_table
 
-    rows = [[name, key, f"{value:.4g}"] for name, res in results.items() for key, value in _flatten(res)]
+    rows = [[name, key, f"{value:.4g}"] for name, res in results.items() for key, value in flatten(res)]
     return text_table(["benchmark", "measure", "value"], rows, left=2)
 
 
@@ -216,50 +194,32 @@ BENCHMARK_THREADS = {"data": "batched", "training": "training", "training-memory
 """The kind of work of each benchmark: its default threads (:func:`tradyn_agent.runtime.default_threads`)."""
 
 
-def _threads_in_words() -> str:
-    n = torch.get_num_threads()
-    return f"{n} thread{'s' if n != 1 else ''}"
-
-
-def _models_used(benchmark: str) -> str:
-    """``, shipped `tradyn` (recipe ...)`` for the benchmarks that run a shipped model, else ``""``."""
-    if benchmark != "planning":
-        return ""
-    from tradyn_agent.pretrained import load_pretrained
-    from tradyn_agent.provenance import model_origin
-
-    return f", shipped `tradyn` ({model_origin(load_pretrained('tradyn').metadata)})"
-
-
-def cmd_benchmark(args: argparse.Namespace) -> None:
-    from tradyn_agent.provenance import machine_description, run_metadata, short_commit
+def run_benchmarks(which: str = "all", threads: int | None = None) -> tuple[dict, dict]:
+    """Run the benchmark ``which`` (a key of :data:`BENCHMARKS`, or ``"all"``), each with its
+    default threads unless ``threads`` is given; returns ``(results by benchmark, provenance)``."""
+    from tradyn_agent.provenance import run_metadata
     from tradyn_agent.runtime import set_threads
 
-    names = list(BENCHMARKS) if args.which == "all" else [args.which]
+    if which != "all" and which not in BENCHMARKS:
+        raise ValueError(f"unknown benchmark {which!r}; choose 'all' or one of {list(BENCHMARKS)}")
     results = {}
-    for name in names:
-        set_threads(args.threads, BENCHMARK_THREADS[name])
+    for name in list(BENCHMARKS) if which == "all" else [which]:
+        set_threads(threads, BENCHMARK_THREADS[name])
         t = time.time()
         results[name] = BENCHMARKS[name]()
         print(f"{name}: done in {time.time() - t:.0f} s")
+    provenance = run_metadata(threads=torch.get_num_threads(), command=f"tradyn benchmark {which}")
+    return results, provenance
+
+
+def cmd_benchmark(args: argparse.Namespace) -> None:
+    results, provenance = run_benchmarks(args.which, args.threads)
     print(results_table(results))
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    provenance = run_metadata(threads=torch.get_num_threads(), command=f"tradyn benchmark {args.which}")
-    (out / "benchmark.json").write_text(json.dumps({**results, "provenance": provenance}, indent=2, default=float))
+    plain = json.loads(json.dumps(results, default=float))  # numpy scalars as numbers
+    write_json(out / "benchmark.json", {**plain, "provenance": provenance})
     print(f"wrote {out / 'benchmark.json'}")
-    pages = ([Path(args.write)] if args.write else []) + ([Path("docs/performance.md")] if args.write_docs else [])
-    stamp = time.strftime("%Y-%m-%d")
-    for page in pages:
-        for name, res in results.items():
-            write_marked_section(
-                page,
-                f"bench-{name}",
-                f"Measured {stamp}, `tradyn benchmark {name}`, {_threads_in_words()}, commit "
-                f"{short_commit(provenance['commit'])}{_models_used(name)}, {machine_description()}.\n\n"
-                + _markdown(res),
-            )
-        print(f"updated {page}")
 
 
 def register_cli(subparsers) -> None:
@@ -271,8 +231,6 @@ def register_cli(subparsers) -> None:
         "which", nargs="?", default="all", choices=["all", *BENCHMARKS], help="which benchmark (default: all)"
     )
     p.add_argument("--out", default="results/benchmark", help="folder for benchmark.json (default: %(default)s)")
-    p.add_argument("--write", default=None, help="also update this markdown file's benchmark sections")
-    p.add_argument("--write-docs", action="store_true", help="also update docs/performance.md (in a checkout)")
     p.add_argument(
         "--threads",
         type=positive_int,
