@@ -29,7 +29,6 @@ from tradyn_agent.baselines import (  # noqa: E402
     Agent,
     NormalizedPolicy,
     RandomPolicy,
-    _beside_published,  # noqa: E402
     calibrate_on_reset,
     check_hyperparams,
     evaluate_agents,
@@ -42,6 +41,7 @@ from tradyn_agent.baselines import (  # noqa: E402
     train_baseline,
     write_report,
 )
+from tradyn_agent.baselines.cli import _beside_published  # noqa: E402
 from tradyn_agent.evaluation import make_tasks  # noqa: E402
 from tradyn_agent.planning import PlannerConfig  # noqa: E402
 
@@ -137,9 +137,9 @@ def test_budgets_round_up_to_whole_rollouts():
 
 
 def test_cli_announces_a_rounded_budget(tmp_path, capsys, monkeypatch):
-    import tradyn_agent.baselines as baselines
+    import tradyn_agent.baselines.cli as baselines_cli
 
-    monkeypatch.setattr(baselines, "train_baseline", lambda *a, **k: tmp_path / "ppo_seed0.zip")
+    monkeypatch.setattr(baselines_cli, "train_baseline", lambda *a, **k: tmp_path / "ppo_seed0.zip")
     args = _parser().parse_args(["baselines", "train", "--algo", "ppo", "--timesteps", "3000", "--out", str(tmp_path)])
     args.func(args)
     assert (
