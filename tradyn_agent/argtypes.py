@@ -3,7 +3,31 @@
 from __future__ import annotations
 
 import argparse
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
+
+from tradyn_env.checks import field_checks
+
+
+def field_arg(cls: type, name: str) -> Callable[[str], Any]:
+    """The argument type of the field ``name`` of the config dataclass ``cls``: the text parsed as
+    its declared :class:`~tradyn_env.checks.Check` says, then checked by it, so that the command
+    line refuses what the config refuses, in the same words."""
+    check = field_checks(cls)[name]
+
+    def convert(text: str) -> Any:
+        try:
+            value = check.kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {check.expected}, got {text!r}") from None
+        try:
+            return check(name, value)
+        except (TypeError, ValueError) as exc:
+            raise argparse.ArgumentTypeError(str(exc)) from None
+
+    convert.__name__ = check.expected  # argparse quotes it in "invalid ... value"
+    return convert
 
 
 def _int_at_least(text: str, minimum: int, expected: str) -> int:

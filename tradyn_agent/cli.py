@@ -14,6 +14,7 @@ from collections.abc import Callable, Sequence
 from pathlib import Path
 
 from tradyn_agent.argtypes import add_threads_arg as _add_threads_arg
+from tradyn_agent.argtypes import field_arg as _field_arg
 from tradyn_agent.argtypes import nonneg_float as _nonneg_float
 from tradyn_agent.argtypes import nonneg_int as _nonneg_int
 from tradyn_agent.argtypes import positive_int as _positive_int
@@ -493,41 +494,50 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("generate-data", help="generate a training/validation dataset through the vector env")
     p.add_argument("--out", default="data/tradyn-data.npz", help="output .npz file (default: %(default)s)")
     p.add_argument(
-        "--n-train", type=_positive_int, default=DataConfig.n_train, help="training settings (default: %(default)s)"
+        "--n-train",
+        type=_field_arg(DataConfig, "n_train"),
+        default=DataConfig.n_train,
+        help="training settings (default: %(default)s)",
     )
     p.add_argument(
-        "--n-val", type=_positive_int, default=DataConfig.n_val, help="validation settings (default: %(default)s)"
+        "--n-val",
+        type=_field_arg(DataConfig, "n_val"),
+        default=DataConfig.n_val,
+        help="validation settings (default: %(default)s)",
     )
     p.add_argument(
         "--n-steps",
-        type=_positive_int,
+        type=_field_arg(DataConfig, "n_steps"),
         default=DataConfig.n_steps,
         help="actions per trajectory (default: %(default)s)",
     )
     p.add_argument(
-        "--seed", type=int, default=DataConfig.seed, help="seeds the env and the action noise (default: %(default)s)"
+        "--seed",
+        type=_field_arg(DataConfig, "seed"),
+        default=DataConfig.seed,
+        help="seeds the env and the action noise (default: %(default)s)",
     )
     p.add_argument(
         "--action-noise",
-        type=_nonneg_float,
+        type=_field_arg(DataConfig, "action_noise"),
         default=DataConfig.action_noise,
         help="std of action noise in the dynamics (default: %(default)s)",
     )
     p.add_argument(
         "--observation-noise",
-        type=_nonneg_float,
+        type=_field_arg(DataConfig, "observation_noise"),
         default=DataConfig.observation_noise,
         help="physical observation noise level (default: %(default)s)",
     )
     p.add_argument(
         "--map-noise",
-        type=_nonneg_float,
+        type=_field_arg(DataConfig, "map_noise"),
         default=DataConfig.map_noise,
         help="terrain-map noise level (default: %(default)s)",
     )
     p.add_argument(
         "--rest-fraction",
-        type=_nonneg_float,
+        type=_field_arg(DataConfig, "rest_fraction"),
         default=DataConfig.rest_fraction,
         help="fraction of trajectories starting at rest (default: %(default)s)",
     )
@@ -539,13 +549,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--planned-fraction",
-        type=_nonneg_float,
+        type=_field_arg(DataConfig, "planned_fraction"),
         default=DataConfig.planned_fraction,
         help="fraction of settings driven by a planner to random goals (default: %(default)s)",
     )
     p.add_argument(
         "--planned-perturbation",
-        type=_nonneg_float,
+        type=_field_arg(DataConfig, "planned_perturbation"),
         default=DataConfig.planned_perturbation,
         help="max std of the colored noise added to planned actions (default: %(default)s)",
     )
@@ -590,15 +600,23 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--out", default=None, help="run folder (default: runs/tradyn, or runs/recipe-<name> with --recipe)")
     p.add_argument("--no-lookup", action="store_true", help="train the ablation without terrain lookup")
     p.add_argument(
-        "--steps", type=_positive_int, default=TrainConfig.steps, help="optimiser steps (default: %(default)s)"
+        "--steps",
+        type=_field_arg(TrainConfig, "steps"),
+        default=TrainConfig.steps,
+        help="optimiser steps (default: %(default)s)",
     )
     p.add_argument(
         "--batch-size",
-        type=_positive_int,
+        type=_field_arg(TrainConfig, "batch_size"),
         default=TrainConfig.batch_size,
         help="sequences per step (default: %(default)s)",
     )
-    p.add_argument("--lr", type=_nonneg_float, default=TrainConfig.lr, help="Adam learning rate (default: %(default)s)")
+    p.add_argument(
+        "--lr",
+        type=_field_arg(TrainConfig, "lr"),
+        default=TrainConfig.lr,
+        help="Adam learning rate (default: %(default)s)",
+    )
     p.add_argument(
         "--lr-final",
         type=_nonneg_float,
@@ -608,49 +626,49 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast for matrix products")
     p.add_argument(
         "--val-every",
-        type=_positive_int,
+        type=_field_arg(TrainConfig, "val_every"),
         default=TrainConfig.val_every,
         help="validate every N steps (default: %(default)s)",
     )
     p.add_argument(
         "--checkpoint-every",
-        type=_positive_int,
+        type=_field_arg(TrainConfig, "checkpoint_every"),
         default=TrainConfig.checkpoint_every,
         help="checkpoint every N steps (default: %(default)s)",
     )
     p.add_argument(
         "--free-bits",
-        type=_nonneg_float,
+        type=_field_arg(TrainConfig, "free_bits"),
         default=TrainConfig.free_bits,
         help="per-dimension floor of KL(q(b|C+D)||q(b|C)) (default: %(default)s)",
     )
     p.add_argument(
         "--prior-free-bits",
-        type=_nonneg_float,
+        type=_field_arg(TrainConfig, "prior_free_bits"),
         default=TrainConfig.prior_free_bits,
         help="per-dimension floor of KL(q(b|{})||N(0,I)) (default: %(default)s)",
     )
     p.add_argument(
         "--param-weight",
-        type=_nonneg_float,
+        type=_field_arg(TrainConfig, "param_weight"),
         default=TrainConfig.param_weight,
         help="weight of the auxiliary robot-parameter loss on beta, not in the paper; 0 = off (default: %(default)s)",
     )
     p.add_argument(
         "--pretrain-context-steps",
-        type=int,
+        type=_field_arg(TrainConfig, "pretrain_context_steps"),
         default=TrainConfig.pretrain_context_steps,
         help="first train only the context path to give the robot parameters for this many steps (default: %(default)s)",
     )
     p.add_argument(
         "--kl-warmup-steps",
-        type=int,
+        type=_field_arg(TrainConfig, "kl_warmup_steps"),
         default=TrainConfig.kl_warmup_steps,
         help="linear KL-weight warm-up steps (0: off; default %(default)s)",
     )
     p.add_argument(
         "--kl-warmup-start",
-        type=_nonneg_float,
+        type=_field_arg(TrainConfig, "kl_warmup_start"),
         default=TrainConfig.kl_warmup_start,
         help="warm-up starts at this fraction of the KL weight (default: %(default)s)",
     )

@@ -17,6 +17,7 @@ import math
 from dataclasses import dataclass, field
 
 import tradyn_env
+from tradyn_env.checks import Fraction, NonNegFloat, NonNegInt, PositiveInt, check_fields
 from tradyn_env.terrain import TRAIN_TERRAINS
 
 PLANNED_EPISODE_STEPS = tradyn_env.MAX_EPISODE_STEPS
@@ -30,25 +31,25 @@ COST_NAMES = ("paper", "reward")
 class DataConfig:
     """Settings of a generated dataset (paper scale by default)."""
 
-    n_train: int = 10_000
+    n_train: PositiveInt = 10_000
     """Training settings (terrain, robot) pairs."""
-    n_val: int = 5_000
+    n_val: NonNegInt = 5_000
     """Validation settings."""
-    n_steps: int = 100
+    n_steps: PositiveInt = 100
     """Actions per trajectory."""
-    seed: int = 0
+    seed: NonNegInt = 0
     """Seeds the env (sub-env i gets seed + i) and the action noise."""
-    action_noise: float = 0.0
+    action_noise: NonNegFloat = 0.0
     """Std of the action noise inside the dynamics."""
-    observation_noise: float = 0.0
+    observation_noise: NonNegFloat = 0.0
     """Physical observation noise level (see ``tradyn_env.wrappers``)."""
-    map_noise: float = 0.0
+    map_noise: NonNegFloat = 0.0
     """Terrain-map noise level. One noisy map is drawn per layout and split (seeded by ``seed``)
     and shared by all its settings, as one robot fleet would share one noisy survey of a site;
     the sub-envs' own per-env maps would need a map copy per trajectory."""
     terrains: tuple[int, ...] = field(default=TRAIN_TERRAINS)
     """Built-in layouts the settings are drawn from."""
-    rest_fraction: float = 0.0
+    rest_fraction: Fraction = 0.0
     """Fraction of trajectories that start at rest (v = 0) instead of at a speed in [-5, 5).
     Planning tasks start at rest, and on high friction a robot at rest stays there until the
     throttle passes a threshold; the paper's initial speeds rarely show that (about 2 % of its
@@ -57,7 +58,7 @@ class DataConfig:
     """Each trajectory's actions (the colored noise above, std 0.5, clipped to [-1, 1]) are
     multiplied by a factor drawn uniformly from [action_scale_min, 1]; below 1, more of the data
     lies at the small throttles that planning uses. 1 = the paper's data."""
-    planned_fraction: float = 0.0
+    planned_fraction: Fraction = 0.0
     """Fraction of settings whose two trajectories are driven by a planner (the ``fast`` preset;
     the oracle on the true simulator unless ``planned_model`` is set) to random goals instead of
     by colored noise: each trajectory is a sequence of planning episodes of up to
@@ -65,7 +66,7 @@ class DataConfig:
     from rest at a start drawn as the env draws evaluation tasks, each later one from where the
     previous ended. This is the state distribution planning visits (starts from rest, slow final
     approaches), which the paper's data rarely shows. 0 = the paper's data."""
-    planned_perturbation: float = 0.2
+    planned_perturbation: NonNegFloat = 0.2
     """Each planned trajectory adds colored noise of std drawn uniformly from [0, this] to the
     planner's actions (clipped to [-1, 1]), so the data also shows throttles near the planned
     ones and the planner's reactions to them."""
@@ -77,28 +78,11 @@ class DataConfig:
     (the usual iteration of model-based RL). The planner reads the true terrain map."""
 
     def __post_init__(self) -> None:
-        for name in ("n_train", "n_val", "n_steps"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < (1 if name != "n_val" else 0):
-                raise ValueError(f"{name} must be a positive integer, got {value!r}")
+        check_fields(self)
         if self.n_steps < 2:
             raise ValueError(f"n_steps must be >= 2, got {self.n_steps}")
-        for name in ("action_noise", "observation_noise", "map_noise"):
-            value = getattr(self, name)
-            if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
-                raise ValueError(f"{name} must be finite and >= 0, got {value!r}")
-        if not isinstance(self.rest_fraction, (int, float)) or not 0.0 <= self.rest_fraction <= 1.0:
-            raise ValueError(f"rest_fraction must be in [0, 1], got {self.rest_fraction!r}")
         if not isinstance(self.action_scale_min, (int, float)) or not 0.0 < self.action_scale_min <= 1.0:
             raise ValueError(f"action_scale_min must be in (0, 1], got {self.action_scale_min!r}")
-        if not isinstance(self.planned_fraction, (int, float)) or not 0.0 <= self.planned_fraction <= 1.0:
-            raise ValueError(f"planned_fraction must be in [0, 1], got {self.planned_fraction!r}")
-        if (
-            not isinstance(self.planned_perturbation, (int, float))
-            or not math.isfinite(self.planned_perturbation)
-            or self.planned_perturbation < 0
-        ):
-            raise ValueError(f"planned_perturbation must be finite and >= 0, got {self.planned_perturbation!r}")
         if not isinstance(self.planned_model, str):
             raise TypeError(f"planned_model must be a str (model name or path), got {self.planned_model!r}")
         if self.planned_model and self.planned_fraction == 0:
@@ -122,33 +106,33 @@ class TrainConfig:
     out: str = "runs/tradyn"
     """Run folder: checkpoints, ``log.csv``, ``config.json``."""
     terrain_lookup: bool = True
-    steps: int = 5000
-    batch_size: int = 128
-    lr: float = 1e-3
+    steps: PositiveInt = 5000
+    batch_size: PositiveInt = 128
+    lr: NonNegFloat = 1e-3
     lr_final: float | None = None
     """Learning rate reached at ``steps`` by a cosine decay from ``lr`` over the whole run (None =
     constant ``lr``)."""
-    adam_eps: float = 1e-4
-    grad_clip: float = 1000.0
-    window: int = 50
+    adam_eps: NonNegFloat = 1e-4
+    grad_clip: NonNegFloat = 1000.0
+    window: PositiveInt = 50
     max_context: int = 50
-    kl_weight: float = 5.0
-    free_bits: float = 0.1
-    kl_warmup_steps: int = 1500
+    kl_weight: NonNegFloat = 5.0
+    free_bits: NonNegFloat = 0.1
+    kl_warmup_steps: NonNegInt = 1500
     """Steps over which ``kl_weight`` ramps linearly from ``kl_warmup_start * kl_weight`` (0 = off);
     a low weight early lets the posterior carry information before the decoder ignores beta."""
-    kl_warmup_start: float = 0.1
+    kl_warmup_start: Fraction = 0.1
     beta_noise_warmup: bool = True
     """Ramp the reparameterisation noise of beta from 0 to 1 over the warm-up as well."""
-    prior_weight: float = 1.0
-    prior_free_bits: float = 0.1
-    param_weight: float = 0.0
+    prior_weight: NonNegFloat = 1.0
+    prior_free_bits: NonNegFloat = 0.1
+    param_weight: NonNegFloat = 0.0
     """Weight of an auxiliary loss that is not in the paper (0 = off, the paper's ELBO): the squared
     error between the first two dimensions of the posterior belief mean and the robot's
     standardised ``log(k_throttle / mass)`` and ``k_steer`` (:func:`param_targets`). Only the ratio
     ``k_throttle / mass`` enters the dynamics. Without it, training settled on a context that
     encodes the steer gain and not this ratio (docs/training.md)."""
-    pretrain_context_steps: int = 0
+    pretrain_context_steps: NonNegInt = 0
     """Before the first step of a run, train only the context path for this many steps so that
     the belief's first two dimensions give :func:`param_targets` (:func:`pretrain_context`);
     meant for fine-tuning (``init_from``) with ``param_weight`` > 0. 0 = off."""
@@ -156,41 +140,18 @@ class TrainConfig:
     """Autocast matrix products to bfloat16 (CPU AVX-512 / AMX, CUDA). On a CPU without bf16
     matrix units they run as float32 products rounded to bf16 (:mod:`tradyn_agent.bf16`): the
     same numerics, at close to float32 speed."""
-    val_every: int = 250
-    val_size: int = 512
-    checkpoint_every: int = 100
+    val_every: PositiveInt = 250
+    val_size: PositiveInt = 512
+    checkpoint_every: PositiveInt = 100
     seed: int = 0
     device: str = "cpu"
     init_from: str = ""
     """Start from these weights (a model file) instead of a random initialisation (fine-tuning)."""
-    time_budget_s: float = 0.0
+    time_budget_s: NonNegFloat = 0.0
     """Stop (with a checkpoint) once this much wall time has passed in this invocation; 0 = no limit."""
 
     def __post_init__(self) -> None:
-        for name in ("kl_warmup_steps", "pretrain_context_steps"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 0:
-                raise ValueError(f"{name} must be an integer >= 0, got {v!r}")
-        if not 0.0 <= self.kl_warmup_start <= 1.0:
-            raise ValueError(f"kl_warmup_start must be in [0, 1], got {self.kl_warmup_start!r}")
-        for name in ("steps", "batch_size", "window", "val_every", "val_size", "checkpoint_every"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
-        for name in (
-            "lr",
-            "adam_eps",
-            "grad_clip",
-            "kl_weight",
-            "free_bits",
-            "prior_weight",
-            "prior_free_bits",
-            "param_weight",
-            "time_budget_s",
-        ):
-            v = getattr(self, name)
-            if not isinstance(v, (int, float)) or not math.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
+        check_fields(self)
         if self.lr_final is not None:
             if isinstance(self.lr_final, bool) or not isinstance(self.lr_final, (int, float)):
                 raise TypeError(f"lr_final must be a number or None, got {self.lr_final!r}")
@@ -210,17 +171,17 @@ class PlannerConfig:
     """
 
     method: str = "icem"
-    horizon: int = 30
+    horizon: PositiveInt = 30
     """Planning horizon in steps (shrunk to the steps left in the episode by the policy)."""
-    population: int = 1000
-    elites: int = 50
-    iterations: int = 20
-    init_std: float = 0.5
-    noise_beta: float = 0.5
+    population: PositiveInt = 1000
+    elites: PositiveInt = 50
+    iterations: PositiveInt = 20
+    init_std: NonNegFloat = 0.5
+    noise_beta: NonNegFloat = 0.5
     """Exponent of the colored candidate noise."""
     population_decay: float = 1.0
     """iCEM: population at iteration i is ``population / decay**i`` (at least ``2 * elites``)."""
-    keep_elites: float = 0.0
+    keep_elites: Fraction = 0.0
     """iCEM: fraction of the previous iteration's elites added to the next population."""
     momentum: float = 0.0
     """iCEM: ``mean = momentum * old_mean + (1 - momentum) * elite_mean`` (same for std)."""
@@ -231,7 +192,7 @@ class PlannerConfig:
     warm_std: float | None = None
     """Initial std when the plan is warm-started (None: ``init_std``); a warm-started mean is
     already close to the optimum, so less exploration wastes less throttle."""
-    explore_fraction: float = 0.0
+    explore_fraction: Fraction = 0.0
     """Fraction of the first iteration's candidates drawn with ``explore_std`` instead of the
     current std: a few wide candidates find pushes that a narrow search around a warm start
     misses (e.g. past a friction threshold when the plan is at rest)."""
@@ -239,30 +200,19 @@ class PlannerConfig:
     """Std of the exploring candidates (None: ``init_std``)."""
 
     def __post_init__(self) -> None:
+        check_fields(self)
         if self.method not in ("cem", "icem"):
             raise ValueError(f"method must be 'cem' or 'icem', got {self.method!r}")
         if self.warm_std is not None and not (math.isfinite(self.warm_std) and self.warm_std >= 0):
             raise ValueError(f"warm_std must be None or finite and >= 0, got {self.warm_std!r}")
         if self.explore_std is not None and not (math.isfinite(self.explore_std) and self.explore_std >= 0):
             raise ValueError(f"explore_std must be None or finite and >= 0, got {self.explore_std!r}")
-        if not (isinstance(self.explore_fraction, (int, float)) and 0.0 <= self.explore_fraction <= 1.0):
-            raise ValueError(f"explore_fraction must be in [0, 1], got {self.explore_fraction!r}")
-        for name in ("horizon", "population", "elites", "iterations"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise ValueError(f"{name} must be a positive integer, got {v!r}")
         if self.elites > self.population:
             raise ValueError(f"elites ({self.elites}) must not exceed population ({self.population})")
-        for name in ("init_std", "noise_beta"):
-            v = getattr(self, name)
-            if not math.isfinite(v) or v < 0:
-                raise ValueError(f"{name} must be finite and >= 0, got {v!r}")
         if not (self.population_decay >= 1.0 and math.isfinite(self.population_decay)):
             raise ValueError(f"population_decay must be >= 1, got {self.population_decay!r}")
-        if not 0.0 <= self.keep_elites <= 1.0 or not 0.0 <= self.momentum < 1.0:
-            raise ValueError(
-                f"keep_elites must be in [0, 1] and momentum in [0, 1), got {self.keep_elites!r}, {self.momentum!r}"
-            )
+        if not isinstance(self.momentum, (int, float)) or not 0.0 <= self.momentum < 1.0:
+            raise ValueError(f"momentum must be in [0, 1), got {self.momentum!r}")
 
     def populations(self) -> list[int]:
         """Candidates sampled in each iteration."""

@@ -199,7 +199,9 @@ def test_generate_planned_data(tmp_path, capsys):
     ds = load_dataset(data)
     assert ds.metadata["planned_fraction"] == 1.0 and ds.metadata["planned_perturbation"] == 0.1
     assert np.all(ds.train.obs[:, :, 0, 2] == 0)  # planned trajectories start from rest
-    assert main([*args, "--planned-fraction", "2"]) != 0
+    with pytest.raises(SystemExit) as exit_info:  # refused by the option's type, as DataConfig refuses it
+        main([*args, "--planned-fraction", "2"])
+    assert exit_info.value.code == 2
     assert "planned_fraction must be in [0, 1], got 2.0" in capsys.readouterr().err
 
 
@@ -264,6 +266,26 @@ def test_train_and_data_defaults_come_from_the_configs():
     for f in fields(DataConfig):
         if f.name in data:
             assert data[f.name] == getattr(DataConfig(), f.name), f.name
+
+
+def test_the_cli_refuses_what_the_configs_refuse_in_the_same_words(capsys):
+    from tradyn_agent.configs import DataConfig, TrainConfig
+    from tradyn_env.checks import field_checks
+
+    assert vars(build_parser().parse_args(["generate-data", "--n-val", "0"]))["n_val"] == 0
+    DataConfig(n_val=0)  # both accept a dataset without validation settings
+    for command, cls, flag, field, bad in [
+        ("generate-data", DataConfig, "--n-train", "n_train", "0"),
+        ("generate-data", DataConfig, "--rest-fraction", "rest_fraction", "1.5"),
+        ("train", TrainConfig, "--steps", "steps", "0"),
+        ("train", TrainConfig, "--kl-warmup-start", "kl_warmup_start", "2"),
+    ]:
+        assert field in field_checks(cls)
+        with pytest.raises(ValueError) as info:
+            cls(**{field: cls.__dataclass_fields__[field].type and eval(bad)})
+        with pytest.raises(SystemExit):
+            build_parser().parse_args([command, flag, bad])
+        assert str(info.value) in capsys.readouterr().err
 
 
 def test_info_reads_the_header_without_torch():
