@@ -324,14 +324,21 @@ def test_final_and_tune_sweep_files_are_valid():
 def test_mpc_curve_recipes_name_their_dataset_sizes():
     from tradyn_agent.recipes import load_recipe
 
+    from tradyn_agent.recipes import model_recipe
+
     jobs = load_sweep(SMOKE.with_name("mpc-curve.toml")).jobs
     sizes = {}
     for job in jobs:
         recipe = load_recipe(job.config["recipe"])
-        sizes[recipe.name] = sum(recipe.data_config(n, recipe.seed).env_steps for n in recipe.datasets)
+        sizes[recipe.name] = recipe.env_steps
     assert sizes == {
         f"tradyn-data{k}": v for k, v in (("1e5", 10**5), ("3e5", 3 * 10**5), ("1e6", 10**6), ("3e6", 3 * 10**6))
     }
+    # The planning sweep plans the trained (shipped) models, each found with its recipe by hash.
+    plans = load_sweep(SMOKE.with_name("mpc-curve-plan.toml")).jobs
+    assert plans and all(j.config["cost"] == "reward" and j.config["n_tasks"] == 150 for j in plans)
+    for model in {j.config["model"] for j in plans}:
+        assert model_recipe(model).env_steps in sizes.values()
 
 
 def test_checkpoint_budgets():
