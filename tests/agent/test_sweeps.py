@@ -322,9 +322,7 @@ def test_final_and_tune_sweep_files_are_valid():
 
 
 def test_mpc_curve_recipes_name_their_dataset_sizes():
-    from tradyn_agent.recipes import load_recipe
-
-    from tradyn_agent.recipes import model_recipe
+    from tradyn_agent.recipes import load_recipe, model_recipe
 
     jobs = load_sweep(SMOKE.with_name("mpc-curve.toml")).jobs
     sizes = {}
