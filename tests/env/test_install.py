@@ -48,7 +48,8 @@ def test_base_dependencies_are_what_tradyn_env_imports():
     assert not base & set(AGENT_MODULES)
     extras = project["optional-dependencies"]
     # tomli backports tomllib (recipes) to Python 3.10 only
-    assert {_name(r) for r in extras["agent"]} == set(AGENT_MODULES) | {"tomli"}
+    # tomli: the TOML reader before Python 3.11; tomli-w: writes a recipe changed by --set (imported there only).
+    assert {_name(r) for r in extras["agent"]} == set(AGENT_MODULES) | {"tomli", "tomli-w"}
     assert any(r.startswith("tomli") and "python_version < '3.11'" in r for r in extras["agent"])
     for extra in ("dev", "sb3"):
         assert "tradyn[agent]" in extras[extra]
