@@ -29,17 +29,17 @@ def _is_real(value: Any) -> bool:
 
 
 def positive_int(name: str, value: Any) -> int:
-    """``value`` if it is an integer >= 1."""
+    """``value`` as an ``int`` if it is an integer >= 1 (numpy integers included)."""
     if not _is_int(value) or value < 1:
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return value
+    return int(value)
 
 
 def nonneg_int(name: str, value: Any) -> int:
-    """``value`` if it is an integer >= 0."""
+    """``value`` as an ``int`` if it is an integer >= 0 (numpy integers included)."""
     if not _is_int(value) or value < 0:
         raise ValueError(f"{name} must be an integer >= 0, got {value!r}")
-    return value
+    return int(value)
 
 
 def nonneg_float(name: str, value: Any) -> float:

@@ -13,8 +13,9 @@ import numpy as np
 from gymnasium import spaces
 
 from tradyn_agent.baselines.agents import Agent, load_sb3_agents
-from tradyn_agent.baselines.hyperparams import REWARD_MODE, PolicyLike, _check_positive_int
+from tradyn_agent.baselines.hyperparams import REWARD_MODE, PolicyLike
 from tradyn_agent.baselines.training import _env_id
+from tradyn_env.checks import positive_int
 from tradyn_env.task import REWARD_MODES
 from tradyn_env.tasks import TaskSet, make_tasks, single_task_options
 
@@ -118,7 +119,7 @@ def evaluate_agents(
     """
     if not isinstance(agents, Mapping) or not agents:
         raise ValueError(f"agents must be a non-empty mapping of name -> agent, got {agents!r}")
-    n_episodes = _check_positive_int("n_episodes", n_episodes)
+    n_episodes = positive_int("n_episodes", n_episodes)
     if reward_mode not in REWARD_MODES:
         raise ValueError(f"reward_mode must be one of {list(REWARD_MODES)}, got {reward_mode!r}")
     specs = {str(name): _as_agent(str(name), agent) for name, agent in agents.items()}

@@ -11,6 +11,7 @@ import numpy as np
 from gymnasium import spaces
 
 import tradyn_env  # registers TerrainUnicycle-v0
+from tradyn_env.checks import positive_int
 from tradyn_env.published import REFERENCE_MODE
 
 if TYPE_CHECKING:
@@ -130,12 +131,6 @@ def _check_algo(algo: str) -> None:
         raise ValueError(f"unknown algorithm {algo!r}; choose one of {list(ALGOS)}")
 
 
-def _check_positive_int(name: str, value: Any) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < 1:
-        raise ValueError(f"{name} must be a positive integer, got {value!r}")
-    return int(value)
-
-
 def _constructor_kwargs(params: dict[str, Any], action_space: spaces.Box) -> dict[str, Any]:
     """SB3 constructor kwargs from rl-zoo3-style ``params`` (noise and buffer class by name)."""
     from stable_baselines3 import HerReplayBuffer
@@ -216,7 +211,7 @@ def check_hyperparams(algo: str, params: Mapping[str, Any]) -> None:
             f"({_algo_class(algo).__name__}) nor rl-zoo3 entries {list(_ZOO_ONLY)}" + (f"; {hint}" if hint else "")
         )
     if "n_envs" in params:
-        _check_positive_int("hyperparams['n_envs']", params["n_envs"])
+        positive_int("hyperparams['n_envs']", params["n_envs"])
     noise = params.get("noise_type")
     if noise is not None and noise not in _NOISES:
         raise ValueError(f"noise_type must be one of {list(_NOISES)} or absent, got {noise!r}")

@@ -22,7 +22,6 @@ from tradyn_agent.baselines.hyperparams import (
     REWARD_MODE,
     _algo_class,
     _check_algo,
-    _check_positive_int,
     _constructor_kwargs,
     _sb3,
     check_hyperparams,
@@ -30,6 +29,7 @@ from tradyn_agent.baselines.hyperparams import (
 )
 from tradyn_agent.files import write_text
 from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
+from tradyn_env.checks import positive_int
 from tradyn_env.task import REWARD_MODES
 
 if TYPE_CHECKING:
@@ -135,13 +135,13 @@ def train_baseline(
         The path of the saved model.
     """
     _check_algo(algo)
-    total_timesteps = _check_positive_int("total_timesteps", total_timesteps)
+    total_timesteps = positive_int("total_timesteps", total_timesteps)
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer):
         raise ValueError(f"seed must be an integer, got {seed!r}")
     seed = int(seed)
     if checkpoint_every is None:
         checkpoint_every = max(total_timesteps // 10, 1000)
-    checkpoint_every = _check_positive_int("checkpoint_every", checkpoint_every)
+    checkpoint_every = positive_int("checkpoint_every", checkpoint_every)
     if reward_mode not in REWARD_MODES:
         raise ValueError(f"reward_mode must be one of {list(REWARD_MODES)}, got {reward_mode!r}")
     env_kwargs = {"terrain": "train", "reward_mode": reward_mode}

@@ -38,6 +38,7 @@ from tradyn_agent.sweeps.jobs import DEFAULT_MODELS, RESULT_FILE
 from tradyn_agent.sweeps.runner import SWEEP_RECORD, sweep_status
 from tradyn_agent.tables import format_duration
 from tradyn_env.benchmark import terminal_return
+from tradyn_env.checks import positive_int
 from tradyn_env.published import score_cells, table_header
 from tradyn_env.stats import Interval, format_interval, iqm, mean, score_summary, stratified_bootstrap_ci
 from tradyn_env.task import EnvConfig
@@ -154,8 +155,7 @@ def cluster_hours(job_seconds: list[float], cores: int) -> float:
     """Wall time (h) of jobs of the given lengths (s, one core each) on ``cores`` cores, each
     next-longest job going to the first free core (longest-processing-time-first packing: at
     most 4/3 of the shortest possible, and never below the longest job)."""
-    if isinstance(cores, bool) or not isinstance(cores, int) or cores < 1:
-        raise ValueError(f"cores must be a positive integer, got {cores!r}")
+    positive_int("cores", cores)
     if any(not np.isfinite(t) or t < 0 for t in job_seconds):
         raise ValueError(f"job times must be finite and >= 0 s, got {job_seconds!r}")
     free = [0.0] * cores  # a heap of the times at which each core is next free

@@ -22,6 +22,7 @@ from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_reques
 from tradyn_agent.sweeps.executors import EXECUTORS, import_ray, run_local, run_ray
 from tradyn_agent.sweeps.jobs import ERROR_FILE, RESULT_FILE, write_json
 from tradyn_agent.sweeps.spec import JobSpec, load_sweep
+from tradyn_env.checks import positive_int
 
 SWEEP_RECORD = "sweep.json"
 
@@ -120,9 +121,8 @@ def run_sweep(
     """
     if executor not in EXECUTORS:
         raise ValueError(f"executor must be one of {list(EXECUTORS)}, got {executor!r}")
-    for name, value in (("workers", workers), ("threads", threads)):
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise ValueError(f"{name} must be a positive integer, got {value!r}")
+    positive_int("workers", workers)
+    positive_int("threads", threads)
     if address is not None and executor != "ray":
         raise ValueError(f"address is for the ray executor only, got address={address!r} with executor={executor!r}")
     if executor == "ray":
