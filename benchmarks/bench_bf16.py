@@ -4,7 +4,7 @@
 
 Times, interleaved in one process (each repeat runs every way in turn; medians): one matrix
 product (256x200 by 200x800, the planner's rollout size) and one MPC step of the ``fast`` preset
-for one task with the shipped model ``tradyn``. The three ways (``tradyn_agent.bf16``):
+for one task with the shipped model ``tradyn``. The three ways (``tradyn_agent.infra.bf16``):
 
 - ``native``: bf16 autocast with the CPU's bf16 kernels;
 - ``emulated``: bf16 autocast with the products as float32 products rounded to bf16 (what
@@ -31,9 +31,9 @@ import torch.nn.functional as F
 
 import tradyn_env  # noqa: F401 - registers the env
 from tradyn_agent import MPCPolicy, bf16
-from tradyn_agent.files import write_marked_section
-from tradyn_agent.provenance import machine_description, short_commit
-from tradyn_agent.runtime import native_bf16_cpu
+from tradyn_agent.infra.files import write_marked_section
+from tradyn_agent.infra.provenance import machine_description, short_commit
+from tradyn_agent.infra.runtime import native_bf16_cpu
 
 WAYS = {"native": (True, False), "emulated": (True, True), "float32": (False, False)}
 """name: (bf16, products as rounded float32 products)."""

@@ -6,7 +6,7 @@ Run on demand from the repository root::
     python benchmarks/bench_core.py planning        # one benchmark
     python benchmarks/bench_core.py --no-write      # print only
 
-The benchmarks are ``tradyn_agent.benchmarking``'s (``tradyn benchmark`` runs them without
+The benchmarks are ``tradyn_agent.evaluation.speed``'s (``tradyn benchmark`` runs them without
 writing docs); this script puts each one's table between its ``<!-- bench-NAME:start -->`` /
 ``<!-- bench-NAME:end -->`` markers of the page, with the date, threads, commit, models and CPU.
 """
@@ -19,9 +19,9 @@ from pathlib import Path
 
 import torch
 
-from tradyn_agent.benchmarking import BENCHMARKS, flatten, results_table, run_benchmarks
-from tradyn_agent.files import write_marked_section
-from tradyn_agent.provenance import machine_description, short_commit
+from tradyn_agent.evaluation.speed import BENCHMARKS, flatten, results_table, run_benchmarks
+from tradyn_agent.infra.files import write_marked_section
+from tradyn_agent.infra.provenance import machine_description, short_commit
 
 DOCS = Path(__file__).resolve().parents[1] / "docs" / "performance.md"
 
@@ -58,8 +58,8 @@ def _models_used(benchmark: str) -> str:
     """``, shipped `tradyn` (recipe ...)`` for the benchmarks that run a shipped model, else ``""``."""
     if benchmark != "planning":
         return ""
-    from tradyn_agent.pretrained import load_pretrained
-    from tradyn_agent.provenance import model_origin
+    from tradyn_agent.infra.provenance import model_origin
+    from tradyn_agent.model.pretrained import load_pretrained
 
     return f", shipped `tradyn` ({model_origin(load_pretrained('tradyn').metadata)})"
 

@@ -90,8 +90,8 @@ def main() -> None:
         print(json.dumps(worker(cost, int(tasks), int(steps), int(threads))))
         return
 
-    from tradyn_agent.files import write_marked_section
-    from tradyn_agent.provenance import machine_description, short_commit
+    from tradyn_agent.infra.files import write_marked_section
+    from tradyn_agent.infra.provenance import machine_description, short_commit
 
     with tempfile.TemporaryDirectory() as tmp:
         trees = {name: ROOT for name in COSTS}

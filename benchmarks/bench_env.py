@@ -35,8 +35,8 @@ import gymnasium as gym
 import numpy as np
 
 import tradyn_env
-from tradyn_agent.files import write_marked_section
-from tradyn_agent.provenance import short_commit
+from tradyn_agent.infra.files import write_marked_section
+from tradyn_agent.infra.provenance import short_commit
 from tradyn_env.dynamics import RobotParams, exact_step_arrays
 from tradyn_env.terrain import TRAIN_TERRAINS, builtin_terrain
 

@@ -41,12 +41,12 @@ import torch
 from torch.utils._python_dispatch import TorchDispatchMode
 
 import tradyn_env  # noqa: F401 - registers the env
-from tradyn_agent.files import write_marked_section
-from tradyn_agent.model import TradynModel
-from tradyn_agent.policy import MPCPolicy
-from tradyn_agent.pretrained import load_pretrained
-from tradyn_agent.provenance import machine_description, short_commit
-from tradyn_agent.runtime import native_bf16_cpu
+from tradyn_agent.infra.files import write_marked_section
+from tradyn_agent.infra.provenance import machine_description, short_commit
+from tradyn_agent.infra.runtime import native_bf16_cpu
+from tradyn_agent.model.network import TradynModel
+from tradyn_agent.model.pretrained import load_pretrained
+from tradyn_agent.planning.policy import MPCPolicy
 from tradyn_env.streams import single_task_options
 from tradyn_env.tasks import make_env, make_tasks
 
@@ -56,14 +56,14 @@ VARIANTS = ("baseline", "baseline_bf16", "float32", "default")
 
 def baseline_class(commit: str) -> type[TradynModel]:
     """``TradynModel`` with the methods (``predict_normalised`` and its helpers) that
-    ``tradyn_agent/model.py`` of ``commit`` defines; they read that file's module constants."""
+    ``tradyn_agent/model/network.py`` of ``commit`` defines; they read that file's module constants."""
     src = subprocess.run(
-        ["git", "show", f"{commit}:tradyn_agent/model.py"], cwd=ROOT, capture_output=True, text=True, check=True
+        ["git", "show", f"{commit}:tradyn_agent/model/network.py"], cwd=ROOT, capture_output=True, text=True, check=True
     ).stdout
     name = f"_baseline_model_{commit}"
     module = importlib.util.module_from_spec(importlib.util.spec_from_loader(name, loader=None))
     sys.modules[name] = module  # dataclasses look their module up
-    exec(compile(src, f"{commit}:tradyn_agent/model.py", "exec"), module.__dict__)
+    exec(compile(src, f"{commit}:tradyn_agent/model/network.py", "exec"), module.__dict__)
     methods = {k: v for k, v in vars(module.TradynModel).items() if isinstance(v, types.FunctionType)}
     return type(f"TradynModel_{commit}", (TradynModel,), methods)
 

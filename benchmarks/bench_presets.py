@@ -16,7 +16,7 @@ import numpy as np
 import torch
 
 from tradyn_agent import load_pretrained
-from tradyn_agent.evaluation import (
+from tradyn_agent.evaluation.protocols import (
     SPLITS,
     failure_counts,
     make_tasks,
@@ -24,8 +24,8 @@ from tradyn_agent.evaluation import (
     oracle_factory,
     run_planning,
 )
-from tradyn_agent.files import write_marked_section
-from tradyn_agent.provenance import machine_description, model_origin, short_commit
+from tradyn_agent.infra.files import write_marked_section
+from tradyn_agent.infra.provenance import machine_description, model_origin, short_commit
 
 
 def main() -> None:

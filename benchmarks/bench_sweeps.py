@@ -16,8 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
-from tradyn_agent.files import write_marked_section
-from tradyn_agent.provenance import machine_description, short_commit
+from tradyn_agent.infra.files import write_marked_section
+from tradyn_agent.infra.provenance import machine_description, short_commit
 from tradyn_agent.sweeps import run_sweep
 
 ROOT = Path(__file__).resolve().parents[1]

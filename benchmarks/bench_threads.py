@@ -31,12 +31,12 @@ import torch
 
 import tradyn_env  # noqa: F401 - registers the env
 from tradyn_agent import MPCPolicy, collect_calibration, load_pretrained
-from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
-from tradyn_agent.files import write_marked_section
-from tradyn_agent.model import TradynModel
-from tradyn_agent.provenance import short_commit
-from tradyn_agent.runtime import available_cores, default_threads
-from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
+from tradyn_agent.infra.files import write_marked_section
+from tradyn_agent.infra.provenance import short_commit
+from tradyn_agent.infra.runtime import available_cores, default_threads
+from tradyn_agent.model.network import TradynModel
+from tradyn_agent.training.data import DataConfig, generate_dataset, sample_batch
+from tradyn_agent.training.train import TrainConfig, batch_to_torch, elbo_loss
 
 BATCH_TASKS = 50
 
@@ -200,7 +200,7 @@ def main() -> None:
             "",
             *lines,
             "",
-            "Defaults (`tradyn_agent.runtime.default_threads`): for every kind, the cores "
+            "Defaults (`tradyn_agent.infra.runtime.default_threads`): for every kind, the cores "
             "free when the command starts (available cores minus the rounded 1-minute load average, at least 1; "
             f"{default_threads('batched')} of {available_cores()} when this table was written).",
         ]

@@ -2,7 +2,7 @@
 
     python benchmarks/bench_train_quality.py --steps 1000 --batch 32 --seeds 0 1 2 --variants emulated float32
 
-Variants (``tradyn_agent.bf16``):
+Variants (``tradyn_agent.infra.bf16``):
 
 - ``native``: bf16 autocast with the CPU's bf16 kernels (slow on CPUs without bf16 units);
 - ``emulated``: bf16 autocast with the products as float32 products rounded to bf16 (what
@@ -30,11 +30,11 @@ from unittest import mock
 import numpy as np
 import torch
 
-from tradyn_agent import bf16
-from tradyn_agent.data import DataConfig, generate_dataset
-from tradyn_agent.files import write_marked_section
-from tradyn_agent.provenance import machine_description, short_commit
-from tradyn_agent.train import TrainConfig, Trainer
+from tradyn_agent.infra import bf16
+from tradyn_agent.infra.files import write_marked_section
+from tradyn_agent.infra.provenance import machine_description, short_commit
+from tradyn_agent.training.data import DataConfig, generate_dataset
+from tradyn_agent.training.train import TrainConfig, Trainer
 
 METRICS = ("val_loss", "val_pos_err_calibrated", "val_pos_err_uncalibrated")
 VARIANTS = {"native": (True, False), "emulated": (True, True), "float32": (False, False)}

@@ -10,7 +10,7 @@ over ``--repeats``), so that load from other jobs hits all of them alike:
 - ``fused_adam``: ``Adam(fused=True)``, one kernel for all parameters (what ``Trainer`` runs
   where the CPU has bf16 matrix units);
 - ``emulated``: ``fused_adam`` with the bf16 products computed as float32 products rounded to
-  bf16 (``tradyn_agent.bf16``; what ``Trainer`` runs on CPUs without bf16 matrix units);
+  bf16 (``tradyn_agent.infra.bf16``; what ``Trainer`` runs on CPUs without bf16 matrix units);
 - ``float32``: ``fused_adam`` without autocast.
 
 The profile (``torch.profiler``, two steps per variant) attributes each operator's own time to the
@@ -38,17 +38,17 @@ import numpy as np
 import torch
 from torch.profiler import ProfilerActivity, profile, record_function
 
-from tradyn_agent.bf16 import Bf16ProductsInFloat32
-from tradyn_agent.data import DataConfig, generate_dataset, sample_batch
-from tradyn_agent.files import write_marked_section
-from tradyn_agent.model import TradynModel
-from tradyn_agent.provenance import machine_description, short_commit
-from tradyn_agent.train import TrainConfig, batch_to_torch, elbo_loss
+from tradyn_agent.infra.bf16 import Bf16ProductsInFloat32
+from tradyn_agent.infra.files import write_marked_section
+from tradyn_agent.infra.provenance import machine_description, short_commit
+from tradyn_agent.model.network import TradynModel
+from tradyn_agent.training.data import DataConfig, generate_dataset, sample_batch
+from tradyn_agent.training.train import TrainConfig, batch_to_torch, elbo_loss
 
 VARIANTS = {
     "reference": {"adam_fused": False, "bf16": True},
     "fused_adam": {"adam_fused": True, "bf16": True},
-    # bf16 autocast with the products as float32 products rounded to bf16 (tradyn_agent.bf16):
+    # bf16 autocast with the products as float32 products rounded to bf16 (tradyn_agent.infra.bf16):
     # what Trainer runs on CPUs without bf16 matrix units.
     "emulated": {"adam_fused": True, "bf16": True, "emulate": True},
     # The same step without autocast.

@@ -10,7 +10,7 @@ import numpy as np
 
 import tradyn_env  # noqa: F401
 from tradyn_agent import MPCPolicy, OraclePolicy, collect_calibration
-from tradyn_agent.planning import PlannerConfig
+from tradyn_agent.planning.optimizer import PlannerConfig
 from tradyn_env import RobotParams, Terrain
 
 

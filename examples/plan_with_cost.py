@@ -3,7 +3,7 @@
 python examples/plan_with_cost.py --out results/cost-example
 
 A cost is a callable ``cost(actions, states, goal) -> (tasks, candidates)`` over the planner's
-candidate plans (``tradyn_agent.costs``). This one adds a keep-out penalty to the paper's
+candidate plans (``tradyn_agent.planning.costs``). This one adds a keep-out penalty to the paper's
 objective and plans the same task with and without it; with ``--out`` it writes one GIF of each.
 """
 
@@ -17,8 +17,8 @@ from PIL import Image, ImageDraw
 
 import tradyn_env  # noqa: F401
 from tradyn_agent import MPCPolicy
-from tradyn_agent.costs import PaperCost
-from tradyn_agent.planning import PlannerConfig
+from tradyn_agent.planning.costs import PaperCost
+from tradyn_agent.planning.optimizer import PlannerConfig
 from tradyn_env.render import save_gif
 
 TASK = {"state": [0.2, 0.5, 0.0, 0.0], "goal": [0.8, 0.5]}

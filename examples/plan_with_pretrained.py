@@ -9,7 +9,7 @@ import gymnasium as gym
 
 import tradyn_env  # noqa: F401
 from tradyn_agent import MPCPolicy, collect_calibration
-from tradyn_agent.planning import PlannerConfig
+from tradyn_agent.planning.optimizer import PlannerConfig
 
 
 def main() -> None:

@@ -31,9 +31,9 @@ METRICS = {"position_m": "position (m)", "velocity_mps": "velocity (m/s)", "angl
 def record(results: Path, lookup: list[str], no_lookup: list[str]) -> Path:
     """Write ``results/provenance.json``: commit, date, machine, and the identities of the shipped
     models and of the model files evaluated instead of them (``lookup``, ``no_lookup``)."""
-    from tradyn_agent.evaluation import model_fingerprint
-    from tradyn_agent.pretrained import load_model
-    from tradyn_agent.provenance import git_commit, machine_description, model_origin
+    from tradyn_agent.evaluation.protocols import model_fingerprint
+    from tradyn_agent.infra.provenance import git_commit, machine_description, model_origin
+    from tradyn_agent.model.pretrained import load_model
 
     models = {}
     for name in (*SHIPPED, *lookup, *no_lookup):
@@ -88,7 +88,7 @@ def planning_runs(folder: Path) -> list[dict]:
 
 def planning_setup(folder: Path, prov: dict) -> tuple[str, str]:
     """(models, planner) of the runs in ``folder``, named against the recorded shipped models."""
-    from tradyn_agent.planning import PRESETS
+    from tradyn_agent.planning.optimizer import PRESETS
 
     runs = planning_runs(folder)
     by_fingerprint = {m["fingerprint"]: name for name, m in prov["models"].items()}

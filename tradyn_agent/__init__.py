@@ -6,27 +6,30 @@ module of the package, such as ``tradyn_agent.cli`` for ``tradyn info``, does no
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 import tradyn_agent._requirements  # noqa: F401  (first: a clear error where the agent extra is missing)
+from tradyn_agent.infra.lazy import lazy_exports
 
 if TYPE_CHECKING:
-    from tradyn_agent.calibration import collect_calibration
-    from tradyn_agent.model import TradynModel
-    from tradyn_agent.planning import PRESETS, PlannerConfig
-    from tradyn_agent.policy import MPCPolicy, OraclePolicy
-    from tradyn_agent.pretrained import load_model, load_pretrained
+    from tradyn_agent.configs import PRESETS, PlannerConfig
+    from tradyn_agent.infra.runtime import default_threads, set_threads
+    from tradyn_agent.model.network import TradynModel
+    from tradyn_agent.model.pretrained import load_model, load_pretrained
+    from tradyn_agent.planning.calibration import collect_calibration
+    from tradyn_agent.planning.policy import MPCPolicy, OraclePolicy
 
 _HOMES = {
-    "PRESETS": "tradyn_agent.planning",
-    "MPCPolicy": "tradyn_agent.policy",
-    "OraclePolicy": "tradyn_agent.policy",
-    "PlannerConfig": "tradyn_agent.planning",
-    "TradynModel": "tradyn_agent.model",
-    "collect_calibration": "tradyn_agent.calibration",
-    "load_model": "tradyn_agent.pretrained",
-    "load_pretrained": "tradyn_agent.pretrained",
+    "PRESETS": "tradyn_agent.configs",
+    "MPCPolicy": "tradyn_agent.planning.policy",
+    "OraclePolicy": "tradyn_agent.planning.policy",
+    "PlannerConfig": "tradyn_agent.configs",
+    "TradynModel": "tradyn_agent.model.network",
+    "collect_calibration": "tradyn_agent.planning.calibration",
+    "load_model": "tradyn_agent.model.pretrained",
+    "load_pretrained": "tradyn_agent.model.pretrained",
+    "default_threads": "tradyn_agent.infra.runtime",
+    "set_threads": "tradyn_agent.infra.runtime",
 }
 """Each public name and the module it comes from."""
 
@@ -39,16 +42,7 @@ __all__ = [
     "collect_calibration",
     "load_model",
     "load_pretrained",
+    "default_threads",
+    "set_threads",
 ]
-
-
-def __getattr__(name: str) -> Any:
-    if name not in _HOMES:
-        raise AttributeError(f"module 'tradyn_agent' has no attribute {name!r}")
-    value = getattr(importlib.import_module(_HOMES[name]), name)
-    globals()[name] = value  # later lookups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_exports(__name__, _HOMES)

@@ -138,7 +138,7 @@ class TrainConfig:
     meant for fine-tuning (``init_from``) with ``param_weight`` > 0. 0 = off."""
     bf16: bool = False
     """Autocast matrix products to bfloat16 (CPU AVX-512 / AMX, CUDA). On a CPU without bf16
-    matrix units they run as float32 products rounded to bf16 (:mod:`tradyn_agent.bf16`): the
+    matrix units they run as float32 products rounded to bf16 (:mod:`tradyn_agent.infra.bf16`): the
     same numerics, at close to float32 speed."""
     val_every: PositiveInt = 250
     val_size: PositiveInt = 512

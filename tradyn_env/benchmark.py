@@ -20,6 +20,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from tradyn_env.checks import positive_int
 from tradyn_env.env import step_reward
 from tradyn_env.published import REFERENCE_MODE, beside_published, check_comparable, load_references, reward_weights
 from tradyn_env.stats import over_tasks
@@ -47,8 +48,7 @@ def make_env(
     ``env_kwargs`` go to the env (noise levels, reward weights); the set fixes robot and terrain.
     """
     split, seed = check_split(split), check_seed(seed)
-    if isinstance(n_tasks, bool) or not isinstance(n_tasks, (int, np.integer)) or n_tasks < 1:
-        raise ValueError(f"n_tasks must be a positive integer, got {n_tasks!r}")
+    n_tasks = positive_int("n_tasks", n_tasks)
     reserved = sorted(set(env_kwargs) & set(_RESERVED))
     if reserved:
         raise ValueError(f"evaluate sets {reserved} itself (one sub-env per task of the set); drop them")

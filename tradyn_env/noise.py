@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 from colorednoise import powerlaw_psd_gaussian
 
+from tradyn_env.checks import positive_int
+
 COLORED_NOISE_BETA = 0.5
 """Exponent of the power spectral density 1/f^beta used throughout the paper."""
 COLORED_NOISE_SCALE = 0.5
@@ -34,8 +36,7 @@ def colored_noise_actions(
     """
     if not isinstance(rng, np.random.Generator):
         raise TypeError(f"rng must be a numpy.random.Generator, got {type(rng).__name__}")
-    if isinstance(n_steps, bool) or not isinstance(n_steps, (int, np.integer)) or n_steps < 1:
-        raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
+    n_steps = positive_int("n_steps", n_steps)
     if not np.isfinite(beta) or not np.isfinite(scale) or scale < 0:
         raise ValueError(f"beta must be finite and scale finite and >= 0, got beta={beta!r}, scale={scale!r}")
     shape = tuple(int(b) for b in batch_shape) + (int(action_dim),)

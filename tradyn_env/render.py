@@ -9,6 +9,7 @@ from os import PathLike
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
+from tradyn_env.checks import positive_int
 from tradyn_env.dynamics import DT
 from tradyn_env.terrain import Terrain
 
@@ -197,8 +198,7 @@ def save_gif(frames: Sequence[np.ndarray], path: str | PathLike, fps: int = REAL
     """
     if len(frames) == 0:
         raise ValueError("save_gif needs at least one frame")
-    if isinstance(fps, bool) or not isinstance(fps, int) or fps <= 0:
-        raise ValueError(f"fps must be a positive integer, got {fps!r}")
+    fps = positive_int("fps", fps)
     stride = math.ceil(fps / GIF_MAX_FPS)
     kept = list(frames[::stride])
     if (len(frames) - 1) % stride:

@@ -21,6 +21,8 @@ from collections.abc import Callable
 import numpy as np
 from scipy.stats import trim_mean
 
+from tradyn_env.checks import positive_int
+
 Aggregate = Callable[..., float]
 
 
@@ -92,8 +94,7 @@ def stratified_bootstrap_ci(
     if not scores:
         raise ValueError("stratified_bootstrap_ci needs at least one score matrix")
     mats = [_scores(s, f"scores[{i}]") for i, s in enumerate(scores)]
-    if isinstance(reps, bool) or not isinstance(reps, int) or reps < 1:
-        raise ValueError(f"reps must be a positive integer, got {reps!r}")
+    reps = positive_int("reps", reps)
     if not 0.0 < confidence < 1.0:
         raise ValueError(f"confidence must be in (0, 1), got {confidence!r}")
     rng = np.random.default_rng(seed)

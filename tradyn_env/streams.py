@@ -10,6 +10,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
+from tradyn_env.checks import positive_int
 from tradyn_env.dynamics import RobotParams
 from tradyn_env.task import N_TASK_UNIFORMS, EnvConfig, Task, resolve_terrain, tasks_from_uniforms
 
@@ -101,8 +102,7 @@ def _tasks(uniforms: np.ndarray) -> list[Task]:
 
 def draw_tasks(n_tasks: int, seed: int = 0, split: str = "test") -> list[Task]:
     """The first ``n_tasks`` tasks of the set ``split``/``seed`` (no calibration, no env)."""
-    if isinstance(n_tasks, bool) or not isinstance(n_tasks, (int, np.integer)) or n_tasks < 1:
-        raise ValueError(f"n_tasks must be a positive integer, got {n_tasks!r}")
+    n_tasks = positive_int("n_tasks", n_tasks)
     return _tasks(np.random.default_rng(task_stream(split, seed)).random((int(n_tasks), N_TASK_UNIFORMS)))
 
 

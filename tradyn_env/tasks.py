@@ -21,6 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from tradyn_env.checks import positive_int
 from tradyn_env.noise import colored_noise_actions
 from tradyn_env.streams import (
     SPLITS,
@@ -145,8 +146,7 @@ def make_tasks(
         env_kwargs: noise levels of the env that records the calibration (as in the evaluation).
     """
     tasks = draw_tasks(n_tasks, seed, split)
-    if isinstance(n_calibration, bool) or not isinstance(n_calibration, (int, np.integer)) or n_calibration < 1:
-        raise ValueError(f"n_calibration must be a positive integer, got {n_calibration!r}")
+    n_calibration = positive_int("n_calibration", n_calibration)
     seed_env = env_seed(split, seed)
     env = make_env(len(tasks), **env_kwargs)
     obs, _ = env.reset(seed=seed_env, options=task_options(tasks))

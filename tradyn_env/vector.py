@@ -18,6 +18,7 @@ from gymnasium.utils import seeding
 from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 
+from tradyn_env.checks import positive_int
 from tradyn_env.dynamics import RobotParams, exact_step_arrays, step
 from tradyn_env.env import TerrainUnicycleEnv, TerrainUnicycleGoalEnv, goal_distance, goal_reward, step_reward
 from tradyn_env.render import REAL_TIME_FPS, draw_frame
@@ -97,14 +98,8 @@ class TerrainUnicycleVectorEnv(VectorEnv):
         autoreset_mode: AutoresetMode | str = AutoresetMode.NEXT_STEP,
         **kwargs: Any,
     ):
-        if isinstance(num_envs, bool) or not isinstance(num_envs, (int, np.integer)) or num_envs < 1:
-            raise ValueError(f"num_envs must be a positive integer, got {num_envs!r}")
-        if (
-            isinstance(max_episode_steps, bool)
-            or not isinstance(max_episode_steps, (int, np.integer))
-            or max_episode_steps < 1
-        ):
-            raise ValueError(f"max_episode_steps must be a positive integer, got {max_episode_steps!r}")
+        num_envs = positive_int("num_envs", num_envs)
+        max_episode_steps = positive_int("max_episode_steps", max_episode_steps)
         try:
             self.autoreset_mode = AutoresetMode(autoreset_mode)
         except ValueError:

@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 import torch
 
-from tradyn_agent.data import DataConfig, generate_dataset
-from tradyn_agent.model import TradynModel
-from tradyn_agent.planning import PlannerConfig
-from tradyn_agent.pretrained import load_pretrained
+from tradyn_agent.model.network import TradynModel
+from tradyn_agent.model.pretrained import load_pretrained
+from tradyn_agent.planning.optimizer import PlannerConfig
+from tradyn_agent.training.data import DataConfig, generate_dataset
 
 TINY_PLANNER = PlannerConfig(
     method="icem", horizon=8, population=16, elites=4, iterations=2, warm_start=True, add_mean=True

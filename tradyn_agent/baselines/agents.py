@@ -20,7 +20,7 @@ from tradyn_agent.baselines.training import _read_record, vecnormalize_path
 if TYPE_CHECKING:
     from stable_baselines3.common.base_class import BaseAlgorithm
 
-    from tradyn_agent.planning import PlannerConfig
+    from tradyn_agent.planning.optimizer import PlannerConfig
 
 
 class RandomPolicy:
@@ -82,7 +82,7 @@ def mpc_agent(
     """MPC with a shipped TRADYN model; with ``calibrate``, calibrated per episode (no online
     updates). ``cost``: ``"reward"`` plans for the evaluation env's reward (the benchmark's
     objective), ``"paper"`` with the paper's cost."""
-    from tradyn_agent.policy import MPCPolicy
+    from tradyn_agent.planning.policy import MPCPolicy
 
     def make(env: gym.Env) -> PolicyLike:
         return MPCPolicy.from_pretrained(
@@ -95,7 +95,7 @@ def mpc_agent(
 def oracle_agent(preset: str | PlannerConfig = "fast", cost: str = "reward") -> Agent:
     """The planner on the true simulator, robot and friction (an upper bound for MPC); ``cost`` as
     for :func:`mpc_agent`."""
-    from tradyn_agent.policy import OraclePolicy
+    from tradyn_agent.planning.policy import OraclePolicy
 
     return Agent(make=lambda env: OraclePolicy.from_env(env, preset=preset, cost=cost))
 

@@ -12,7 +12,6 @@ from typing import TYPE_CHECKING, Any
 import gymnasium as gym
 import numpy as np
 
-from tradyn_agent.argtypes import add_threads_arg, positive_int
 from tradyn_agent.baselines.agents import _MODEL_FILE, Agent, RandomPolicy, load_sb3_agents, mpc_agent, oracle_agent
 from tradyn_agent.baselines.evaluation import evaluate_agents
 from tradyn_agent.baselines.hyperparams import ALGOS, ENV_ID, EPISODE_STEPS, REWARD_MODE, PolicyLike
@@ -24,8 +23,9 @@ from tradyn_agent.baselines.training import (
     rollout_steps,
     train_baseline,
 )
-from tradyn_agent.provenance import describe_file, run_metadata
-from tradyn_agent.tables import text_table
+from tradyn_agent.infra.argtypes import add_threads_arg, positive_int
+from tradyn_agent.infra.provenance import describe_file, run_metadata
+from tradyn_agent.infra.tables import text_table
 from tradyn_env.published import beside_published, load_published
 from tradyn_env.task import REWARD_MODES
 from tradyn_env.tasks import SPLITS
@@ -35,7 +35,7 @@ if TYPE_CHECKING:
 
 
 def _cmd_train(args: argparse.Namespace) -> None:
-    from tradyn_agent.runtime import set_threads
+    from tradyn_agent.infra.runtime import set_threads
 
     set_threads(args.threads, "training")
     out, prefix = Path(args.out), f"{args.algo}_seed{args.seed}"
@@ -64,7 +64,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
 
 
 def _cmd_evaluate(args: argparse.Namespace) -> None:
-    from tradyn_agent.runtime import set_threads
+    from tradyn_agent.infra.runtime import set_threads
 
     set_threads(args.threads, "single")  # one episode at a time: single-task planning
     sb3 = load_sb3_agents(args.agents_dir)
@@ -83,7 +83,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
     if args.no_mpc:
         mpc = []
     else:
-        from tradyn_agent.pretrained import load_pretrained
+        from tradyn_agent.model.pretrained import load_pretrained
 
         mpc = [load_pretrained("tradyn")]
     provenance = run_metadata(

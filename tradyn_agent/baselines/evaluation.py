@@ -99,7 +99,7 @@ def evaluate_agents(
     reward_mode: str = REWARD_MODE,
 ) -> dict[str, dict[str, Any]]:
     """Run every agent on the same tasks: the first ``n_episodes`` tasks of the task set
-    ``split``/``seed`` (:func:`tradyn_agent.evaluation.make_tasks`, the planning evaluation's
+    ``split``/``seed`` (:func:`tradyn_agent.evaluation.protocols.make_tasks`, the planning evaluation's
     tasks), 50 steps each, calibrated agents with the set's calibration transitions.
 
     Args:

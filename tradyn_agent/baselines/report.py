@@ -13,9 +13,9 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from tradyn_agent.baselines.hyperparams import EPISODE_STEPS, REWARD_MODE
-from tradyn_agent.files import markers, write_marked_section
-from tradyn_agent.provenance import git_commit, machine_description, package_version
-from tradyn_agent.tables import format_duration
+from tradyn_agent.infra.files import markers, write_marked_section
+from tradyn_agent.infra.provenance import git_commit, machine_description, package_version
+from tradyn_agent.infra.tables import format_duration
 
 if TYPE_CHECKING:
     pass
@@ -34,7 +34,7 @@ def _plot(results: Mapping[str, Mapping[str, Any]], path: Path) -> None:
     (Wilson for the success rate, mean +- 1.96 standard errors for the others)."""
     from matplotlib.figure import Figure
 
-    from tradyn_agent.plots import wilson_interval
+    from tradyn_agent.infra.plots import wilson_interval
 
     names = list(results)
     panels = (

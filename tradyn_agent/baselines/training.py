@@ -27,8 +27,8 @@ from tradyn_agent.baselines.hyperparams import (
     check_hyperparams,
     normalize_kwargs,
 )
-from tradyn_agent.files import write_text
-from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
+from tradyn_agent.infra.files import write_text
+from tradyn_agent.infra.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_env.checks import positive_int
 from tradyn_env.task import REWARD_MODES
 

@@ -4,9 +4,9 @@
 - :mod:`~tradyn_agent.sweeps.jobs`: job kinds (``baseline``, ``planning``; :func:`register_kind`).
 - :mod:`~tradyn_agent.sweeps.executors`: the ``local`` and ``ray`` executors.
 - :mod:`~tradyn_agent.sweeps.runner`: :func:`run_sweep` (resumable) and :func:`sweep_status`.
-- :mod:`~tradyn_agent.sweeps.report`: the table and learning curves of a baselines sweep
-  (:func:`~tradyn_agent.sweeps.report.load_results`, ``write_sweep_report``).
-- :mod:`~tradyn_agent.sweeps.cli`: ``tradyn sweep run|status|report``.
+- :mod:`~tradyn_agent.reports.benchmark`: the table and learning curves of a baselines sweep
+  (:func:`~tradyn_agent.reports.benchmark.load_results`, ``write_sweep_report``).
+- :mod:`~tradyn_agent.cli.sweep`: ``tradyn sweep run|status|report``.
 """
 
 from tradyn_agent.sweeps.jobs import KINDS, Field, JobKind, register_kind, strip_timings

@@ -19,7 +19,7 @@ from concurrent.futures import FIRST_COMPLETED, Future, ProcessPoolExecutor, wai
 from pathlib import Path
 from typing import Any
 
-from tradyn_agent.interrupts import stop_on_signals
+from tradyn_agent.infra.interrupts import stop_on_signals
 from tradyn_agent.sweeps.jobs import ERROR_FILE, run_job, write_json
 from tradyn_agent.sweeps.spec import JobSpec
 

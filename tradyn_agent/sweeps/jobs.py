@@ -7,7 +7,7 @@ only into its job folder. :func:`run_job` wraps it: it sets the thread count, ti
 by writing ``result.json`` (or ``error.json`` with the error's type, message and traceback).
 Kinds register in :data:`KINDS` through :func:`register_kind`; this module registers
 ``baseline``, ``planning``, ``recipe`` and ``tune`` (trials of an Optuna study shared through one
-storage, :mod:`tradyn_agent.tuning`).
+storage, :mod:`tradyn_agent.baselines.tuning`).
 
 Workers import this module (the local executor's spawned processes and Ray's workers alike), so
 a kind must be registered at import time of this module for workers to know it.
@@ -27,9 +27,9 @@ from pathlib import Path
 from typing import Any
 
 import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0 in every worker that runs a job
-from tradyn_agent.files import write_json
-from tradyn_agent.interrupts import JobInterrupted
-from tradyn_agent.provenance import machine_description, run_metadata
+from tradyn_agent.infra.files import write_json
+from tradyn_agent.infra.interrupts import JobInterrupted
+from tradyn_agent.infra.provenance import machine_description, run_metadata
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
@@ -140,7 +140,7 @@ def run_job(kind: str, name: str, config: dict[str, Any], folder: str, threads: 
     attempt that stops or fails appends its status, wall time and threads to ``attempts.json``
     (a killed process records nothing). Returns ``{"job", "status",
     "error"}`` with status ``"done"``, ``"failed"`` or ``"stopped"``: inside
-    :func:`~tradyn_agent.interrupts.stop_on_signals` (the local executor's workers), a signal
+    :func:`~tradyn_agent.infra.interrupts.stop_on_signals` (the local executor's workers), a signal
     asked the job to stop and it did at its next checkpoint (``JobInterrupted``), writing neither
     file, so a rerun resumes it; ``message`` then says where it stopped. A job that finishes
     before it checks for the stop writes its result.
@@ -341,8 +341,8 @@ def _planner(config: dict[str, Any]):
 
 
 def _prepare_planning(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
-    from tradyn_agent.evaluation import PLANNING_VARIANTS
-    from tradyn_agent.pretrained import PRETRAINED
+    from tradyn_agent.evaluation.protocols import PLANNING_VARIANTS
+    from tradyn_agent.model.pretrained import PRETRAINED
     from tradyn_env.tasks import check_split
 
     variant = config["variant"]
@@ -386,9 +386,9 @@ def _prepare_planning(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
 
 def _model_recipe_record(model: str) -> dict[str, Any] | None:
     """The recipe a model was made from (name, sha256, env steps of its datasets), or None where
-    :func:`~tradyn_agent.recipes.model_recipe` cannot tell; recorded so that reports need not find
+    :func:`~tradyn_agent.training.recipes.model_recipe` cannot tell; recorded so that reports need not find
     the model file again."""
-    from tradyn_agent.recipes import model_recipe
+    from tradyn_agent.training.recipes import model_recipe
 
     recipe = model_recipe(model)
     if recipe is None:
@@ -397,8 +397,8 @@ def _model_recipe_record(model: str) -> dict[str, Any] | None:
 
 
 def _run_planning(config: dict[str, Any], folder: Path) -> dict[str, Any]:
-    from tradyn_agent.evaluation import make_tasks, model_policy_factory, oracle_factory, run_planning
-    from tradyn_agent.pretrained import load_model
+    from tradyn_agent.evaluation.protocols import make_tasks, model_policy_factory, oracle_factory, run_planning
+    from tradyn_agent.model.pretrained import load_model
 
     start, stop = config["tasks"]
     taskset = make_tasks(config["n_tasks"], config["seed"], config["split"]).subset(slice(start, stop))
@@ -461,7 +461,7 @@ def _prepare_recipe(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
     recipe = config["recipe"]
     if (base_dir / recipe).is_file():  # a recipe file next to the sweep file; else a shipped name
         config["recipe"] = str((base_dir / recipe).resolve())
-    from tradyn_agent.recipes import load_recipe
+    from tradyn_agent.training.recipes import load_recipe
 
     load_recipe(config["recipe"])  # refuses an unknown name or a bad file before anything runs
     if config["seed"] is not None and config["seed"] < 0:
@@ -470,9 +470,9 @@ def _prepare_recipe(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
 
 
 def _run_recipe(config: dict[str, Any], folder: Path) -> dict[str, Any]:
-    from tradyn_agent.model import TradynModel
-    from tradyn_agent.provenance import model_fingerprint
-    from tradyn_agent.recipes import run_recipe
+    from tradyn_agent.infra.provenance import model_fingerprint
+    from tradyn_agent.model.network import TradynModel
+    from tradyn_agent.training.recipes import run_recipe
 
     # The run folder inside the job's folder: a killed job resumes through run_recipe.
     path = run_recipe(config["recipe"], folder / "run", seed=config["seed"], progress=False)
@@ -503,7 +503,7 @@ register_kind(
 
 def _prepare_tune(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
     from tradyn_agent.baselines import ALGOS
-    from tradyn_agent.tuning import eval_budgets
+    from tradyn_agent.baselines.tuning import eval_budgets
 
     if config["algo"] not in ALGOS:
         raise ValueError(f"field 'algo' must be one of {list(ALGOS)}, got {config['algo']!r}")
@@ -524,7 +524,7 @@ def _prepare_tune(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
 
 
 def _run_tune(config: dict[str, Any], folder: Path) -> dict[str, Any]:
-    from tradyn_agent.tuning import open_study, run_trials
+    from tradyn_agent.baselines.tuning import open_study, run_trials
 
     worker = folder.name  # the job's name: it marks the trials this job runs
     # Each worker's own sampler seed, so that workers do not draw the same random startup trials.

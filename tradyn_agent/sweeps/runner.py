@@ -18,7 +18,7 @@ from typing import Any
 
 from tqdm.auto import tqdm
 
-from tradyn_agent.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
+from tradyn_agent.infra.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.sweeps.executors import EXECUTORS, import_ray, run_local, run_ray
 from tradyn_agent.sweeps.jobs import ERROR_FILE, RESULT_FILE, write_json
 from tradyn_agent.sweeps.spec import JobSpec, load_sweep
@@ -116,7 +116,7 @@ def run_sweep(
 
     A SIGINT or SIGTERM stops the sweep cleanly: no job starts after it, running jobs stop at
     their next checkpoint (local; Ray cancels its tasks), no worker is left running, and
-    :class:`~tradyn_agent.interrupts.JobInterrupted` is raised (the CLI exits 130 / 143 and
+    :class:`~tradyn_agent.infra.interrupts.JobInterrupted` is raised (the CLI exits 130 / 143 and
     prints the command that resumes). A second signal stops at once.
     """
     if executor not in EXECUTORS:

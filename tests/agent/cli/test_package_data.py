@@ -1,0 +1,48 @@
+"""The benchmark data in tradyn_env/data is what tradyn package-data makes from the repository now."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from tradyn_agent.cli.package_data import published_data, reference_returns
+from tradyn_env.published import load_published, load_references, reward_weights
+
+ROOT = Path(__file__).resolve().parents[3]
+
+
+@pytest.mark.slow
+def test_reference_returns_are_reproducible():
+    data = load_references()
+    assert data["weights"] == reward_weights()  # made with the env's default terminal weights
+    assert sorted(data["sets"]) == ["test/0", "tuning/0"]
+    for name, refs in data["sets"].items():
+        split, seed = name.split("/")
+        returns, _ = reference_returns(split, int(seed), "random")
+        np.testing.assert_array_equal(returns, refs["random"])
+        assert np.mean(refs["oracle"]) > np.mean(refs["random"])
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as the command ran (--threads 1)
+    try:
+        returns, _ = reference_returns("test", 0, "oracle")
+    finally:
+        torch.set_num_threads(threads)
+    np.testing.assert_array_equal(returns, data["sets"]["test/0"]["oracle"])
+
+
+def test_the_published_table_data_is_made_from_the_shipped_sweep_results():
+    made = published_data(ROOT / "benchmarks/sweeps/results/baselines", ROOT / "docs/benchmarks.md")
+    shipped = load_published()
+    assert (
+        json.loads(json.dumps(made["task_set"])) == shipped["task_set"] == {"split": "test", "seed": 0, "n_tasks": 150}
+    )
+    assert made["provenance"]["docs_line"] == shipped["provenance"]["docs_line"]
+    assert [a["name"] for a in made["agents"]] == [a["name"] for a in shipped["agents"]]
+    for a, b in zip(made["agents"], shipped["agents"], strict=True):
+        assert a["success"] == b["success"] and a["energy"] == b["energy"], a["name"]
+        timed = a["name"] == "random"  # its decision time is measured when the data is made
+        assert a["cells"][: 4 if timed else 5] == b["cells"][: 4 if timed else 5], a["name"]

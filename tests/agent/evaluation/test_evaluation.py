@@ -1,0 +1,158 @@
+import dataclasses
+import json
+import os
+import signal
+
+import numpy as np
+import pytest
+from conftest import TINY_PLANNER, perturbed, shipped
+
+from tradyn_agent.evaluation.protocols import (
+    compare_energies,
+    evaluate_planning,
+    evaluate_prediction,
+    failure_counts,
+    make_env,
+    make_tasks,
+    model_fingerprint,
+    oracle_factory,
+    record_calibration,
+    run_planning,
+)
+
+
+def test_tasks_follow_the_protocol():
+    ts = make_tasks(8, seed=1)
+    for t in ts.tasks:
+        assert 50 <= t.terrain_index < 100
+        assert np.all((t.state[:2] >= 0.1) & (t.state[:2] < 0.9)) and t.state[2] == 0
+        assert np.all((t.goal >= 0.1) & (t.goal < 0.9))
+    o, a, n = ts.calibration
+    assert o.shape == (8, 10, 10) and a.shape == (8, 10, 2)
+    np.testing.assert_allclose(o[:, 0, :2], np.stack([t.state[:2] for t in ts.tasks]), atol=1e-6)
+    again = make_tasks(8, seed=1)
+    assert np.array_equal(again.calibration[0], o)
+
+
+def test_record_calibration_puts_the_env_back():
+    env = make_env(3)
+    obs, _ = env.reset(seed=2)
+    starts = env.states.copy()
+    actions = np.full((3, 4, 2), 0.5, dtype=np.float32)
+    o, a, n = record_calibration(env, obs, actions)
+    assert o.shape == n.shape == (3, 4, 10) and a is actions
+    np.testing.assert_array_equal(o[:, 0], obs)
+    np.testing.assert_array_equal(o[:, 1:], n[:, :-1])  # consecutive transitions
+    assert np.linalg.norm(n[:, -1, :2] - obs[:, :2], axis=1).min() > 0  # the robots moved ...
+    np.testing.assert_array_equal(env.states, starts)  # ... and are back at their starts
+    assert not env.steps.any()
+    env.step(actions[:, 0])
+    with pytest.raises(ValueError, match="right after reset"):
+        record_calibration(env, obs, actions)
+
+
+def test_run_planning_records_the_executed_actions():
+    ts = make_tasks(3, seed=4)
+    r = run_planning(oracle_factory(TINY_PLANNER, 0), ts, calibrate=False, episode_steps=4, progress=False)
+    assert r["actions"].shape == (3, 4, 2) and r["positions"].shape == (3, 5, 2)
+    assert np.all(np.abs(r["actions"]) <= 1)
+    np.testing.assert_allclose(r["energy"], (r["actions"][..., 0].astype(np.float64) ** 2).sum(1), rtol=1e-5)
+
+
+def test_failure_counts_and_comparison():
+    d = np.array([0.001, 0.02, 0.07, 0.2])
+    assert failure_counts(d) == {"10cm": 1, "5cm": 2, "1cm": 3}
+    rng = np.random.default_rng(0)
+    e_a = rng.uniform(1, 2, 40)
+    cmp = compare_energies({"a": e_a, "b": e_a + 0.5}, np.ones(40, bool))
+    assert cmp["a"]["b"]["p_less"] < 0.05 and cmp["b"]["a"]["p_less"] > 0.5
+    assert cmp["a"]["b"]["median"] == pytest.approx(-0.5)
+
+
+def test_planning_protocol_is_resumable(tmp_path):
+    models = {"lookup": [shipped("tradyn")], "no-lookup": [shipped("tradyn-no-lookup")]}
+    s = evaluate_planning(models, tmp_path, n_tasks=2, preset=TINY_PLANNER, progress=False)
+    assert set(s["variants"]) == {"-T-C", "-T+C", "+T-C", "+T+C", "oracle"}
+    assert (tmp_path / "planning.csv").exists() and (tmp_path / "planning_trajectories.png").exists()
+    mtimes = {p.name: p.stat().st_mtime for p in (tmp_path / "runs").iterdir()}
+    s2 = evaluate_planning(models, tmp_path, n_tasks=2, preset=TINY_PLANNER, progress=False)
+    assert {p.name: p.stat().st_mtime for p in (tmp_path / "runs").iterdir()} == mtimes
+    assert s2["variants"] == json.loads((tmp_path / "planning.json").read_text())["variants"]
+    # A stored run made with another preset is an error, not a silent reuse.
+    other = dataclasses.replace(TINY_PLANNER, population=TINY_PLANNER.population + 1)
+    with pytest.raises(ValueError, match="another model, preset"):
+        evaluate_planning(models, tmp_path, n_tasks=2, preset=other, progress=False)
+
+
+def test_planning_variants_subset_shares_a_folder(tmp_path):
+    models = {"lookup": [shipped("tradyn")], "no-lookup": [shipped("tradyn-no-lookup")]}
+    kw = dict(n_tasks=2, preset=TINY_PLANNER, progress=False)
+    s = evaluate_planning(models, tmp_path, variants=["+T+C"], **kw)
+    assert set(s["variants"]) == {"+T+C"}
+    s = evaluate_planning(models, tmp_path, variants=["oracle", "-T-C"], **kw)
+    assert set(s["variants"]) == {"+T+C", "-T-C", "oracle"}
+    with pytest.raises(ValueError, match="unknown variants"):
+        evaluate_planning(models, tmp_path, variants=["+T"], **kw)
+
+
+def test_planning_with_an_ensemble(tmp_path):
+    base = shipped("tradyn")
+    ensemble = [base, perturbed(base, seed=1), perturbed(base, seed=2)]
+    kw = dict(n_tasks=2, preset=TINY_PLANNER, progress=False, variants=["+T+C"])
+    s = evaluate_planning({"lookup": [ensemble]}, tmp_path, **kw)
+    assert s["variants"]["+T+C"]["runs"] == 2
+    assert model_fingerprint(ensemble) != model_fingerprint(ensemble[::-1]) != model_fingerprint(ensemble[0])
+    # the stored run belongs to the ensemble: the single model may not reuse it
+    with pytest.raises(ValueError, match="another model"):
+        evaluate_planning({"lookup": [ensemble[0]]}, tmp_path, **kw)
+
+
+def test_prediction_protocol(tmp_path):
+    models = {"lookup": [shipped("tradyn")], "no-lookup": [shipped("tradyn-no-lookup")]}
+    s = evaluate_prediction(models, tmp_path, n_tasks=4, horizon=12)
+    assert set(s) == {"-T-C", "-T+C", "+T-C", "+T+C"}
+    assert (tmp_path / "prediction.png").exists() and (tmp_path / "prediction.csv").exists()
+
+
+def test_interrupted_planning_keeps_the_finished_runs(tmp_path, monkeypatch):
+    from tradyn_agent.infra.interrupts import JobInterrupted
+    from tradyn_agent.planning.policy import OraclePolicy
+
+    models = {"lookup": [shipped("tradyn")]}
+    kw = dict(n_tasks=2, preset=TINY_PLANNER, progress=False, variants=["+T+C", "oracle"])
+    calls = []
+    predict = OraclePolicy.predict
+
+    def predict_then_sigint(self, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 3:
+            os.kill(os.getpid(), signal.SIGINT)
+        return predict(self, *args, **kwargs)
+
+    monkeypatch.setattr(OraclePolicy, "predict", predict_then_sigint)
+    with pytest.raises(JobInterrupted) as exc:
+        evaluate_planning(models, tmp_path, **kw)
+    assert exc.value.exit_code == 130
+    # of the two runs asked for (+T+C and the oracle), not of the three variants of one lookup model
+    assert "oracle seed 0 stopped at control step 3 of 50 (run dropped); 1 of 2 runs stored" in exc.value.message
+    assert sorted(p.name for p in (tmp_path / "runs").iterdir()) == ["+T+C_seed0.npz"]
+    kept = (tmp_path / "runs" / "+T+C_seed0.npz").stat().st_mtime
+    monkeypatch.setattr(OraclePolicy, "predict", predict)
+    s = evaluate_planning(models, tmp_path, **kw)
+    assert set(s["variants"]) == {"+T+C", "oracle"}
+    assert s["provenance"]["tasks"]["n_tasks"] == 2 and s["provenance"]["models"]["lookup"][0]["name"] == "tradyn"
+    assert (tmp_path / "runs" / "+T+C_seed0.npz").stat().st_mtime == kept
+
+
+def test_ratio_of_means_ci_by_hand():
+    from tradyn_agent.evaluation.protocols import ratio_of_means_ci
+
+    ratio, low, high = ratio_of_means_ci(np.array([2.0, 4.0]), np.array([1.0, 1.0]))
+    assert ratio == 3.0
+    # resampling 2 tasks gives the ratios 2 (both task 0), 3 (one each) and 4 (both task 1), with
+    # probabilities 1/4, 1/2, 1/4: the 2.5 % and 97.5 % quantiles are the extremes
+    assert (low, high) == (2.0, 4.0)
+    ratio, low, high = ratio_of_means_ci(np.full(5, 1.5), np.full(5, 1.0))
+    assert ratio == low == high == 1.5
+    with pytest.raises(ValueError, match="shapes"):
+        ratio_of_means_ci(np.ones(3), np.ones(2))
