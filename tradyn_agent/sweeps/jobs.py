@@ -21,6 +21,7 @@ import hashlib
 import json
 import time
 import traceback
+import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,6 +31,7 @@ import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0 in every worker t
 from tradyn_agent.infra.files import write_json
 from tradyn_agent.infra.interrupts import JobInterrupted
 from tradyn_agent.infra.provenance import machine_description, run_metadata
+from tradyn_env.checks import NonNegInt, PositiveInt
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
@@ -53,6 +55,9 @@ class Field:
     types: type | tuple[type, ...]
     default: Any = _REQUIRED
     help: str = ""
+    check: Any = None
+    """A constraint of :mod:`tradyn_env.checks` (``PositiveInt``, ``NonNegInt``, ...) that a given
+    value other than None must meet, in the same words as the configs' fields."""
 
     @property
     def required(self) -> bool:
@@ -126,6 +131,11 @@ def check_config(kind: JobKind, config: Mapping[str, Any], job: str) -> dict[str
                 f"job {job!r} (kind {kind.name!r}): field {name!r} must be {_type_name(spec.types)}, "
                 f"got {type(value).__name__} {value!r}"
             )
+        if spec.check is not None and value is not None:
+            try:
+                value = typing.get_args(spec.check)[1](f"field {name!r}", value)
+            except (TypeError, ValueError) as exc:
+                raise type(exc)(f"job {job!r} (kind {kind.name!r}): {exc}") from None
         out[name] = float(value) if spec.types is float else value
     return out
 
@@ -239,13 +249,6 @@ def _prepare_baseline(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
     if config["algo"] not in ALGOS:
         raise ValueError(f"field 'algo' must be one of {list(ALGOS)}, got {config['algo']!r}")
     _check_reward_mode(config)
-    for name in ("total_timesteps", "eval_tasks"):
-        if config[name] < 1:
-            raise ValueError(f"field {name!r} must be >= 1, got {config[name]!r}")
-    if config["final_tasks"] is not None and config["final_tasks"] < 1:
-        raise ValueError(f"field 'final_tasks' must be >= 1, got {config['final_tasks']!r}")
-    if config["seed"] < 0 or config["eval_seed"] < 0:
-        raise ValueError(f"fields 'seed' and 'eval_seed' must be >= 0, got {config['seed']}, {config['eval_seed']}")
     check_split(config["eval_split"])
     # The hyperparameters first: a misspelt key (n_env) is named, not seen as a rollout length.
     try:
@@ -306,13 +309,15 @@ register_kind(
         "baseline",
         {
             "algo": Field(str, help="sac, ppo, td3 or sac-her"),
-            "total_timesteps": Field(int, help="env steps in all"),
-            "seed": Field(int, 0, help="training seed"),
+            "total_timesteps": Field(int, help="env steps in all", check=PositiveInt),
+            "seed": Field(int, 0, help="training seed", check=NonNegInt),
             "checkpoints": Field((int, list), 8, help="number of budgets (halving from the total) or a list"),
-            "eval_tasks": Field(int, 50, help="tasks each checkpoint is evaluated on"),
+            "eval_tasks": Field(int, 50, help="tasks each checkpoint is evaluated on", check=PositiveInt),
             "eval_split": Field(str, "test"),
-            "eval_seed": Field(int, 0, help="task-set seed"),
-            "final_tasks": Field((int, type(None)), None, help="also evaluate the final model on this many tasks"),
+            "eval_seed": Field(int, 0, help="task-set seed", check=NonNegInt),
+            "final_tasks": Field(
+                (int, type(None)), None, help="also evaluate the final model on this many tasks", check=PositiveInt
+            ),
             "hyperparams": Field(dict, {}, help="entries replacing tradyn_agent.baselines.HYPERPARAMS[algo]"),
             "reward_mode": Field(str, "terminal", help="training reward and the scored return (the benchmark's)"),
         },
@@ -367,8 +372,6 @@ def _prepare_planning(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
 
     if config["cost"] not in COST_NAMES:
         raise ValueError(f"field 'cost' must be one of {list(COST_NAMES)}, got {config['cost']!r}")
-    if config["seed"] < 0 or config["n_tasks"] < 1:
-        raise ValueError(f"fields 'seed' >= 0 and 'n_tasks' >= 1 expected, got {config['seed']}, {config['n_tasks']}")
     if config["planner_seed"] is None:
         config["planner_seed"] = config["seed"]
     tasks = config["tasks"]
@@ -439,8 +442,8 @@ register_kind(
             "preset": Field(str, "fast", help="planner preset"),
             "planner": Field(dict, {}, help="PlannerConfig fields replacing the preset's"),
             "split": Field(str, "test"),
-            "seed": Field(int, 0, help="task-set seed"),
-            "n_tasks": Field(int, 150, help="size of the task set the shard is taken from"),
+            "seed": Field(int, 0, help="task-set seed", check=NonNegInt),
+            "n_tasks": Field(int, 150, help="size of the task set the shard is taken from", check=PositiveInt),
             "tasks": Field((list, type(None)), None, help="[start, stop) task indices of this shard (default all)"),
             "planner_seed": Field((int, type(None)), None, help="planner seed (default: seed)"),
             "cost": Field(str, "paper", help="planning cost: paper, or reward (minus the return under reward_mode)"),
@@ -464,8 +467,6 @@ def _prepare_recipe(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
     from tradyn_agent.training.recipes import load_recipe
 
     load_recipe(config["recipe"])  # refuses an unknown name or a bad file before anything runs
-    if config["seed"] is not None and config["seed"] < 0:
-        raise ValueError(f"field 'seed' must be >= 0, got {config['seed']}")
     return config
 
 
@@ -490,7 +491,7 @@ register_kind(
         "recipe",
         {
             "recipe": Field(str, help="shipped recipe name (tradyn, tradyn-no-lookup) or a recipe file"),
-            "seed": Field((int, type(None)), None, help="run seed (default: the recipe's)"),
+            "seed": Field((int, type(None)), None, help="run seed (default: the recipe's)", check=NonNegInt),
         },
         _run_recipe,
         _prepare_recipe,
@@ -508,12 +509,6 @@ def _prepare_tune(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
     if config["algo"] not in ALGOS:
         raise ValueError(f"field 'algo' must be one of {list(ALGOS)}, got {config['algo']!r}")
     _check_reward_mode(config)
-    for name in ("n_trials", "total_timesteps", "n_evaluations", "eval_tasks"):
-        if config[name] < 1:
-            raise ValueError(f"field {name!r} must be >= 1, got {config[name]!r}")
-    for name in ("n_startup_trials", "eval_seed", "train_seed", "sampler_seed"):
-        if config[name] < 0:
-            raise ValueError(f"field {name!r} must be >= 0, got {config[name]!r}")
     eval_budgets(config["total_timesteps"], config["n_evaluations"])
     if "://" not in config["storage"]:  # a journal file: relative to the sweep file's folder
         path = Path(config["storage"])
@@ -554,14 +549,20 @@ register_kind(
             "algo": Field(str, help="sac, ppo, td3 or sac-her"),
             "storage": Field(str, help="Optuna storage shared by the study's jobs: a journal file or a database URL"),
             "study": Field((str, type(None)), None, help="study name (default: algo)"),
-            "n_trials": Field(int, 20, help="trials of the whole study (all its jobs together)"),
-            "total_timesteps": Field(int, help="env steps per trial"),
-            "n_evaluations": Field(int, 4, help="evenly spaced budgets each trial is scored (and may be pruned) at"),
-            "eval_tasks": Field(int, 50, help="tasks of the tuning split each score is the mean return over"),
-            "eval_seed": Field(int, 0, help="tuning task-set seed"),
-            "train_seed": Field(int, 0, help="training seed of every trial"),
-            "sampler_seed": Field(int, 0, help="TPE sampler seed (each job adds its own offset)"),
-            "n_startup_trials": Field(int, 5, help="random trials before TPE, and before the pruner acts"),
+            "n_trials": Field(int, 20, help="trials of the whole study (all its jobs together)", check=PositiveInt),
+            "total_timesteps": Field(int, help="env steps per trial", check=PositiveInt),
+            "n_evaluations": Field(
+                int, 4, help="evenly spaced budgets each trial is scored (and may be pruned) at", check=PositiveInt
+            ),
+            "eval_tasks": Field(
+                int, 50, help="tasks of the tuning split each score is the mean return over", check=PositiveInt
+            ),
+            "eval_seed": Field(int, 0, help="tuning task-set seed", check=NonNegInt),
+            "train_seed": Field(int, 0, help="training seed of every trial", check=NonNegInt),
+            "sampler_seed": Field(int, 0, help="TPE sampler seed (each job adds its own offset)", check=NonNegInt),
+            "n_startup_trials": Field(
+                int, 5, help="random trials before TPE, and before the pruner acts", check=NonNegInt
+            ),
             "reward_mode": Field(str, "terminal", help="training reward and the scored return (the benchmark's)"),
         },
         _run_tune,

@@ -237,6 +237,20 @@ BAD = [  # (sweep file, parts of the error message)
         '[[job]]\nkind = "baseline"\nname = "b"\nalgo = "ppo"\ntotal_timesteps = 4096\ncheckpoints = [1000, 2000, 4096]\n',
         ["job 'b'", "whole rollouts of 2048 env steps", "[2048, 2048, 4096]"],
     ),
+    # Range constraints are declared on the fields (tradyn_env.checks), in the configs' words.
+    (
+        f'[[job]]\n{_PLAN}variant = "oracle"\nn_tasks = 0\n',
+        ["job 'p'", "field 'n_tasks' must be a positive integer, got 0"],
+    ),
+    (f'[[job]]\n{_PLAN}variant = "oracle"\nseed = -1\n', ["job 'p'", "field 'seed' must be an integer >= 0, got -1"]),
+    (
+        f"[[job]]\n{_BASE}total_timesteps = 0\n",
+        ["job 'b'", "field 'total_timesteps' must be a positive integer, got 0"],
+    ),
+    (
+        f"[[job]]\n{_BASE}total_timesteps = 100\nfinal_tasks = 0\n",
+        ["job 'b'", "field 'final_tasks' must be a positive integer"],
+    ),
     ('[[grid]]\nkind = "planning"\nvariant = "oracle"\n', ["grid 0: needs a non-empty 'vary' table"]),
     ('[[grid]]\nkind = "planning"\nname = "p{sed}"\nvary = { seed = [0, 1] }\n', ["name template 'p{sed}'"]),
     (
