@@ -45,7 +45,7 @@ def job_folder(out: Path, name: str) -> Path:
 
 def _claim(out: Path, sweep_path: Path, sha256: str, jobs: list[JobSpec]) -> None:
     """Record the sweep in ``out``, or check that ``out`` was made from the same sweep file (or
-    from an earlier version of it none of whose jobs is done: :func:`_check_reclaim`)."""
+    from an earlier version of it whose done jobs the new one keeps unchanged: :func:`_check_reclaim`)."""
     record = out / SWEEP_RECORD
     if record.is_file():
         previous = json.loads(record.read_text())
@@ -63,21 +63,27 @@ def _claim(out: Path, sweep_path: Path, sha256: str, jobs: list[JobSpec]) -> Non
 
 
 def _check_reclaim(out: Path, previous: dict[str, Any], sweep_path: Path, sha256: str, jobs: list[JobSpec]) -> None:
-    """Let an edited sweep file take over ``out`` while none of the old sweep's jobs is done.
+    """Let an edited sweep file take over ``out`` when its done jobs are in the new file unchanged.
 
-    A job whose expanded config is unchanged keeps its folder (a stopped job resumes); a changed
-    or removed job's folder may hold only its ``error.json``, which is removed (failed jobs run
-    again anyway). Anything else is refused with a ValueError that names it.
+    So jobs can be added to a sweep (a seed, a model) without rerunning the done ones. A job whose
+    expanded config is unchanged keeps its folder (a done job its result, a stopped job resumes);
+    a changed or removed job that is not done may hold only its ``error.json``, which is removed
+    (failed jobs run again anyway). A done job that the new file changes or drops, or partial work
+    of a changed job, is refused with a ValueError that names it.
     """
     mixed = (
         f"{out} holds a sweep made from another sweep file ({previous.get('source')}, sha256 "
         f"{str(previous.get('sha256'))[:12]}...), not {sweep_path} (sha256 {sha256[:12]}...)"
     )
     old = {job["name"]: job for job in previous.get("jobs", [])}
-    done = [name for name in old if (job_folder(out, name) / RESULT_FILE).is_file()]
-    if done:
-        raise ValueError(f"{mixed}, and its jobs {done} are done: use a new --out folder rather than mix results")
     new = {job.name: json.loads(json.dumps(asdict(job))) for job in jobs}
+    done = [name for name in old if (job_folder(out, name) / RESULT_FILE).is_file()]
+    changed = [name for name in done if new.get(name) != old[name]]
+    if changed:
+        raise ValueError(
+            f"{mixed}, and its done jobs {changed} are changed or missing in the new file: use a new --out "
+            "folder rather than mix results"
+        )
     stale = [name for name, job in old.items() if new.get(name) != job and job_folder(out, name).exists()]
     for name in stale:
         leftovers = sorted(p.name for p in job_folder(out, name).iterdir() if p.name != ERROR_FILE)

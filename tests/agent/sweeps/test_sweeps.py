@@ -150,7 +150,7 @@ def _job_table(name: str, variant: str, model: str | None = None) -> str:
     )
 
 
-def test_a_fixed_sweep_file_takes_over_its_folder_while_no_job_is_done(tmp_path, monkeypatch):
+def test_an_edited_sweep_file_takes_over_its_folder_if_it_keeps_the_done_jobs(tmp_path, monkeypatch):
     from tradyn_agent.sweeps import runner
 
     (tmp_path / "broken.safetensors").write_text("not a model")
@@ -180,9 +180,23 @@ def test_a_fixed_sweep_file_takes_over_its_folder_while_no_job_is_done(tmp_path,
         run_sweep(
             _write(tmp_path, _job_table("a", "-T-C", "broken.safetensors") + _job_table("b", "oracle"), "c.toml"), out
         )
+    # Once a job is done, an edit may add jobs and keep the done ones as they are, not change them.
+    (out / "jobs" / "a" / "ckpt.zip").unlink()
     (out / "jobs" / "b" / "result.json").write_text("{}")
-    with pytest.raises(ValueError, match=r"another sweep file .* and its jobs \['b'\] are done"):
-        run_sweep(edited, out, progress=False)
+    run_sweep(edited, out, progress=False)
+    assert (out / "sweep.toml").read_text() == edited.read_text() and (out / "jobs" / "b" / "result.json").is_file()
+    grown = _write(tmp_path, edited.read_text() + _job_table("c", "oracle"), "g.toml")
+    run_sweep(grown, out, progress=False)
+    assert [j["name"] for j in json.loads((out / "sweep.json").read_text())["jobs"]] == ["a", "b", "c"]
+    changed = _write(
+        tmp_path,
+        _job_table("a", "+T-C", "broken.safetensors") + _job_table("b", "-T+C", "broken.safetensors"),
+        "d.toml",
+    )
+    with pytest.raises(ValueError, match=r"another sweep file .* and its done jobs \['b'\] are changed or missing"):
+        run_sweep(changed, out, progress=False)
+    with pytest.raises(ValueError, match=r"its done jobs \['b'\] are changed or missing"):
+        run_sweep(_write(tmp_path, _job_table("a", "+T-C", "broken.safetensors"), "r.toml"), out, progress=False)
 
 
 def test_hyperparams_are_checked_when_the_file_is_read(tmp_path, capsys):
