@@ -76,16 +76,18 @@ NonNegFloat = Annotated[float, Check(nonneg_float, "a finite number >= 0", float
 Fraction = Annotated[float, Check(fraction, "a number in [0, 1]", float)]
 
 
+def declared_check(annotation: Any) -> Check | None:
+    """The :class:`Check` in the ``Annotated`` metadata of ``annotation`` (``PositiveInt``, ...), or None."""
+    found = [m for m in getattr(annotation, "__metadata__", ()) if isinstance(m, Check)]
+    return found[0] if found else None
+
+
 @functools.cache
 def field_checks(cls: type) -> dict[str, Check]:
     """The :class:`Check` of each field of the dataclass ``cls`` that declares one."""
     hints = typing.get_type_hints(cls, include_extras=True)
-    checks = {}
-    for f in fields(cls):
-        found = [m for m in getattr(hints[f.name], "__metadata__", ()) if isinstance(m, Check)]
-        if found:
-            checks[f.name] = found[0]
-    return checks
+    checks = {f.name: declared_check(hints[f.name]) for f in fields(cls)}
+    return {name: check for name, check in checks.items() if check is not None}
 
 
 def check_fields(obj: Any) -> None:

@@ -3,12 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import typing
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from tradyn_env.checks import Check, NonNegFloat, NonNegInt, PositiveInt, field_checks
+from tradyn_env.checks import Check, NonNegFloat, NonNegInt, PositiveInt, declared_check, field_checks
 
 
 def check_arg(check: Check, name: str | None = None) -> Callable[[str], Any]:
@@ -36,9 +35,9 @@ def field_arg(cls: type, name: str) -> Callable[[str], Any]:
     return check_arg(field_checks(cls)[name], name)
 
 
-positive_int = check_arg(typing.get_args(PositiveInt)[1])
-nonneg_int = check_arg(typing.get_args(NonNegInt)[1])
-nonneg_float = check_arg(typing.get_args(NonNegFloat)[1])
+positive_int = check_arg(declared_check(PositiveInt))
+nonneg_int = check_arg(declared_check(NonNegInt))
+nonneg_float = check_arg(declared_check(NonNegFloat))
 
 
 def terrain_arg(text: str) -> int | str:

@@ -21,7 +21,6 @@ import hashlib
 import json
 import time
 import traceback
-import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -31,7 +30,7 @@ import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0 in every worker t
 from tradyn_agent.infra.files import write_json
 from tradyn_agent.infra.interrupts import JobInterrupted
 from tradyn_agent.infra.provenance import machine_description, run_metadata
-from tradyn_env.checks import NonNegInt, PositiveInt
+from tradyn_env.checks import NonNegInt, PositiveInt, declared_check
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
@@ -133,7 +132,7 @@ def check_config(kind: JobKind, config: Mapping[str, Any], job: str) -> dict[str
             )
         if spec.check is not None and value is not None:
             try:
-                value = typing.get_args(spec.check)[1](f"field {name!r}", value)
+                value = declared_check(spec.check)(f"field {name!r}", value)
             except (TypeError, ValueError) as exc:
                 raise type(exc)(f"job {job!r} (kind {kind.name!r}): {exc}") from None
         out[name] = float(value) if spec.types is float else value
