@@ -485,6 +485,13 @@ def _root_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]
     return parser, parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
 
+def _config_option(parser: argparse.ArgumentParser, cls: type, name: str, help: str) -> None:
+    """``--<name>`` for the config field ``name`` of ``cls``: its declared check as the type, its default."""
+    parser.add_argument(
+        f"--{name.replace('_', '-')}", type=_field_arg(cls, name), default=getattr(cls, name), help=help
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     from tradyn_agent.configs import COST_NAMES, PRESETS, DataConfig, TrainConfig
     from tradyn_env import REWARD_MODES
@@ -493,71 +500,31 @@ def build_parser() -> argparse.ArgumentParser:
 
     p = sub.add_parser("generate-data", help="generate a training/validation dataset through the vector env")
     p.add_argument("--out", default="data/tradyn-data.npz", help="output .npz file (default: %(default)s)")
-    p.add_argument(
-        "--n-train",
-        type=_field_arg(DataConfig, "n_train"),
-        default=DataConfig.n_train,
-        help="training settings (default: %(default)s)",
-    )
-    p.add_argument(
-        "--n-val",
-        type=_field_arg(DataConfig, "n_val"),
-        default=DataConfig.n_val,
-        help="validation settings (default: %(default)s)",
-    )
-    p.add_argument(
-        "--n-steps",
-        type=_field_arg(DataConfig, "n_steps"),
-        default=DataConfig.n_steps,
-        help="actions per trajectory (default: %(default)s)",
-    )
-    p.add_argument(
-        "--seed",
-        type=_field_arg(DataConfig, "seed"),
-        default=DataConfig.seed,
-        help="seeds the env and the action noise (default: %(default)s)",
-    )
-    p.add_argument(
-        "--action-noise",
-        type=_field_arg(DataConfig, "action_noise"),
-        default=DataConfig.action_noise,
-        help="std of action noise in the dynamics (default: %(default)s)",
-    )
-    p.add_argument(
-        "--observation-noise",
-        type=_field_arg(DataConfig, "observation_noise"),
-        default=DataConfig.observation_noise,
-        help="physical observation noise level (default: %(default)s)",
-    )
-    p.add_argument(
-        "--map-noise",
-        type=_field_arg(DataConfig, "map_noise"),
-        default=DataConfig.map_noise,
-        help="terrain-map noise level (default: %(default)s)",
-    )
-    p.add_argument(
-        "--rest-fraction",
-        type=_field_arg(DataConfig, "rest_fraction"),
-        default=DataConfig.rest_fraction,
-        help="fraction of trajectories starting at rest (default: %(default)s)",
-    )
+    _config_option(p, DataConfig, "n_train", "training settings (default: %(default)s)")
+    _config_option(p, DataConfig, "n_val", "validation settings (default: %(default)s)")
+    _config_option(p, DataConfig, "n_steps", "actions per trajectory (default: %(default)s)")
+    _config_option(p, DataConfig, "seed", "seeds the env and the action noise (default: %(default)s)")
+    _config_option(p, DataConfig, "action_noise", "std of action noise in the dynamics (default: %(default)s)")
+    _config_option(p, DataConfig, "observation_noise", "physical observation noise level (default: %(default)s)")
+    _config_option(p, DataConfig, "map_noise", "terrain-map noise level (default: %(default)s)")
+    _config_option(p, DataConfig, "rest_fraction", "fraction of trajectories starting at rest (default: %(default)s)")
     p.add_argument(
         "--action-scale-min",
         type=_nonneg_float,
         default=DataConfig.action_scale_min,
         help="per-trajectory action noise scale drawn from [this, 1] (default: %(default)s)",
     )
-    p.add_argument(
-        "--planned-fraction",
-        type=_field_arg(DataConfig, "planned_fraction"),
-        default=DataConfig.planned_fraction,
-        help="fraction of settings driven by a planner to random goals (default: %(default)s)",
+    _config_option(
+        p,
+        DataConfig,
+        "planned_fraction",
+        "fraction of settings driven by a planner to random goals (default: %(default)s)",
     )
-    p.add_argument(
-        "--planned-perturbation",
-        type=_field_arg(DataConfig, "planned_perturbation"),
-        default=DataConfig.planned_perturbation,
-        help="max std of the colored noise added to planned actions (default: %(default)s)",
+    _config_option(
+        p,
+        DataConfig,
+        "planned_perturbation",
+        "max std of the colored noise added to planned actions (default: %(default)s)",
     )
     p.add_argument(
         "--planned-model",
@@ -599,24 +566,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--data", default=TrainConfig.data, help="dataset from generate-data (default: %(default)s)")
     p.add_argument("--out", default=None, help="run folder (default: runs/tradyn, or runs/recipe-<name> with --recipe)")
     p.add_argument("--no-lookup", action="store_true", help="train the ablation without terrain lookup")
-    p.add_argument(
-        "--steps",
-        type=_field_arg(TrainConfig, "steps"),
-        default=TrainConfig.steps,
-        help="optimiser steps (default: %(default)s)",
-    )
-    p.add_argument(
-        "--batch-size",
-        type=_field_arg(TrainConfig, "batch_size"),
-        default=TrainConfig.batch_size,
-        help="sequences per step (default: %(default)s)",
-    )
-    p.add_argument(
-        "--lr",
-        type=_field_arg(TrainConfig, "lr"),
-        default=TrainConfig.lr,
-        help="Adam learning rate (default: %(default)s)",
-    )
+    _config_option(p, TrainConfig, "steps", "optimiser steps (default: %(default)s)")
+    _config_option(p, TrainConfig, "batch_size", "sequences per step (default: %(default)s)")
+    _config_option(p, TrainConfig, "lr", "Adam learning rate (default: %(default)s)")
     p.add_argument(
         "--lr-final",
         type=_nonneg_float,
@@ -624,53 +576,27 @@ def build_parser() -> argparse.ArgumentParser:
         help="cosine-decay the learning rate to this value at --steps (default: %(default)s: constant --lr)",
     )
     p.add_argument("--bf16", action="store_true", help="bfloat16 autocast for matrix products")
-    p.add_argument(
-        "--val-every",
-        type=_field_arg(TrainConfig, "val_every"),
-        default=TrainConfig.val_every,
-        help="validate every N steps (default: %(default)s)",
+    _config_option(p, TrainConfig, "val_every", "validate every N steps (default: %(default)s)")
+    _config_option(p, TrainConfig, "checkpoint_every", "checkpoint every N steps (default: %(default)s)")
+    _config_option(p, TrainConfig, "free_bits", "per-dimension floor of KL(q(b|C+D)||q(b|C)) (default: %(default)s)")
+    _config_option(
+        p, TrainConfig, "prior_free_bits", "per-dimension floor of KL(q(b|{})||N(0,I)) (default: %(default)s)"
     )
-    p.add_argument(
-        "--checkpoint-every",
-        type=_field_arg(TrainConfig, "checkpoint_every"),
-        default=TrainConfig.checkpoint_every,
-        help="checkpoint every N steps (default: %(default)s)",
+    _config_option(
+        p,
+        TrainConfig,
+        "param_weight",
+        "weight of the auxiliary robot-parameter loss on beta, not in the paper; 0 = off (default: %(default)s)",
     )
-    p.add_argument(
-        "--free-bits",
-        type=_field_arg(TrainConfig, "free_bits"),
-        default=TrainConfig.free_bits,
-        help="per-dimension floor of KL(q(b|C+D)||q(b|C)) (default: %(default)s)",
+    _config_option(
+        p,
+        TrainConfig,
+        "pretrain_context_steps",
+        "first train only the context path to give the robot parameters for this many steps (default: %(default)s)",
     )
-    p.add_argument(
-        "--prior-free-bits",
-        type=_field_arg(TrainConfig, "prior_free_bits"),
-        default=TrainConfig.prior_free_bits,
-        help="per-dimension floor of KL(q(b|{})||N(0,I)) (default: %(default)s)",
-    )
-    p.add_argument(
-        "--param-weight",
-        type=_field_arg(TrainConfig, "param_weight"),
-        default=TrainConfig.param_weight,
-        help="weight of the auxiliary robot-parameter loss on beta, not in the paper; 0 = off (default: %(default)s)",
-    )
-    p.add_argument(
-        "--pretrain-context-steps",
-        type=_field_arg(TrainConfig, "pretrain_context_steps"),
-        default=TrainConfig.pretrain_context_steps,
-        help="first train only the context path to give the robot parameters for this many steps (default: %(default)s)",
-    )
-    p.add_argument(
-        "--kl-warmup-steps",
-        type=_field_arg(TrainConfig, "kl_warmup_steps"),
-        default=TrainConfig.kl_warmup_steps,
-        help="linear KL-weight warm-up steps (0: off; default %(default)s)",
-    )
-    p.add_argument(
-        "--kl-warmup-start",
-        type=_field_arg(TrainConfig, "kl_warmup_start"),
-        default=TrainConfig.kl_warmup_start,
-        help="warm-up starts at this fraction of the KL weight (default: %(default)s)",
+    _config_option(p, TrainConfig, "kl_warmup_steps", "linear KL-weight warm-up steps (0: off; default %(default)s)")
+    _config_option(
+        p, TrainConfig, "kl_warmup_start", "warm-up starts at this fraction of the KL weight (default: %(default)s)"
     )
     p.add_argument(
         "--time-budget-min", type=_nonneg_float, default=0.0, help="stop after this many minutes (0: no limit)"
