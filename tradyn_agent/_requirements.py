@@ -5,7 +5,7 @@ The base install (``pip install tradyn``) is the env alone; ``tradyn[agent]`` ad
 
 import importlib.util
 
-AGENT_MODULES = ("torch", "safetensors", "tqdm")
+AGENT_MODULES = ("torch", "safetensors", "tqdm", "tyro")
 
 _missing = [name for name in AGENT_MODULES if importlib.util.find_spec(name) is None]
 if _missing:

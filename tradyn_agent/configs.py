@@ -106,26 +106,39 @@ class TrainConfig:
     out: str = "runs/tradyn"
     """Run folder: checkpoints, ``log.csv``, ``config.json``."""
     terrain_lookup: bool = True
+    """Read the terrain map along the trajectory (TRADYN, +T); False trains the ablation without it (-T)."""
     steps: PositiveInt = 5000
+    """Optimiser steps."""
     batch_size: PositiveInt = 128
+    """Sequences per step."""
     lr: NonNegFloat = 1e-3
+    """Adam learning rate."""
     lr_final: float | None = None
     """Learning rate reached at ``steps`` by a cosine decay from ``lr`` over the whole run (None =
     constant ``lr``)."""
     adam_eps: NonNegFloat = 1e-4
+    """Adam's epsilon."""
     grad_clip: NonNegFloat = 1000.0
+    """Clip the gradient's global norm to this value."""
     window: PositiveInt = 50
-    max_context: int = 50
+    """Steps of each training sequence that the model predicts (the target window)."""
+    max_context: NonNegInt = 50
+    """Each training sequence's context set holds K ~ U{0..max_context} transitions of the other trajectory of its setting."""
     kl_weight: NonNegFloat = 5.0
+    """Weight of KL(q(b|C+D)||q(b|C)) in the ELBO."""
     free_bits: NonNegFloat = 0.1
+    """Per-dimension floor of KL(q(b|C+D)||q(b|C)) (free bits)."""
     kl_warmup_steps: NonNegInt = 1500
     """Steps over which ``kl_weight`` ramps linearly from ``kl_warmup_start * kl_weight`` (0 = off);
     a low weight early lets the posterior carry information before the decoder ignores beta."""
     kl_warmup_start: Fraction = 0.1
+    """The warm-up starts at this fraction of ``kl_weight``."""
     beta_noise_warmup: bool = True
     """Ramp the reparameterisation noise of beta from 0 to 1 over the warm-up as well."""
     prior_weight: NonNegFloat = 1.0
+    """Weight of KL(q(b|{})||N(0,I)), which keeps the empty-context belief near the prior."""
     prior_free_bits: NonNegFloat = 0.1
+    """Per-dimension floor of KL(q(b|{})||N(0,I))."""
     param_weight: NonNegFloat = 0.0
     """Weight of an auxiliary loss that is not in the paper (0 = off, the paper's ELBO): the squared
     error between the first two dimensions of the posterior belief mean and the robot's
@@ -141,10 +154,15 @@ class TrainConfig:
     matrix units they run as float32 products rounded to bf16 (:mod:`tradyn_agent.infra.bf16`): the
     same numerics, at close to float32 speed."""
     val_every: PositiveInt = 250
+    """Validate (and keep the best weights) every this many steps."""
     val_size: PositiveInt = 512
+    """Validation sequences per validation."""
     checkpoint_every: PositiveInt = 100
+    """Write ``last.pt`` every this many steps."""
     seed: int = 0
+    """Seeds the initialisation and the batch sampling."""
     device: str = "cpu"
+    """Torch device, e.g. ``"cpu"`` or ``"cuda"``."""
     init_from: str = ""
     """Start from these weights (a model file) instead of a random initialisation (fine-tuning)."""
     time_budget_s: NonNegFloat = 0.0

@@ -1,9 +1,10 @@
 """Checks of scalar options, one message each, declared once per option.
 
 A config dataclass declares each field's constraint in its annotation (``steps: PositiveInt =
-5000``) and calls :func:`check_fields` in ``__post_init__``; the command line derives its argument
-types from the same annotations (``tradyn_agent.infra.argtypes.field_arg``). So an option refuses the
-same values with the same message wherever it is given: Python, the CLI, a recipe or a sweep file.
+5000``) and calls :func:`check_fields` in ``__post_init__``; the command line builds the config from
+its options (``tradyn_agent.cli.configured``), and other argument types come from the same checks
+(``tradyn_agent.infra.argtypes.check_arg``). So an option refuses the same values with the same
+message wherever it is given: Python, the CLI, a recipe or a sweep file.
 
 Each check raises ``ValueError`` (``TypeError`` for a value of the wrong kind) naming the option
 and the value, and returns the value.

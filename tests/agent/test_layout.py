@@ -31,6 +31,7 @@ def test_packages_and_torch_free_modules_load_no_torch():
     modules = [
         "tradyn_agent",
         "tradyn_agent.cli",
+        "tradyn_agent.cli.configured",
         "tradyn_agent.configs",
         "tradyn_agent.model",
         "tradyn_agent.model.modelfile",

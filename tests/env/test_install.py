@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[2]
-AGENT_MODULES = ("torch", "safetensors", "tqdm")
+AGENT_MODULES = ("torch", "safetensors", "tqdm", "tyro")
 # Without these modules, as in a venv holding only the base install (None in sys.modules: ImportError).
 HIDE_AGENT = f"import sys\nfor m in {AGENT_MODULES!r}:\n    sys.modules[m] = None\n"
 DIST = {"PIL": "pillow"}  # import name -> distribution name, where they differ
@@ -106,11 +106,11 @@ def test_base_install_in_a_fresh_venv(tmp_path):
         "env = gym.make('TerrainUnicycle-v0')\n"
         "obs, info = env.reset(seed=0)\n"
         "env.step(env.action_space.sample())\n"
-        "print(obs.shape, [importlib.util.find_spec(m) is None for m in ('torch', 'safetensors', 'tqdm')])\n"
+        "print(obs.shape, [importlib.util.find_spec(m) is None for m in ('torch', 'safetensors', 'tqdm', 'tyro')])\n"
     )
     run = subprocess.run([python, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
-    assert run.stdout.strip() == "(10,) [True, True, True]"
+    assert run.stdout.strip() == "(10,) [True, True, True, True]"
     agent = subprocess.run([python, "-c", "import tradyn_agent"], cwd=tmp_path, capture_output=True, text=True)
     assert 'pip install "tradyn[agent]"' in agent.stderr
     # docs/benchmark-your-agent.md's torch-free path: a heuristic beside the published table

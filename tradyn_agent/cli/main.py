@@ -13,37 +13,14 @@ import time
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
+from tradyn_agent.cli.configured import COMMANDS as CONFIGURED
+from tradyn_agent.cli.configured import parse as parse_configured
 from tradyn_agent.infra.argtypes import add_threads_arg as _add_threads_arg
-from tradyn_agent.infra.argtypes import field_arg as _field_arg
 from tradyn_agent.infra.argtypes import nonneg_float as _nonneg_float
 from tradyn_agent.infra.argtypes import nonneg_int as _nonneg_int
 from tradyn_agent.infra.argtypes import positive_int as _positive_int
 from tradyn_agent.infra.argtypes import terrain_or_png_arg as _terrain_or_png_arg
 from tradyn_agent.infra.runtime import set_threads as _set_threads
-
-
-def cmd_generate_data(args: argparse.Namespace) -> None:
-    from tradyn_agent.training.data import DataConfig, generate_dataset, save_dataset
-
-    _set_threads(args.threads, "batched")
-    cfg = DataConfig(
-        n_train=args.n_train,
-        n_val=args.n_val,
-        n_steps=args.n_steps,
-        seed=args.seed,
-        action_noise=args.action_noise,
-        observation_noise=args.observation_noise,
-        map_noise=args.map_noise,
-        rest_fraction=args.rest_fraction,
-        action_scale_min=args.action_scale_min,
-        planned_fraction=args.planned_fraction,
-        planned_perturbation=args.planned_perturbation,
-        planned_model=args.planned_model,
-    )
-    t0 = time.time()
-    ds = generate_dataset(cfg, progress=not args.quiet)
-    path = save_dataset(ds, args.out)
-    print(f"wrote {path}: {len(ds.train)} train + {len(ds.val)} val settings in {time.time() - t0:.1f} s")
 
 
 def cmd_merge_data(args: argparse.Namespace) -> None:
@@ -53,84 +30,6 @@ def cmd_merge_data(args: argparse.Namespace) -> None:
     ds = merge_datasets([load_dataset(p) for p in args.inputs], repeats)
     path = save_dataset(ds, args.out)
     print(f"wrote {path}: {len(ds.train)} train + {len(ds.val)} val settings")
-
-
-_RECIPE_FLAGS = (
-    "out",
-    "seed",
-    "threads",
-    "quiet",
-    "device",
-    "recipe",
-    "set",
-    "resume",
-    "resume_flags",
-    "command",
-    "func",
-)
-"""Options that apply with --recipe (a recipe run resumes by itself; --resume is accepted)."""
-
-
-def cmd_train(args: argparse.Namespace) -> None:
-    from tradyn_agent.infra.runtime import resolve_device
-    from tradyn_agent.training.train import TrainConfig, train
-
-    _set_threads(args.threads, "training")
-    resolve_device(args.device)
-    if args.recipe:
-        _train_recipe(args)
-        return
-    if args.set:
-        raise ValueError(f"--set changes a recipe's fields and needs --recipe, got --set {' '.join(args.set)}")
-    if _nothing_left(args):
-        return
-    cfg = TrainConfig(
-        data=args.data,
-        out=args.out or "runs/tradyn",
-        terrain_lookup=not args.no_lookup,
-        steps=args.steps,
-        batch_size=args.batch_size,
-        lr=args.lr,
-        lr_final=args.lr_final,
-        bf16=args.bf16,
-        val_every=args.val_every,
-        checkpoint_every=args.checkpoint_every,
-        device=args.device,
-        free_bits=args.free_bits,
-        prior_free_bits=args.prior_free_bits,
-        param_weight=args.param_weight,
-        pretrain_context_steps=args.pretrain_context_steps,
-        kl_warmup_steps=args.kl_warmup_steps,
-        kl_warmup_start=args.kl_warmup_start,
-        time_budget_s=args.time_budget_min * 60.0,
-        init_from=args.init_from or "",
-        seed=0 if args.seed is None else args.seed,
-    )
-    out = train(cfg, resume=args.resume, progress=not args.quiet)
-    print(f"run folder: {out} (best weights: {out / 'best.safetensors'})")
-
-
-def _train_recipe(args: argparse.Namespace) -> None:
-    from tradyn_agent.training.recipes import load_recipe, override_recipe, run_recipe
-
-    defaults = vars(build_parser().parse_args(["train"]))
-    given = sorted(k for k, v in vars(args).items() if k not in _RECIPE_FLAGS and v != defaults.get(k))
-    if given:
-        flags = ", ".join("--" + k.replace("_", "-") for k in given)
-        raise ValueError(
-            f"--recipe sets every training option itself; drop {flags}, or change the recipe's own fields "
-            "with --set (e.g. --set base.steps=200)"
-        )
-    recipe = load_recipe(args.recipe)
-    if args.set:
-        recipe = override_recipe(recipe, args.set)
-    # A modified recipe gets a folder of its own by default: its hash differs from the recipe's.
-    default_out = f"runs/recipe-{recipe.name}" + (f"-{recipe.sha256[:12]}" if args.set else "")
-    out = args.out if args.out is not None else default_out
-    path = run_recipe(recipe, out, seed=args.seed, progress=not args.quiet, device=args.device)
-    print(
-        f"wrote {path} (recipe {recipe.name}, sha256 {recipe.sha256[:12]}, seed {recipe.seed if args.seed is None else args.seed})"
-    )
 
 
 def cmd_info(args: argparse.Namespace) -> None:
@@ -150,27 +49,6 @@ def cmd_info(args: argparse.Namespace) -> None:
     width = max(len(k) for k in rows)
     for key, value in rows.items():
         print(f"{key:<{width}}  {value}")
-
-
-def _nothing_left(args: argparse.Namespace) -> bool:
-    """Check the run folder against --resume and --steps (CLI advice); True if the run is already done."""
-    from pathlib import Path
-
-    ckpt = Path(args.out or "runs/tradyn") / "last.pt"
-    if not ckpt.exists():
-        return False
-    if not args.resume:
-        raise FileExistsError(f"{ckpt} exists: add --resume to continue that run, or choose another --out")
-    import torch
-
-    step = int(torch.load(ckpt, map_location="cpu", weights_only=True)["step"])
-    if step < args.steps:
-        return False
-    print(
-        f"nothing left to do: the run in {ckpt.parent} is at step {step} and --steps is {args.steps}; "
-        f"pass a larger --steps to train on"
-    )
-    return True
 
 
 def cmd_interpolate(args: argparse.Namespace) -> None:
@@ -485,55 +363,14 @@ def _root_parser() -> tuple[argparse.ArgumentParser, argparse._SubParsersAction]
     return parser, parser.add_subparsers(dest="command", metavar="COMMAND", required=True)
 
 
-def _config_option(parser: argparse.ArgumentParser, cls: type, name: str, help: str) -> None:
-    """``--<name>`` for the config field ``name`` of ``cls``: its declared check as the type, its default."""
-    parser.add_argument(
-        f"--{name.replace('_', '-')}", type=_field_arg(cls, name), default=getattr(cls, name), help=help
-    )
-
-
 def build_parser() -> argparse.ArgumentParser:
-    from tradyn_agent.configs import COST_NAMES, PRESETS, DataConfig, TrainConfig
+    from tradyn_agent.configs import COST_NAMES, PRESETS
     from tradyn_env import REWARD_MODES
 
     parser, sub = _root_parser()
 
-    p = sub.add_parser("generate-data", help="generate a training/validation dataset through the vector env")
-    p.add_argument("--out", default="data/tradyn-data.npz", help="output .npz file (default: %(default)s)")
-    _config_option(p, DataConfig, "n_train", "training settings (default: %(default)s)")
-    _config_option(p, DataConfig, "n_val", "validation settings (default: %(default)s)")
-    _config_option(p, DataConfig, "n_steps", "actions per trajectory (default: %(default)s)")
-    _config_option(p, DataConfig, "seed", "seeds the env and the action noise (default: %(default)s)")
-    _config_option(p, DataConfig, "action_noise", "std of action noise in the dynamics (default: %(default)s)")
-    _config_option(p, DataConfig, "observation_noise", "physical observation noise level (default: %(default)s)")
-    _config_option(p, DataConfig, "map_noise", "terrain-map noise level (default: %(default)s)")
-    _config_option(p, DataConfig, "rest_fraction", "fraction of trajectories starting at rest (default: %(default)s)")
-    p.add_argument(
-        "--action-scale-min",
-        type=_nonneg_float,
-        default=DataConfig.action_scale_min,
-        help="per-trajectory action noise scale drawn from [this, 1] (default: %(default)s)",
-    )
-    _config_option(
-        p,
-        DataConfig,
-        "planned_fraction",
-        "fraction of settings driven by a planner to random goals (default: %(default)s)",
-    )
-    _config_option(
-        p,
-        DataConfig,
-        "planned_perturbation",
-        "max std of the colored noise added to planned actions (default: %(default)s)",
-    )
-    p.add_argument(
-        "--planned-model",
-        default=DataConfig.planned_model,
-        help="plan the planned settings with this model (shipped name or .safetensors) instead of the oracle (default: %(default)s)",
-    )
-    _add_threads_arg(p, "batched")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_generate_data)
+    for name, command in CONFIGURED.items():  # listed here, parsed by tyro in main()
+        sub.add_parser(name, help=command.help, add_help=False)
 
     p = sub.add_parser("merge-data", help="concatenate datasets, optionally repeating some training splits")
     p.add_argument("inputs", nargs="+", help="datasets from generate-data")
@@ -546,68 +383,6 @@ def build_parser() -> argparse.ArgumentParser:
         help="times each input's training settings appear (default: 1 each)",
     )
     p.set_defaults(func=cmd_merge_data)
-
-    p = sub.add_parser("train", help="train a TRADYN model (resumable), or run a recipe end to end")
-    p.add_argument(
-        "--recipe",
-        default=None,
-        help="run this recipe (a shipped name: tradyn, tradyn-no-lookup; or a .toml file) from nothing into --out "
-        "(default folder runs/recipe-<name>); rerunning the same command resumes (--resume is accepted, not needed); "
-        "with it only --set, --seed, --out, --threads, --device and --quiet apply",
-    )
-    p.add_argument(
-        "--set",
-        action="append",
-        default=[],
-        metavar="KEY=VALUE",
-        help="with --recipe: change a recipe field, e.g. base.steps=200, datasets.paper.n_train=100 or final.alpha=0.3 "
-        "(repeatable; the run's recipe hash then differs from the recipe's, default folder runs/recipe-<name>-<sha>)",
-    )
-    p.add_argument("--data", default=TrainConfig.data, help="dataset from generate-data (default: %(default)s)")
-    p.add_argument("--out", default=None, help="run folder (default: runs/tradyn, or runs/recipe-<name> with --recipe)")
-    p.add_argument("--no-lookup", action="store_true", help="train the ablation without terrain lookup")
-    _config_option(p, TrainConfig, "steps", "optimiser steps (default: %(default)s)")
-    _config_option(p, TrainConfig, "batch_size", "sequences per step (default: %(default)s)")
-    _config_option(p, TrainConfig, "lr", "Adam learning rate (default: %(default)s)")
-    p.add_argument(
-        "--lr-final",
-        type=_nonneg_float,
-        default=TrainConfig.lr_final,
-        help="cosine-decay the learning rate to this value at --steps (default: %(default)s: constant --lr)",
-    )
-    p.add_argument("--bf16", action="store_true", help="bfloat16 autocast for matrix products")
-    _config_option(p, TrainConfig, "val_every", "validate every N steps (default: %(default)s)")
-    _config_option(p, TrainConfig, "checkpoint_every", "checkpoint every N steps (default: %(default)s)")
-    _config_option(p, TrainConfig, "free_bits", "per-dimension floor of KL(q(b|C+D)||q(b|C)) (default: %(default)s)")
-    _config_option(
-        p, TrainConfig, "prior_free_bits", "per-dimension floor of KL(q(b|{})||N(0,I)) (default: %(default)s)"
-    )
-    _config_option(
-        p,
-        TrainConfig,
-        "param_weight",
-        "weight of the auxiliary robot-parameter loss on beta, not in the paper; 0 = off (default: %(default)s)",
-    )
-    _config_option(
-        p,
-        TrainConfig,
-        "pretrain_context_steps",
-        "first train only the context path to give the robot parameters for this many steps (default: %(default)s)",
-    )
-    _config_option(p, TrainConfig, "kl_warmup_steps", "linear KL-weight warm-up steps (0: off; default %(default)s)")
-    _config_option(
-        p, TrainConfig, "kl_warmup_start", "warm-up starts at this fraction of the KL weight (default: %(default)s)"
-    )
-    p.add_argument(
-        "--time-budget-min", type=_nonneg_float, default=0.0, help="stop after this many minutes (0: no limit)"
-    )
-    p.add_argument("--seed", type=_nonneg_int, default=None, help="seed (default: 0, or the recipe's seed)")
-    p.add_argument("--device", default="cpu", help="torch device, e.g. cpu or cuda (default: %(default)s)")
-    _add_threads_arg(p, "training")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its last checkpoint")
-    p.add_argument("--init-from", default=None, help="start from these weights (fine-tuning) instead of a random init")
-    p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=cmd_train, resume_flags=["--resume"])
 
     _add_info_command(sub)
 
@@ -724,29 +499,36 @@ def main(argv: Sequence[str] | None = None) -> int:
     from tradyn_agent.infra.interrupts import JobInterrupted, resume_command
 
     argv = list(sys.argv[1:] if argv is None else argv)
-    if argv and argv[0] in LIGHT_COMMANDS:
-        parser, sub = _root_parser()
-        LIGHT_COMMANDS[argv[0]](sub)
-    else:
-        parser = build_parser()
-    args = parser.parse_args(argv)
-    func: Callable[[argparse.Namespace], None] = args.func
     prog = _prog() if argv == sys.argv[1:] else "tradyn"
+    run: Callable[[], None]
+    if argv and argv[0] in CONFIGURED:
+        command, configured = argv[0], CONFIGURED[argv[0]]
+        options = parse_configured(command, argv[1:], prog)
+        run, resume_flags = (lambda: configured.run(options)), configured.resume_flags
+    else:
+        if argv and argv[0] in LIGHT_COMMANDS:
+            parser, sub = _root_parser()
+            LIGHT_COMMANDS[argv[0]](sub)
+        else:
+            parser = build_parser()
+        args = parser.parse_args(argv)
+        command, resume_flags = args.command, getattr(args, "resume_flags", ())
+        run = lambda: args.func(args)  # noqa: E731
     try:
-        func(args)
+        run()
     except JobInterrupted as exc:
-        again = resume_command(argv, prog, add=getattr(args, "resume_flags", ()))
-        print(f"tradyn {args.command}: {exc.message}; resume with: {again}", file=sys.stderr)
+        again = resume_command(argv, prog, add=resume_flags)
+        print(f"tradyn {command}: {exc.message}; resume with: {again}", file=sys.stderr)
         return exc.exit_code
     except KeyboardInterrupt:
-        print(f"tradyn {args.command}: interrupted (nothing saved since the last checkpoint)", file=sys.stderr)
+        print(f"tradyn {command}: interrupted (nothing saved since the last checkpoint)", file=sys.stderr)
         return 130
     except (ValueError, TypeError, FileNotFoundError, FileExistsError, IsADirectoryError, FloatingPointError) as exc:
-        print(f"tradyn {args.command}: error: {exc}", file=sys.stderr)
+        print(f"tradyn {command}: error: {exc}", file=sys.stderr)
         return 2
     except ImportError as exc:  # optional extras: stable-baselines3 ([sb3]), matplotlib ([plot])
         print(
-            f"tradyn {args.command}: error: {exc}; install the extras with: pip install 'tradyn[sb3,plot]'",
+            f"tradyn {command}: error: {exc}; install the extras with: pip install 'tradyn[sb3,plot]'",
             file=sys.stderr,
         )
         return 2

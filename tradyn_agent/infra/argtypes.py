@@ -7,13 +7,12 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from tradyn_env.checks import Check, NonNegFloat, NonNegInt, PositiveInt, declared_check, field_checks
+from tradyn_env.checks import Check, NonNegFloat, NonNegInt, PositiveInt, declared_check
 
 
-def check_arg(check: Check, name: str | None = None) -> Callable[[str], Any]:
+def check_arg(check: Check) -> Callable[[str], Any]:
     """An argument type from a :class:`~tradyn_env.checks.Check`: the text parsed as the check's
-    ``kind``, then checked by it. With the option's config field ``name`` the error is the config's
-    own message; without, ``expected <what the check accepts>, got <value>``."""
+    ``kind``, then checked by it; an error reads ``expected <what the check accepts>, got <value>``."""
 
     def convert(text: str) -> Any:
         try:
@@ -21,18 +20,12 @@ def check_arg(check: Check, name: str | None = None) -> Callable[[str], Any]:
         except ValueError:
             raise argparse.ArgumentTypeError(f"expected {check.expected}, got {text!r}") from None
         try:
-            return check(name or "value", value)
-        except (TypeError, ValueError) as exc:
-            raise argparse.ArgumentTypeError(str(exc) if name else f"expected {check.expected}, got {value}") from None
+            return check("value", value)
+        except (TypeError, ValueError):
+            raise argparse.ArgumentTypeError(f"expected {check.expected}, got {value}") from None
 
     convert.__name__ = check.expected  # argparse quotes it in "invalid ... value"
     return convert
-
-
-def field_arg(cls: type, name: str) -> Callable[[str], Any]:
-    """The argument type of the field ``name`` of the config dataclass ``cls``, from its declared
-    check: the command line refuses what the config refuses, in the same words."""
-    return check_arg(field_checks(cls)[name], name)
 
 
 positive_int = check_arg(declared_check(PositiveInt))

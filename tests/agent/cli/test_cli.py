@@ -1,4 +1,5 @@
 import json
+import re
 import subprocess
 import sys
 
@@ -109,7 +110,8 @@ def test_every_torch_command_takes_threads_with_its_default_shown(cmd, default, 
     with pytest.raises(SystemExit):
         main([*cmd, "--help"])
     text = " ".join(capsys.readouterr().out.split())
-    assert "--threads THREADS torch CPU threads (" in text and default in text
+    # argparse: "--threads THREADS torch CPU threads (...)"; tyro: "--threads {None}|INT torch CPU threads (...)"
+    assert re.search(r"--threads (THREADS|\{None\}\|INT) torch CPU threads \(", text) and default in text
 
 
 def test_unavailable_device_is_one_line(tmp_path, capsys):
@@ -142,9 +144,8 @@ def test_demo_refuses_an_unknown_model(capsys):
 
 
 def test_bad_arguments_are_rejected(capsys):
-    with pytest.raises(SystemExit):
-        main(["generate-data", "--n-train", "-3"])
-    assert "positive integer" in capsys.readouterr().err
+    assert main(["generate-data", "--n-train", "-3"]) == 2
+    assert "n_train must be a positive integer, got -3" in capsys.readouterr().err
     with pytest.raises(SystemExit):
         main(["demo", "--terrain", "mars"])
 
@@ -199,9 +200,7 @@ def test_generate_planned_data(tmp_path, capsys):
     ds = load_dataset(data)
     assert ds.metadata["planned_fraction"] == 1.0 and ds.metadata["planned_perturbation"] == 0.1
     assert np.all(ds.train.obs[:, :, 0, 2] == 0)  # planned trajectories start from rest
-    with pytest.raises(SystemExit) as exit_info:  # refused by the option's type, as DataConfig refuses it
-        main([*args, "--planned-fraction", "2"])
-    assert exit_info.value.code == 2
+    assert main([*args, "--planned-fraction", "2"]) == 2  # refused by DataConfig, in its words
     assert "planned_fraction must be in [0, 1], got 2.0" in capsys.readouterr().err
 
 
@@ -252,27 +251,35 @@ def test_prediction_prints_a_table_with_units(tmp_path, capsys):
     assert "+T+C" in out and "{" not in out
 
 
-def test_train_and_data_defaults_come_from_the_configs():
+def test_train_and_data_options_are_the_configs_fields(capsys):
     from dataclasses import fields
 
-    from tradyn_agent.training.data import DataConfig
-    from tradyn_agent.training.train import TrainConfig
+    from tradyn_agent.cli.configured import parse
+    from tradyn_agent.configs import DataConfig, TrainConfig
 
-    train = vars(build_parser().parse_args(["train"]))
-    for f in fields(TrainConfig):
-        if f.name in train and f.name not in ("out", "seed", "init_from"):  # filled in by the command
-            assert train[f.name] == getattr(TrainConfig(), f.name), f.name
-    data = vars(build_parser().parse_args(["generate-data"]))
-    for f in fields(DataConfig):
-        if f.name in data:
-            assert data[f.name] == getattr(DataConfig(), f.name), f.name
+    for command, cls, own in [("generate-data", DataConfig, ()), ("train", TrainConfig, ("out", "seed", "device"))]:
+        parsed = parse(command, []).config
+        with pytest.raises(SystemExit):
+            main([command, "--help"])
+        text = capsys.readouterr().out
+        for f in fields(cls):
+            assert getattr(parsed, f.name) == getattr(cls(), f.name), (command, f.name)  # the config's default
+            flag = ("--no-" if f.default is True else "--") + f.name.replace("_", "-")
+            assert re.search(rf"{flag}\b", text), (command, flag)  # every field is an option (own: the command's)
+        for name in own:
+            assert f"--{name}" in text
+    options = parse("train", ["--no-terrain-lookup", "--lr-final", "1e-5", "--set", "a.b=1", "--set", "c.d=2"])
+    assert options.config.terrain_lookup is False and options.config.lr_final == 1e-5
+    assert options.set == ("a.b=1", "c.d=2")
+    assert parse("generate-data", ["--terrains", "3", "4"]).config.terrains == (3, 4)
 
 
 def test_the_cli_refuses_what_the_configs_refuse_in_the_same_words(capsys):
+    from tradyn_agent.cli.configured import parse
     from tradyn_agent.configs import DataConfig, TrainConfig
     from tradyn_env.checks import field_checks
 
-    assert vars(build_parser().parse_args(["generate-data", "--n-val", "0"]))["n_val"] == 0
+    assert parse("generate-data", ["--n-val", "0"]).config.n_val == 0
     DataConfig(n_val=0)  # both accept a dataset without validation settings
     for command, cls, flag, field, bad in [
         ("generate-data", DataConfig, "--n-train", "n_train", "0"),
@@ -282,10 +289,21 @@ def test_the_cli_refuses_what_the_configs_refuse_in_the_same_words(capsys):
     ]:
         assert field in field_checks(cls)
         with pytest.raises(ValueError) as info:
-            cls(**{field: cls.__dataclass_fields__[field].type and eval(bad)})
-        with pytest.raises(SystemExit):
-            build_parser().parse_args([command, flag, bad])
-        assert str(info.value) in capsys.readouterr().err
+            cls(**{field: field_checks(cls)[field].kind(bad)})
+        assert main([command, flag, bad]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert err == [f"tradyn {command}: error: {info.value}"]
+
+
+def test_a_bad_option_text_is_a_parse_error_that_names_it(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["train", "--steps", "many"])
+    assert exc.value.code == 2
+    err = " ".join(capsys.readouterr().err.split())
+    assert "--steps" in err and "'many'" in err
+    with pytest.raises(SystemExit):
+        main(["generate-data", "--n-trian", "3"])
+    assert "--n-train" in capsys.readouterr().err  # tyro suggests the option meant
 
 
 def test_info_reads_the_header_without_torch():
