@@ -3,7 +3,7 @@
 - :class:`DataConfig`: ``tradyn generate-data`` and a recipe's datasets;
 - :class:`TrainConfig`: ``tradyn train`` and a recipe's training stages;
 - :class:`PlannerConfig` and its :data:`PRESETS`: the MPC policy's optimiser;
-- :data:`COST_NAMES`: the planning costs known by name.
+- :data:`COST_NAMES`: the planning costs known by name, and :data:`COST_PRESETS`, the preset each plans with by default.
 
 Each is checked where it is made (``__post_init__``), so the CLI, recipes and sweep files get the
 same errors. The modules that use them (``data``, ``train``, ``planning``, ``costs``) re-export
@@ -13,6 +13,7 @@ status``) loads no torch.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -216,6 +217,10 @@ class PlannerConfig:
     misses (e.g. past a friction threshold when the plan is at rest)."""
     explore_std: float | None = None
     """Std of the exploring candidates (None: ``init_std``)."""
+    explore_beta: float | None = None
+    """Exponent of the exploring candidates' colored noise (None: ``noise_beta``). A larger
+    exponent (2: brown noise) makes them slow, coherent pushes, nearly constant over the horizon:
+    the kind of plan that passes a friction threshold from rest, which white-ish noise averages out."""
 
     def __post_init__(self) -> None:
         check_fields(self)
@@ -225,6 +230,8 @@ class PlannerConfig:
             raise ValueError(f"warm_std must be None or finite and >= 0, got {self.warm_std!r}")
         if self.explore_std is not None and not (math.isfinite(self.explore_std) and self.explore_std >= 0):
             raise ValueError(f"explore_std must be None or finite and >= 0, got {self.explore_std!r}")
+        if self.explore_beta is not None and not (math.isfinite(self.explore_beta) and self.explore_beta >= 0):
+            raise ValueError(f"explore_beta must be None or finite and >= 0, got {self.explore_beta!r}")
         if self.elites > self.population:
             raise ValueError(f"elites ({self.elites}) must not exceed population ({self.population})")
         if not (self.population_decay >= 1.0 and math.isfinite(self.population_decay)):
@@ -276,8 +283,18 @@ PRESETS: dict[str, PlannerConfig] = {
 }
 
 
+# The fast preset for cost="reward" (tuned on tuning/1-3 with the oracle; docs/research-log.md,
+# "Planning for the reward"): the env's return is flat for every plan that leaves a robot at rest
+# below its friction threshold, so only a push that lasts can win there; the exploring candidates
+# are brown noise, which keeps a push up over the horizon.
+PRESETS["fast-reward"] = dataclasses.replace(PRESETS["fast"], explore_beta=2.0)
+
+COST_PRESETS: dict[str, str] = {"paper": "fast", "reward": "fast-reward"}
+"""The preset each named cost plans with when a policy is given none (a cost of your own: ``"fast"``)."""
+
+
 def get_preset(preset: str | PlannerConfig) -> PlannerConfig:
-    """A preset by name (``"paper"``, ``"fast"``) or a given ``PlannerConfig``."""
+    """A preset by name (``"paper"``, ``"fast"``, ``"fast-reward"``) or a given ``PlannerConfig``."""
     if isinstance(preset, PlannerConfig):
         return preset
     if preset not in PRESETS:

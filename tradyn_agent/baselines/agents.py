@@ -77,11 +77,12 @@ def calibrate_on_reset(policy, env: gym.Env, calibration: tuple[np.ndarray, np.n
 
 
 def mpc_agent(
-    calibrate: bool, preset: str | PlannerConfig = "fast", name: str = "tradyn", cost: str = "reward"
+    calibrate: bool, preset: str | PlannerConfig | None = None, name: str = "tradyn", cost: str = "reward"
 ) -> Agent:
     """MPC with a shipped TRADYN model; with ``calibrate``, calibrated per episode (no online
     updates). ``cost``: ``"reward"`` plans for the evaluation env's reward (the benchmark's
-    objective), ``"paper"`` with the paper's cost."""
+    objective), ``"paper"`` with the paper's cost; ``preset`` None: the cost's own
+    (:data:`~tradyn_agent.configs.COST_PRESETS`)."""
     from tradyn_agent.planning.policy import MPCPolicy
 
     def make(env: gym.Env) -> PolicyLike:
@@ -92,7 +93,7 @@ def mpc_agent(
     return Agent(make=make, on_reset=calibrate_on_reset if calibrate else None)
 
 
-def oracle_agent(preset: str | PlannerConfig = "fast", cost: str = "reward") -> Agent:
+def oracle_agent(preset: str | PlannerConfig | None = None, cost: str = "reward") -> Agent:
     """The planner on the true simulator, robot and friction (an upper bound for MPC); ``cost`` as
     for :func:`mpc_agent`."""
     from tradyn_agent.planning.policy import OraclePolicy

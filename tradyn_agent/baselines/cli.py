@@ -23,6 +23,7 @@ from tradyn_agent.baselines.training import (
     rollout_steps,
     train_baseline,
 )
+from tradyn_agent.configs import COST_PRESETS, PRESETS
 from tradyn_agent.infra.argtypes import add_threads_arg, positive_int
 from tradyn_agent.infra.provenance import describe_file, run_metadata
 from tradyn_agent.infra.tables import text_table
@@ -88,7 +89,7 @@ def _cmd_evaluate(args: argparse.Namespace) -> None:
         mpc = [load_pretrained("tradyn")]
     provenance = run_metadata(
         {"mpc": mpc, "sb3": sb3_files},
-        preset=None if args.no_mpc else args.preset,
+        preset=None if args.no_mpc else args.preset or COST_PRESETS[args.cost],
         tasks={"split": args.split, "seed": args.seed, "n_tasks": args.episodes},
         reward_mode=args.reward_mode,
         cost=None if args.no_mpc else args.cost,
@@ -184,7 +185,12 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     e.add_argument("--out-md", default=None, help="markdown report instead of OUT/benchmarks.md")
     e.add_argument("--out-json", default=None, help="raw results instead of OUT/baselines.json")
     e.add_argument("--no-mpc", action="store_true", help="skip the MPC agents (calibrated, uncalibrated, oracle)")
-    e.add_argument("--preset", choices=("fast", "paper"), default="fast", help="planner preset for the MPC agents")
+    e.add_argument(
+        "--preset",
+        choices=sorted(PRESETS),
+        default=None,
+        help="planner preset for the MPC agents (default: the cost's own, fast-reward for --cost reward)",
+    )
     e.add_argument(
         "--reward-mode", choices=REWARD_MODES, default=REWARD_MODE, help="reward scored (default: %(default)s)"
     )

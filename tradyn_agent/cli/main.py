@@ -154,18 +154,20 @@ def _variant_list(text: str) -> list[str]:
 def cmd_evaluate_planning(args: argparse.Namespace) -> None:
     import json
 
+    from tradyn_agent.configs import COST_PRESETS
     from tradyn_agent.evaluation.protocols import evaluate_planning
 
     _set_threads(args.threads, "batched")
     runs = Path(args.out) / "runs"
     before = set(runs.glob("*.npz")) if runs.is_dir() else set()
+    preset = args.preset or COST_PRESETS[args.cost]
     summary = evaluate_planning(
         _load_models(args),
         args.out,
         n_tasks=args.tasks,
         seed=args.seed,
         split=args.split,
-        preset=args.preset,
+        preset=preset,
         include_oracle=not args.no_oracle,
         progress=not args.quiet,
         bf16=args.bf16,
@@ -182,7 +184,7 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
         for v, r in summary["variants"].items()
     ]
     headers = ["variant", "runs", "failures 10/5/1 cm", "mean energy [sum u^2]", "median distance [cm]", "time [s]"]
-    print(f"planning on {args.tasks} tasks ({args.split} split, seed {args.seed}), preset {args.preset}:")
+    print(f"planning on {args.tasks} tasks ({args.split} split, seed {args.seed}), preset {preset}:")
     print(text_table(headers, rows))
     if before and set(runs.glob("*.npz")) == before:
         print(f"nothing left to plan: every run was already in {runs}; the summary was rebuilt from them")
@@ -404,7 +406,12 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(func=cmd_evaluate_prediction)
     p = ev.add_parser("planning", help="MPC success and energy for the four variants and the oracle (resumable)")
     _add_model_args(p)
-    p.add_argument("--preset", default="fast", choices=sorted(PRESETS), help="planner preset (default: %(default)s)")
+    p.add_argument(
+        "--preset",
+        default=None,
+        choices=sorted(PRESETS),
+        help="planner preset (default: the cost's own, fast for --cost paper and fast-reward for --cost reward)",
+    )
     p.add_argument("--no-oracle", action="store_true", help="skip the oracle planner")
     p.add_argument(
         "--variants",

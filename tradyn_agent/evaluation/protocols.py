@@ -24,7 +24,7 @@ from tradyn_agent.infra.files import atomic_path
 from tradyn_agent.infra.interrupts import JobInterrupted, raise_if_stopped, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.infra.provenance import model_fingerprint, run_metadata
 from tradyn_agent.model.network import OBS_DIM, TradynModel
-from tradyn_agent.planning.costs import resolve_cost
+from tradyn_agent.planning.costs import default_preset, resolve_cost
 from tradyn_agent.planning.optimizer import PlannerConfig, get_preset
 from tradyn_agent.planning.policy import MPCPolicy, OraclePolicy
 from tradyn_env import MAX_EPISODE_STEPS
@@ -219,7 +219,7 @@ def evaluate_planning(
     n_tasks: int = 150,
     seed: int = 0,
     split: str = "test",
-    preset: str | PlannerConfig = "fast",
+    preset: str | PlannerConfig | None = None,
     include_oracle: bool = True,
     progress: bool = True,
     bf16: bool = False,
@@ -243,6 +243,7 @@ def evaluate_planning(
             already in ``out`` are still summarised, so several processes can share one folder.
         cost: the planning cost of every variant, ``"paper"`` or ``"reward"`` (minus the return
             under the env's reward settings, e.g. ``reward_mode="terminal"`` in ``env_kwargs``).
+        preset: the planner; None: the cost's own (``"fast"``, or ``"fast-reward"`` for ``"reward"``).
         env_kwargs: the env's noise levels and reward settings.
 
     Returns:
@@ -255,6 +256,8 @@ def evaluate_planning(
     out = Path(out)
     (out / "runs").mkdir(parents=True, exist_ok=True)
     taskset = make_tasks(n_tasks, seed, split, **env_kwargs)
+    if preset is None:
+        preset = default_preset(cost)
     cfg = get_preset(preset)
     resolve_cost(cost)  # an unknown name fails here, before any planning
     common = {**taskset.describe(), "preset": dataclasses.asdict(cfg), "env": env_kwargs, "cost": cost}

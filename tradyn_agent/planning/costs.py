@@ -22,6 +22,7 @@ from typing import Protocol, runtime_checkable
 import torch
 
 from tradyn_agent.configs import COST_NAMES as COST_NAMES  # re-exported
+from tradyn_agent.configs import COST_PRESETS as COST_PRESETS  # re-exported
 from tradyn_agent.planning.envaccess import env_config
 from tradyn_agent.planning.optimizer import planning_cost, throttle_energy, zscore
 from tradyn_env.env import step_reward
@@ -148,6 +149,14 @@ class RewardCost:
         return f"RewardCost({', '.join(f'{k}={v!r}' for k, v in self.settings().items())})"
 
 
+def default_preset(cost: str | Cost) -> str:
+    """The preset a policy plans ``cost`` with when it is given none (:data:`~tradyn_agent.configs.COST_PRESETS`):
+    ``"fast-reward"`` for ``"reward"`` and every :class:`RewardCost`, ``"fast"`` otherwise."""
+    if isinstance(cost, RewardCost):
+        return COST_PRESETS["reward"]
+    return COST_PRESETS.get(cost, "fast") if isinstance(cost, str) else "fast"
+
+
 def resolve_cost(cost: str | Cost, config: EnvConfig | None = None) -> Cost:
     """A cost from a name (:data:`COST_NAMES`) or a callable; ``config`` gives ``"reward"`` its settings."""
     if isinstance(cost, str):
@@ -205,10 +214,12 @@ def _checked(cost: Cost, out: object, actions: torch.Tensor) -> torch.Tensor:
 
 __all__ = [
     "COST_NAMES",
+    "COST_PRESETS",
     "Cost",
     "PaperCost",
     "RewardCost",
     "cost_name",
+    "default_preset",
     "evaluate_cost",
     "goal_distances",
     "reads_final_only",

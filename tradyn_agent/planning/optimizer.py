@@ -104,11 +104,19 @@ def optimize(
     icem = config.method == "icem"
     pops = config.populations()
     for it, pop in enumerate(pops):
-        noise = torch.as_tensor(
-            colored_candidates(rng, (n_tasks, pop, horizon, 2), config.noise_beta), dtype=torch.float32, device=dev
-        )
-        scale = std[:, None].expand(-1, pop, -1, -1)
         n_wide = int(round(config.explore_fraction * pop)) if it == 0 else 0
+        if n_wide and config.explore_beta is not None:
+            noise = np.concatenate(
+                [
+                    colored_candidates(rng, (n_tasks, pop - n_wide, horizon, 2), config.noise_beta),
+                    colored_candidates(rng, (n_tasks, n_wide, horizon, 2), config.explore_beta),
+                ],
+                axis=1,
+            )
+        else:
+            noise = colored_candidates(rng, (n_tasks, pop, horizon, 2), config.noise_beta)
+        noise = torch.as_tensor(noise, dtype=torch.float32, device=dev)
+        scale = std[:, None].expand(-1, pop, -1, -1)
         if n_wide:
             wide = config.init_std if config.explore_std is None else config.explore_std
             scale = torch.cat([scale[:, : pop - n_wide], torch.full_like(scale[:, :n_wide], wide)], dim=1)

@@ -29,7 +29,7 @@ from tradyn_agent.infra.runtime import native_bf16_cpu, resolve_device, warn_if_
 from tradyn_agent.model.lookup import TerrainTable
 from tradyn_agent.model.network import OBS_DIM, TradynModel
 from tradyn_agent.planning.calibration import collect_calibration  # noqa: F401 - importable from here, its former home
-from tradyn_agent.planning.costs import Cost, evaluate_cost, reads_final_only, resolve_cost
+from tradyn_agent.planning.costs import Cost, default_preset, evaluate_cost, reads_final_only, resolve_cost
 from tradyn_agent.planning.envaccess import env_config, env_views
 from tradyn_agent.planning.optimizer import PlannerConfig, get_preset, optimize, shift_warm_start
 from tradyn_env import MAX_EPISODE_STEPS
@@ -84,16 +84,16 @@ class _RecedingHorizonPolicy(abc.ABC):
 
     def __init__(
         self,
-        preset: str | PlannerConfig,
+        preset: str | PlannerConfig | None,
         episode_length: int,
         seed: int,
         device: str | torch.device,
         clock: Clock | None = None,
         cost: str | Cost = "paper",
     ) -> None:
-        self.planner = get_preset(preset)
         self.cost = resolve_cost(cost)
         """The planning cost (:mod:`tradyn_agent.planning.costs`) minimised over the candidate plans."""
+        self.planner = get_preset(default_preset(self.cost) if preset is None else preset)
         episode_length = positive_int("episode_length", episode_length)
         if clock is not None and not callable(clock):
             raise TypeError(f"clock must be a callable returning the steps since reset, got {type(clock).__name__}")
@@ -226,7 +226,10 @@ class MPCPolicy(_RecedingHorizonPolicy):
             mean squared terminal distance, so a plan must look good to all of them).
         terrain: the agent's map: a ``Terrain`` for all envs, one per env, or a callable returning
             either (re-read at every episode start, e.g. ``lambda: env.unwrapped.agent_terrain``).
-        preset: ``"fast"`` (iCEM, default), ``"paper"`` (the authors' CEM) or a ``PlannerConfig``.
+        preset: ``"fast"`` (iCEM), ``"fast-reward"`` (iCEM exploring with coherent pushes),
+            ``"paper"`` (the authors' CEM) or a ``PlannerConfig``; None: the cost's own
+            (:data:`~tradyn_agent.configs.COST_PRESETS`: ``"fast"`` for the paper's cost and a
+            callable, ``"fast-reward"`` for ``"reward"``).
         device: torch device for planning.
         seed: seeds the candidate noise.
         use_context: infer the robot from context at all; False is the uncalibrated variant
@@ -261,7 +264,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         self,
         model: TradynModel | Sequence[TradynModel],
         terrain: TerrainSource,
-        preset: str | PlannerConfig = "fast",
+        preset: str | PlannerConfig | None = None,
         device: str | torch.device = "cpu",
         seed: int = 0,
         use_context: bool = True,
@@ -303,7 +306,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
         env,
         model: ModelSource = "tradyn",
         use_context: bool = True,
-        preset: str | PlannerConfig = "fast",
+        preset: str | PlannerConfig | None = None,
         *,
         cost: str | Cost = "paper",
         **kwargs,
@@ -320,7 +323,7 @@ class MPCPolicy(_RecedingHorizonPolicy):
                 ``tradyn train`` / :meth:`TradynModel.save`, a loaded :class:`TradynModel`, or a
                 list of any of these (an ensemble).
             use_context: as for the constructor.
-            preset: planner preset or ``PlannerConfig``.
+            preset: planner preset or ``PlannerConfig``; None: the cost's own, as for the constructor.
             cost: ``"paper"`` (default), ``"reward"`` (minus the return under ``env``'s reward
                 settings: ``reward_mode``, weights, bonus) or a callable (:mod:`tradyn_agent.planning.costs`).
             kwargs: other constructor arguments (``episode_length`` and ``clock`` default to the env's).
@@ -572,7 +575,7 @@ class OraclePolicy(_RecedingHorizonPolicy):
     def __init__(
         self,
         tasks: Callable[[], list[tuple[np.ndarray, np.ndarray, Terrain]]],
-        preset: str | PlannerConfig = "fast",
+        preset: str | PlannerConfig | None = None,
         seed: int = 0,
         episode_length: int = MAX_EPISODE_STEPS,
         clock: Clock | None = None,
@@ -585,7 +588,7 @@ class OraclePolicy(_RecedingHorizonPolicy):
     def from_env(
         cls,
         env: gym.Env,
-        preset: str | PlannerConfig = "fast",
+        preset: str | PlannerConfig | None = None,
         seed: int = 0,
         episode_length: int | None = None,
         *,

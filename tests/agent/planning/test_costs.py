@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import dataclasses
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -203,3 +205,17 @@ def test_unknown_cost_names_list_the_choices():
         MPCPolicy.from_pretrained(env, cost="papr")
     with pytest.raises(ValueError, match="unknown cost"):
         OraclePolicy.from_env(env, cost="rewards")
+
+
+def test_a_policy_without_a_preset_plans_with_its_costs_own():
+    from tradyn_agent.configs import COST_PRESETS, PRESETS
+    from tradyn_agent.planning.costs import RewardCost, default_preset
+    from tradyn_agent.planning.policy import OraclePolicy
+
+    assert COST_PRESETS == {"paper": "fast", "reward": "fast-reward"}
+    assert PRESETS["fast-reward"] == dataclasses.replace(PRESETS["fast"], explore_beta=2.0)
+    for cost, preset in [("paper", "fast"), ("reward", "fast-reward"), (RewardCost(), "fast-reward")]:
+        assert default_preset(cost) == preset
+        assert OraclePolicy(lambda: [], cost=cost).planner == PRESETS[preset]
+    assert default_preset(lambda actions, states, goal: actions.sum((-1, -2))) == "fast"
+    assert OraclePolicy(lambda: [], preset="paper", cost="reward").planner == PRESETS["paper"]  # a given one wins

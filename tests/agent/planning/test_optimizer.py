@@ -152,3 +152,30 @@ def test_explore_fraction_widens_some_first_candidates():
     for bad in ({"explore_fraction": 1.5}, {"explore_fraction": float("nan")}, {"explore_std": -1.0}):
         with pytest.raises(ValueError, match=next(iter(bad))):
             PlannerConfig(**bad)
+
+
+def test_explore_beta_makes_the_exploring_candidates_coherent_pushes():
+    seen = []
+
+    def objective(actions):
+        seen.append(actions)
+        return (actions**2).sum((-1, -2))
+
+    base = dict(
+        method="icem", horizon=30, population=400, elites=8, iterations=1, noise_beta=0.0, init_std=0.01,
+        explore_fraction=0.5, explore_std=0.3,
+    )  # fmt: skip
+
+    def wide(**extra):
+        seen.clear()
+        optimize(objective, 1, 30, PlannerConfig(**base, **extra), np.random.default_rng(0), torch.zeros(1, 30, 2))
+        return seen[0][0, 200:]  # the exploring half, unclipped at this std
+
+    white, brown = wide(), wide(explore_beta=2.0)
+    # same spread, but brown noise barely changes from step to step: a push that lasts the horizon
+    assert 0.25 < white.std() < 0.35 and 0.2 < brown.std() < 0.4
+    assert brown.diff(dim=1).abs().mean() < 0.5 * white.diff(dim=1).abs().mean()
+    assert torch.equal(wide(explore_beta=None), white)  # None: the preset's noise, the same draws
+    for bad in (-1.0, float("nan")):
+        with pytest.raises(ValueError, match="explore_beta"):
+            PlannerConfig(explore_beta=bad)
