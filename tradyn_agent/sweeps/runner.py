@@ -75,7 +75,10 @@ def _check_reclaim(out: Path, previous: dict[str, Any], sweep_path: Path, sha256
         f"{out} holds a sweep made from another sweep file ({previous.get('source')}, sha256 "
         f"{str(previous.get('sha256'))[:12]}...), not {sweep_path} (sha256 {sha256[:12]}...)"
     )
-    old = {job["name"]: job for job in previous.get("jobs", [])}
+    # Files next to the sweep file are recorded as absolute paths: a sweep file and its results
+    # checked out or copied elsewhere keep their jobs when those paths move with the file.
+    moved_from = Path(str(previous.get("source", ""))).parent
+    old = {job["name"]: _relocated(job, str(moved_from), str(sweep_path.parent)) for job in previous.get("jobs", [])}
     new = {job.name: json.loads(json.dumps(asdict(job))) for job in jobs}
     done = [name for name in old if (job_folder(out, name) / RESULT_FILE).is_file()]
     changed = [name for name in done if new.get(name) != old[name]]
@@ -95,6 +98,17 @@ def _check_reclaim(out: Path, previous: dict[str, Any], sweep_path: Path, sha256
     for name in stale:
         (job_folder(out, name) / ERROR_FILE).unlink(missing_ok=True)
         job_folder(out, name).rmdir()
+
+
+def _relocated(value: Any, old_base: str, new_base: str) -> Any:
+    """``value`` (a recorded job: dicts, lists, strings) with the paths under ``old_base`` moved under ``new_base``."""
+    if isinstance(value, dict):
+        return {k: _relocated(v, old_base, new_base) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_relocated(v, old_base, new_base) for v in value]
+    if isinstance(value, str) and old_base not in ("", ".") and (value + "/").startswith(old_base.rstrip("/") + "/"):
+        return new_base + value[len(old_base.rstrip("/")) :]
+    return value
 
 
 def run_sweep(

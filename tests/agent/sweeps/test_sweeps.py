@@ -600,3 +600,34 @@ def test_a_job_done_meanwhile_is_not_run_again(tmp_path, monkeypatch):
     (tmp_path / "result.json").write_text('{"job": "j"}\n')  # written by another run into the folder
     assert run_job("test-kind", "j", {}, str(tmp_path), 1) == {"job": "j", "status": "done", "error": None}
     assert (tmp_path / "result.json").read_text() == '{"job": "j"}\n'
+
+
+def test_an_edited_sweep_file_keeps_its_done_jobs_after_a_move(tmp_path):
+    """A sweep file, its model files and its results folder moved together (another checkout):
+    the done jobs' recorded paths move with them, so an added job does not need a new folder."""
+    import shutil
+
+    first, second = tmp_path / "checkout1", tmp_path / "checkout2"
+    first.mkdir()
+    (first / "m.safetensors").write_text("a model next to the sweep file")
+    sweep = _write(first, _job_table("a", "+T+C", "m.safetensors"))
+    out = first / "out"
+    from tradyn_agent.sweeps import runner
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(runner, "run_local", lambda todo, *a, **k: (o for o in ()))
+        run_sweep(sweep, out, progress=False)
+        (out / "jobs" / "a").mkdir(parents=True)
+        (out / "jobs" / "a" / "result.json").write_text("{}")  # a is done
+        shutil.copytree(first, second)
+        moved_out = second / "out"
+        grown = _write(second, sweep.read_text() + _job_table("b", "oracle"), sweep.name)
+        run_sweep(grown, moved_out, progress=False)
+        record = json.loads((moved_out / "sweep.json").read_text())
+        assert [j["name"] for j in record["jobs"]] == ["a", "b"]
+        assert record["jobs"][0]["config"]["model"] == str((second / "m.safetensors").resolve())
+        # a path outside the moved folder still counts as a change
+        (tmp_path / "elsewhere.safetensors").write_text("another model")
+        changed = _write(second, _job_table("a", "+T+C", str(tmp_path / "elsewhere.safetensors")), "c.toml")
+        with pytest.raises(ValueError, match=r"its done jobs \['a'\] are changed or missing"):
+            run_sweep(changed, moved_out, progress=False)
