@@ -97,8 +97,11 @@ def test_rerun_skips_done_jobs_and_refuses_another_sweep(smoke_local, tmp_path):
     assert all(s.status == "done" for s in statuses)
     assert {p: p.stat().st_mtime_ns for p in before} == before  # nothing ran again
     shutil.copy(SMOKE.with_name("tiny-recipe.toml"), tmp_path)  # the smoke sweep's recipe job reads it
-    other = _write(tmp_path, SMOKE.read_text() + "\n# another file\n")
-    with pytest.raises(ValueError, match="another sweep file"):
+    # another sweep file: elsewhere, and with a done job changed (ppo-tiny evaluates 2 tasks, not 3)
+    text = SMOKE.read_text()
+    assert text.count("eval_tasks = 3\n") == 1
+    other = _write(tmp_path, text.replace("eval_tasks = 3\n", "eval_tasks = 2\n"))
+    with pytest.raises(ValueError, match=r"another sweep file .* done jobs \['ppo-tiny'\] are changed"):
         run_sweep(other, smoke_local, progress=False)
     with pytest.raises(ValueError, match="not empty"):
         run_sweep(SMOKE, tmp_path, progress=False)  # a folder that is not a sweep's
