@@ -133,12 +133,24 @@ def open_study(
 ) -> optuna.Study:
     """Create or join the study ``study`` in ``storage``: maximise the return, TPE sampler
     (multivariate, ``n_startup_trials`` random trials first) and median pruner (from
-    ``n_startup_trials`` trials on, after ``n_warmup_steps`` reported budgets), as rl-zoo3."""
+    ``n_startup_trials`` trials on, after ``n_warmup_steps`` reported budgets), as rl-zoo3.
+
+    The sampler's seed is ``sampler_seed`` plus the number of trials the study already holds: a
+    seeded sampler would otherwise replay its earlier draws when a worker restarts, and a replayed
+    draw would find its earlier trial's folder (named by the hyperparameters) and count its scores
+    twice."""
     optuna = _optuna()
-    sampler = optuna.samplers.TPESampler(n_startup_trials=n_startup_trials, seed=sampler_seed, multivariate=True)
+    backend = make_storage(storage)
+    try:
+        n_before = len(optuna.load_study(study_name=study, storage=backend).trials)
+    except KeyError:
+        n_before = 0
+    sampler = optuna.samplers.TPESampler(
+        n_startup_trials=n_startup_trials, seed=sampler_seed + n_before, multivariate=True
+    )
     pruner = optuna.pruners.MedianPruner(n_startup_trials=n_startup_trials, n_warmup_steps=n_warmup_steps)
     return optuna.create_study(
-        storage=make_storage(storage),
+        storage=backend,
         study_name=study,
         direction="maximize",
         sampler=sampler,

@@ -97,6 +97,18 @@ def test_tune_sweep_runs_a_shared_study_and_resumes_a_stopped_trial(tmp_path, mo
     assert "rl-zoo3 2.9.2" in text and "batch_size" in text
 
 
+def test_a_restarted_worker_draws_new_hyperparameters(tmp_path):
+    # Same sampler seed, as a restarted job has: the study's earlier trials move the seed on.
+    first = open_study(tmp_path / "study.journal", "sac", 0, 5, 0)
+    trial = first.ask()
+    drawn = sample_hyperparams(trial, "sac")
+    first.tell(trial, 1.0)
+    again = open_study(tmp_path / "study.journal", "sac", 0, 5, 0)
+    assert sample_hyperparams(again.ask(), "sac") != drawn
+    fresh = open_study(tmp_path / "other.journal", "sac", 0, 5, 0)
+    assert sample_hyperparams(fresh.ask(), "sac") == drawn  # a new study starts from the seed itself
+
+
 def test_run_trials_records_a_refused_combination_as_failed(tmp_path, monkeypatch):
     import tradyn_agent.baselines.tuning as tuning
 
