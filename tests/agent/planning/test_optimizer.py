@@ -19,6 +19,17 @@ def _quadratic(target):
     return objective
 
 
+def _recorded(objective):
+    """``objective`` that also appends every batch of candidates it scores to the returned list."""
+    seen = []
+
+    def recording(actions):
+        seen.append(actions)
+        return objective(actions)
+
+    return seen, recording
+
+
 @pytest.mark.parametrize("method", ["cem", "icem"])
 def test_finds_the_minimum(method):
     target = torch.tensor([[[0.3, -0.2]] * 5, [[-0.5, 0.1]] * 5])
@@ -55,11 +66,7 @@ def test_nan_costs_are_an_error():
 
 
 def test_candidates_within_bounds():
-    seen = []
-
-    def objective(actions):
-        seen.append(actions)
-        return actions[..., 0].sum(-1)
+    seen, objective = _recorded(lambda actions: actions[..., 0].sum(-1))
 
     optimize(objective, 3, 6, PRESETS["fast"], np.random.default_rng(0), init_mean=torch.full((3, 6, 2), 0.9))
     assert all(a.abs().max() <= 1 for a in seen)
@@ -111,11 +118,7 @@ def test_shift_warm_start():
 
 def test_executes_the_mean_and_warm_std():
     target = torch.full((1, 4, 2), 0.2)
-    seen = []
-
-    def objective(actions):
-        seen.append(actions)
-        return ((actions - target[:, None]) ** 2).sum((-1, -2))
+    seen, objective = _recorded(_quadratic(target))
 
     base = dict(method="icem", horizon=4, population=64, elites=8, iterations=3, noise_beta=0.0)
     result = optimize(objective, 1, 4, PlannerConfig(**base), np.random.default_rng(0))
@@ -135,11 +138,7 @@ def test_executes_the_mean_and_warm_std():
 
 
 def test_explore_fraction_widens_some_first_candidates():
-    seen = []
-
-    def objective(actions):
-        seen.append(actions)
-        return (actions**2).sum((-1, -2))
+    seen, objective = _recorded(lambda actions: (actions**2).sum((-1, -2)))
 
     cfg = PlannerConfig(
         method="icem", horizon=6, population=400, elites=8, iterations=2, noise_beta=0.0, init_std=0.5,
@@ -155,11 +154,7 @@ def test_explore_fraction_widens_some_first_candidates():
 
 
 def test_explore_beta_makes_the_exploring_candidates_coherent_pushes():
-    seen = []
-
-    def objective(actions):
-        seen.append(actions)
-        return (actions**2).sum((-1, -2))
+    seen, objective = _recorded(lambda actions: (actions**2).sum((-1, -2)))
 
     base = dict(
         method="icem", horizon=30, population=400, elites=8, iterations=1, noise_beta=0.0, init_std=0.01,
