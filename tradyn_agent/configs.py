@@ -226,12 +226,10 @@ class PlannerConfig:
         check_fields(self)
         if self.method not in ("cem", "icem"):
             raise ValueError(f"method must be 'cem' or 'icem', got {self.method!r}")
-        if self.warm_std is not None and not (math.isfinite(self.warm_std) and self.warm_std >= 0):
-            raise ValueError(f"warm_std must be None or finite and >= 0, got {self.warm_std!r}")
-        if self.explore_std is not None and not (math.isfinite(self.explore_std) and self.explore_std >= 0):
-            raise ValueError(f"explore_std must be None or finite and >= 0, got {self.explore_std!r}")
-        if self.explore_beta is not None and not (math.isfinite(self.explore_beta) and self.explore_beta >= 0):
-            raise ValueError(f"explore_beta must be None or finite and >= 0, got {self.explore_beta!r}")
+        for name in ("warm_std", "explore_std", "explore_beta"):
+            value = getattr(self, name)
+            if value is not None and not (math.isfinite(value) and value >= 0):
+                raise ValueError(f"{name} must be None or finite and >= 0, got {value!r}")
         if self.elites > self.population:
             raise ValueError(f"elites ({self.elites}) must not exceed population ({self.population})")
         if not (self.population_decay >= 1.0 and math.isfinite(self.population_decay)):

@@ -131,9 +131,10 @@ def run_train(command: TrainCommand) -> None:
 def _train_recipe(command: TrainCommand) -> None:
     from tradyn_agent.training.recipes import load_recipe, override_recipe, run_recipe
 
-    given = [f.name for f in fields(TrainConfig) if getattr(command.config, f.name) != getattr(_TrainOptions(), f.name)]
+    defaults = _TrainOptions()
+    given = [f.name for f in fields(TrainConfig) if getattr(command.config, f.name) != getattr(defaults, f.name)]
     if given:
-        flags = ", ".join(_flag(name, getattr(_TrainOptions(), name)) for name in given)
+        flags = ", ".join(_flag(name, getattr(defaults, name)) for name in given)
         raise ValueError(
             f"--recipe sets every training option itself; drop {flags}, or change the recipe's own fields "
             "with --set (e.g. --set base.steps=200)"
