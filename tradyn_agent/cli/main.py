@@ -173,6 +173,7 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
         bf16=args.bf16,
         variants=args.variants,
         cost=args.cost,
+        ensemble_std_weight=args.ensemble_std_weight,
         **_noise_kwargs(args),
         **_reward_kwargs(args),
     )
@@ -437,6 +438,14 @@ def build_parser() -> argparse.ArgumentParser:
         "--ensemble",
         action="store_true",
         help="plan the lookup variants with one ensemble of the --lookup-models files",
+    )
+    p.add_argument(
+        "--ensemble-std-weight",
+        type=_nonneg_float,
+        default=0.0,
+        metavar="K",
+        help="an ensemble's pessimistic cost: the members' mean plus K times their standard deviation "
+        "(default: %(default)s, the mean)",
     )
     p.add_argument("--out", default="results/planning")
     p.add_argument("--json", action="store_true", help="print the whole summary")

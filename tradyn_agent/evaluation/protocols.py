@@ -188,10 +188,12 @@ def model_policy_factory(
     bf16: bool = False,
     online_calibration: bool = False,
     cost: str = "paper",
+    ensemble_std_weight: float = 0.0,
 ):
     """A factory for :func:`run_planning` that plans with ``model`` on each sub-env's agent map
     (``online_calibration``: see :class:`MPCPolicy`; ``cost``: a name of
-    :data:`~tradyn_agent.planning.costs.COST_NAMES`, ``"reward"`` under the env's reward settings)."""
+    :data:`~tradyn_agent.planning.costs.COST_NAMES`, ``"reward"`` under the env's reward settings;
+    ``ensemble_std_weight``: the cost's ensemble aggregation, see :class:`~tradyn_agent.planning.costs.PaperCost`)."""
 
     def factory(env: TerrainUnicycleVectorEnv) -> MPCPolicy:
         return MPCPolicy(
@@ -202,7 +204,7 @@ def model_policy_factory(
             use_context=calibrate,
             online_calibration=online_calibration,
             bf16=bf16,
-            cost=resolve_cost(cost, env.config),
+            cost=resolve_cost(cost, env.config, ensemble_std_weight),
         )
 
     return factory
@@ -225,6 +227,7 @@ def evaluate_planning(
     bf16: bool = False,
     variants: Sequence[str] | None = None,
     cost: str = "paper",
+    ensemble_std_weight: float = 0.0,
     **env_kwargs,
 ) -> dict:
     """The planning protocol for the four variants (+ oracle); resumable per (variant, model seed).
@@ -244,6 +247,9 @@ def evaluate_planning(
         cost: the planning cost of every variant, ``"paper"`` or ``"reward"`` (minus the return
             under the env's reward settings, e.g. ``reward_mode="terminal"`` in ``env_kwargs``).
         preset: the planner; None: the cost's own (``"fast"``, or ``"fast-reward"`` for ``"reward"``).
+        ensemble_std_weight: ``k`` of the ensembles' pessimistic cost, the members' mean plus
+            ``k`` times their standard deviation (:class:`~tradyn_agent.planning.costs.PaperCost`,
+            :class:`~tradyn_agent.planning.costs.RewardCost`); 0: the mean. Single models ignore it.
         env_kwargs: the env's noise levels and reward settings.
 
     Returns:
@@ -259,14 +265,18 @@ def evaluate_planning(
     if preset is None:
         preset = default_preset(cost)
     cfg = get_preset(preset)
-    resolve_cost(cost)  # an unknown name fails here, before any planning
+    resolve_cost(cost, ensemble_std_weight=ensemble_std_weight)  # a bad name or weight fails here, before any planning
     common = {**taskset.describe(), "preset": dataclasses.asdict(cfg), "env": env_kwargs, "cost": cost}
+    if ensemble_std_weight:  # recorded only where set, so runs stored before it existed still match
+        common["ensemble_std_weight"] = float(ensemble_std_weight)
     jobs: list[tuple[str, int, Callable, bool, dict]] = []
     for key, tag in (("no-lookup", "-T"), ("lookup", "+T")):
         for i, model in enumerate(models.get(key, [])):
             meta = common | {"model": model_fingerprint(model), "bf16": bf16}
             for cal in (False, True):
-                factory = model_policy_factory(model, cal, preset, seed + i, bf16, cost=cost)
+                factory = model_policy_factory(
+                    model, cal, preset, seed + i, bf16, cost=cost, ensemble_std_weight=ensemble_std_weight
+                )
                 jobs.append((f"{tag}{'+' if cal else '-'}C", i, factory, cal, meta))
     if include_oracle:
         jobs.append(("oracle", 0, oracle_factory(preset, seed, cost), False, common))
@@ -290,7 +300,8 @@ def evaluate_planning(
             with atomic_path(path) as tmp, open(tmp, "wb") as f:  # a run file is complete or absent
                 np.savez(f, config=np.array(key), **res)
             results[(variant, i)] = res
-    provenance = run_metadata(models, taskset, preset, env=env_kwargs, bf16=bf16, cost=cost)
+    weight = {"ensemble_std_weight": float(ensemble_std_weight)} if ensemble_std_weight else {}
+    provenance = run_metadata(models, taskset, preset, env=env_kwargs, bf16=bf16, cost=cost, **weight)
     return summarize_planning(results, out, taskset, provenance)
 
 

@@ -16,6 +16,7 @@ penalty added to :class:`PaperCost` competes with these two, not with metres (se
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from typing import Protocol, runtime_checkable
 
@@ -24,7 +25,7 @@ import torch
 from tradyn_agent.configs import COST_NAMES as COST_NAMES  # re-exported
 from tradyn_agent.configs import COST_PRESETS as COST_PRESETS  # re-exported
 from tradyn_agent.planning.envaccess import env_config
-from tradyn_agent.planning.optimizer import planning_cost, throttle_energy, zscore
+from tradyn_agent.planning.optimizer import members_aggregate, planning_cost, throttle_energy, zscore
 from tradyn_env.env import step_reward
 from tradyn_env.task import REWARD_SETTINGS, EnvConfig, reward_settings
 
@@ -59,25 +60,43 @@ def goal_distances(states: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
     return torch.linalg.vector_norm(states[..., :2] - goal[:, None, None, :], dim=-1)
 
 
+def check_std_weight(value: object) -> float:
+    """``ensemble_std_weight`` checked: a finite real number >= 0, returned as a float."""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise TypeError(f"ensemble_std_weight must be a real number >= 0, got {value!r}")
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"ensemble_std_weight must be a finite number >= 0, got {value!r}")
+    return float(value)
+
+
 class PaperCost:
     """The paper's objective: ``0.5 * sum u_throttle^2`` plus the squared terminal distance to the
     goal, z-scored over each task's candidates (:func:`~tradyn_agent.planning.optimizer.planning_cost`).
 
-    With an ensemble, the squared distances are averaged over the members before the z-score
-    (:meth:`ensemble`), the expected terminal cost under the ensemble.
+    With an ensemble, the squared distances are aggregated over the members before the z-score
+    (:meth:`ensemble`): their mean (the expected terminal cost under the ensemble), plus
+    ``ensemble_std_weight`` times their standard deviation (a pessimistic cost that penalises the
+    candidates the members disagree on).
+
+    Args:
+        ensemble_std_weight: ``k`` in ``mean_m d^2 + k * std_m d^2``; 0 (default): the mean.
     """
 
     final_only = True
+
+    def __init__(self, ensemble_std_weight: float = 0.0) -> None:
+        self.ensemble_std_weight = check_std_weight(ensemble_std_weight)
 
     def __call__(self, actions: torch.Tensor, states: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         return planning_cost(actions, states[:, :, -1, :2], goal)
 
     def ensemble(self, actions: torch.Tensor, member_states: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
         """The cost under an ensemble's predictions ``member_states`` (members, tasks, candidates, steps, 4)."""
-        return planning_cost(actions, member_states[:, :, :, -1, :2], goal)
+        return planning_cost(actions, member_states[:, :, :, -1, :2], goal, self.ensemble_std_weight)
 
     def __repr__(self) -> str:
-        return "PaperCost()"
+        k = self.ensemble_std_weight
+        return f"PaperCost(ensemble_std_weight={k!r})" if k else "PaperCost()"
 
 
 class RewardCost:
@@ -91,13 +110,20 @@ class RewardCost:
     as the env pays none. In the terminal mode without ``terminate_on_success`` the shaping terms
     telescope to ``distance_weight * (d_0 - d_T)``, so the cost reads only the final state.
 
+    With an ensemble (:meth:`ensemble`) the cost is the mean of the members' costs plus
+    ``ensemble_std_weight`` times their standard deviation.
+
     Args:
         config: the env's settings (``env.unwrapped.config``); None: ``TerrainUnicycle-v0``'s defaults.
+        ensemble_std_weight: ``k`` in ``mean_m cost + k * std_m cost``; 0 (default): the mean.
         overrides: reward settings that replace the config's (``reward_mode``, ``distance_weight``,
             ``energy_weight``, ``success_bonus``, ``success_radius``, ``terminate_on_success``).
     """
 
-    def __init__(self, config: EnvConfig | None = None, **overrides: object) -> None:
+    def __init__(
+        self, config: EnvConfig | None = None, *, ensemble_std_weight: float = 0.0, **overrides: object
+    ) -> None:
+        self.ensemble_std_weight = check_std_weight(ensemble_std_weight)
         if config is not None and not isinstance(config, EnvConfig):
             raise TypeError(f"config must be a tradyn_env EnvConfig (env.unwrapped.config) or None, got {config!r}")
         unknown = sorted(set(overrides) - set(REWARD_SETTINGS))
@@ -145,8 +171,15 @@ class RewardCost:
         rewards = step_reward(d[..., :-1], d[..., 1:], u, last, c)
         return -(rewards * alive).sum(-1)
 
+    def ensemble(self, actions: torch.Tensor, member_states: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+        """The cost under an ensemble's predictions ``member_states`` (members, tasks, candidates, steps, 4)."""
+        return members_aggregate(torch.stack([self(actions, s, goal) for s in member_states]), self.ensemble_std_weight)
+
     def __repr__(self) -> str:
-        return f"RewardCost({', '.join(f'{k}={v!r}' for k, v in self.settings().items())})"
+        settings = dict(self.settings())
+        if self.ensemble_std_weight:
+            settings["ensemble_std_weight"] = self.ensemble_std_weight
+        return f"RewardCost({', '.join(f'{k}={v!r}' for k, v in settings.items())})"
 
 
 def default_preset(cost: str | Cost) -> str:
@@ -157,14 +190,21 @@ def default_preset(cost: str | Cost) -> str:
     return COST_PRESETS.get(cost, "fast") if isinstance(cost, str) else "fast"
 
 
-def resolve_cost(cost: str | Cost, config: EnvConfig | None = None) -> Cost:
-    """A cost from a name (:data:`COST_NAMES`) or a callable; ``config`` gives ``"reward"`` its settings."""
+def resolve_cost(cost: str | Cost, config: EnvConfig | None = None, ensemble_std_weight: float = 0.0) -> Cost:
+    """A cost from a name (:data:`COST_NAMES`) or a callable; ``config`` gives ``"reward"`` its
+    settings and ``ensemble_std_weight`` a named cost its ensemble aggregation (a callable has its own)."""
+    ensemble_std_weight = check_std_weight(ensemble_std_weight)
     if isinstance(cost, str):
         if cost == "paper":
-            return PaperCost()
+            return PaperCost(ensemble_std_weight)
         if cost == "reward":
-            return RewardCost(config)
+            return RewardCost(config, ensemble_std_weight=ensemble_std_weight)
         raise ValueError(f"unknown cost {cost!r}; choose one of {list(COST_NAMES)} or pass a callable")
+    if ensemble_std_weight:
+        raise ValueError(
+            f"ensemble_std_weight={ensemble_std_weight} applies to the named costs {list(COST_NAMES)}; "
+            "a callable cost aggregates an ensemble in its own ensemble(actions, member_states, goal) method"
+        )
     if not callable(cost):
         raise TypeError(
             f"cost must be one of {list(COST_NAMES)} or a callable cost(actions, states, goal) -> (tasks, "
@@ -218,6 +258,7 @@ __all__ = [
     "Cost",
     "PaperCost",
     "RewardCost",
+    "check_std_weight",
     "cost_name",
     "default_preset",
     "evaluate_cost",

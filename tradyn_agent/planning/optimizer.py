@@ -29,7 +29,9 @@ def colored_candidates(rng: np.random.Generator, shape: tuple[int, int, int, int
     return np.moveaxis(powerlaw_psd_gaussian(beta, (t, c, d, h), random_state=rng), -1, -2)
 
 
-def planning_cost(actions: torch.Tensor, terminal_xy: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
+def planning_cost(
+    actions: torch.Tensor, terminal_xy: torch.Tensor, goal: torch.Tensor, std_weight: float = 0.0
+) -> torch.Tensor:
     """The paper's objective: ``0.5 * sum u_throttle^2 + z-scored terminal squared distance``.
 
     Args:
@@ -38,6 +40,9 @@ def planning_cost(actions: torch.Tensor, terminal_xy: torch.Tensor, goal: torch.
             candidates, 2) from an ensemble, whose squared distances are averaged over the members
             (the expected terminal cost under the ensemble).
         goal: (tasks, 2).
+        std_weight: with an ensemble, ``k`` of the pessimistic distance term
+            ``mean_m d^2 + k * std_m d^2`` (population standard deviation over the members); 0:
+            the mean alone.
 
     Returns:
         costs (tasks, candidates); the distance term is z-scored over each task's candidates.
@@ -48,8 +53,17 @@ def planning_cost(actions: torch.Tensor, terminal_xy: torch.Tensor, goal: torch.
         )
     d2 = ((terminal_xy - goal[:, None, :]) ** 2).sum(-1)
     if d2.ndim == 3:
-        d2 = d2.mean(0)
+        d2 = members_aggregate(d2, std_weight)
     return 0.5 * throttle_energy(actions) + zscore(d2)
+
+
+def members_aggregate(values: torch.Tensor, std_weight: float = 0.0) -> torch.Tensor:
+    """``mean + std_weight * std`` over an ensemble's members of ``values`` (members, ...) -> (...);
+    the population standard deviation (0 for one member), left out where ``std_weight`` is 0."""
+    mean = values.mean(0)
+    if std_weight == 0.0:
+        return mean  # bit-equal to the plain mean
+    return mean + std_weight * values.std(0, correction=0)
 
 
 def throttle_energy(actions: torch.Tensor) -> torch.Tensor:

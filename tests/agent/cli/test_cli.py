@@ -183,6 +183,10 @@ def test_planning_with_an_ensemble_of_files(tmp_path, capsys):
     assert "+T+C" in capsys.readouterr().out and (out / "planning.json").exists()
     assert main(args) == 2
     assert "--ensemble needs the members' files" in capsys.readouterr().err
+    pessimistic = [*args[:-3], "--out", str(tmp_path / "k"), "--quiet", "--ensemble-std-weight", "1.5"]
+    assert main([*pessimistic, "--lookup-models", *files]) == 0
+    summary = json.loads((tmp_path / "k" / "planning.json").read_text())
+    assert summary["provenance"]["ensemble_std_weight"] == 1.5
 
 
 def test_planning_variants_are_a_comma_list(capsys):

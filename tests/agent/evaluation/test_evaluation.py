@@ -105,6 +105,13 @@ def test_planning_with_an_ensemble(tmp_path):
     # the stored run belongs to the ensemble: the single model may not reuse it
     with pytest.raises(ValueError, match="another model"):
         evaluate_planning({"lookup": [ensemble[0]]}, tmp_path, **kw)
+    # nor the ensemble's pessimistic cost, which is recorded with its runs
+    with pytest.raises(ValueError, match="another model"):
+        evaluate_planning({"lookup": [ensemble]}, tmp_path, ensemble_std_weight=1.0, **kw)
+    s = evaluate_planning({"lookup": [ensemble]}, tmp_path / "pessimistic", ensemble_std_weight=1.0, **kw)
+    assert s["provenance"]["ensemble_std_weight"] == 1.0 and s["variants"]["+T+C"]["runs"] == 2
+    with pytest.raises(ValueError, match="ensemble_std_weight must be a finite number >= 0, got -1"):
+        evaluate_planning({"lookup": [ensemble]}, tmp_path / "bad", ensemble_std_weight=-1, **kw)
 
 
 def test_prediction_protocol(tmp_path):

@@ -143,6 +143,52 @@ def test_paper_cost_is_the_default_and_unchanged():
     assert isinstance(OraclePolicy.from_env(env).cost, PaperCost)
 
 
+def test_pessimistic_ensemble_costs_add_the_members_spread():
+    actions = torch.zeros(1, 3, 4, 2)
+    goal = torch.zeros(1, 2)
+    # two candidates with the same mean squared distance over the members (2): the first's members
+    # agree (2, 2), the second's disagree (0, 4); a third is far for both (9, 9)
+    members = torch.zeros(2, 1, 3, 2, 4)
+    members[:, 0, 0, -1, :2] = 1.0
+    members[1, 0, 1, -1, 0] = 2.0
+    members[:, 0, 2, -1, 0] = 3.0
+    mean = evaluate_cost(PaperCost(), actions, members, goal)
+    torch.testing.assert_close(mean[0, 0], mean[0, 1])
+    pessimistic = evaluate_cost(PaperCost(ensemble_std_weight=1.0), actions, members, goal)
+    assert pessimistic[0, 1] > pessimistic[0, 0]
+    # the reward cost: the members' mean return cost plus k times its spread
+    reward = RewardCost(reward_mode="terminal", ensemble_std_weight=2.0)
+    per_member = torch.stack([reward(actions, m, goal) for m in members])
+    expected = per_member.mean(0) + 2.0 * per_member.std(0, correction=0)
+    torch.testing.assert_close(evaluate_cost(reward, actions, members, goal), expected)
+    plain = RewardCost(reward_mode="terminal")
+    torch.testing.assert_close(evaluate_cost(plain, actions, members, goal), per_member.mean(0), rtol=0, atol=0)
+    assert "ensemble_std_weight=2.0" in repr(reward) and repr(PaperCost(0.5)) == "PaperCost(ensemble_std_weight=0.5)"
+    assert resolve_cost("paper", ensemble_std_weight=1.5).ensemble_std_weight == 1.5
+    assert resolve_cost("reward", ensemble_std_weight=1.5).ensemble_std_weight == 1.5
+
+
+@pytest.mark.parametrize(
+    ("weight", "exc", "match"),
+    [
+        (-0.5, ValueError, "finite number >= 0, got -0.5"),
+        (float("nan"), ValueError, "finite number >= 0, got nan"),
+        (float("inf"), ValueError, "finite number >= 0, got inf"),
+        ("1", TypeError, "real number >= 0, got '1'"),
+        (True, TypeError, "real number >= 0, got True"),
+    ],
+)
+def test_bad_ensemble_std_weights_are_refused(weight, exc, match):
+    for make in (PaperCost, lambda k: RewardCost(ensemble_std_weight=k), lambda k: resolve_cost("paper", None, k)):
+        with pytest.raises(exc, match=match):
+            make(weight)
+
+
+def test_a_callable_cost_takes_no_ensemble_std_weight():
+    with pytest.raises(ValueError, match="ensemble_std_weight=1.0 applies to the named costs"):
+        resolve_cost(lambda a, s, g: a.sum((-1, -2)), None, 1.0)
+
+
 def test_a_user_costs_ensemble_value_is_the_members_mean():
     def arrive_early(actions, states, goal):
         return goal_distances(states, goal).sum(-1) + 0.1 * throttle_energy(actions)
