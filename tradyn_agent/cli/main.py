@@ -104,7 +104,7 @@ def prediction_table(summary: dict) -> str:
     table: one row per variant, one column per metric with the values at each reported horizon."""
     from tradyn_agent.infra.tables import text_table
 
-    keys = list(next(iter(summary.values()), {}))
+    keys = [k for k, value in next(iter(summary.values()), {}).items() if isinstance(value, float)]
     metrics = list(dict.fromkeys(k.rsplit("_at_", 1)[0] for k in keys))
     horizons = list(dict.fromkeys(k.rsplit("_at_", 1)[1] for k in keys))
     headers = ["variant"]
@@ -116,9 +116,16 @@ def prediction_table(summary: dict) -> str:
         cells = [v]
         for m in metrics:
             scale = _PREDICTION_UNITS.get(m, (m, "", 1.0))[2]
-            cells.append(" / ".join(f"{r[f'{m}_at_{h}'] * scale:.2f}" for h in horizons))
+            spread = r.get("range_over_seeds", {})
+            cells.append(" / ".join(_with_range(r[f"{m}_at_{h}"], spread.get(f"{m}_at_{h}"), scale) for h in horizons))
         rows.append(cells)
     return text_table(headers, rows)
+
+
+def _with_range(mean: float, low_high: list[float] | None, scale: float) -> str:
+    """``"2.10"``, or with a range over model seeds ``"2.10 (1.95-2.31)"``."""
+    text = f"{mean * scale:.2f}"
+    return text if low_high is None else f"{text} ({low_high[0] * scale:.2f}-{low_high[1] * scale:.2f})"
 
 
 def cmd_evaluate_prediction(args: argparse.Namespace) -> None:
@@ -187,6 +194,29 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
     headers = ["variant", "runs", "failures 10/5/1 cm", "mean energy [sum u^2]", "median distance [cm]", "time [s]"]
     print(f"planning on {args.tasks} tasks ({args.split} split, seed {args.seed}), preset {preset}:")
     print(text_table(headers, rows))
+    seeded = [(v, s) for v, r in summary["variants"].items() for s in r["per_seed"] if len(r["per_seed"]) > 1]
+    if seeded:
+        print("per model seed:")
+        print(
+            text_table(
+                ["variant", "model seed", "failures 10/5/1 cm", "mean energy [sum u^2]"],
+                [
+                    [
+                        v,
+                        s["model_seed"],
+                        "/".join(str(s["failures"][k]) for k in ("10cm", "5cm", "1cm")),
+                        f"{s['mean_energy']:.3f}",
+                    ]
+                    for v, s in seeded
+                ],
+            )
+        )
+    ratio = summary.get("energy_vs_oracle_+T+C")
+    if ratio:
+        low, high = ratio["ci95"]
+        print(
+            f"+T+C / oracle energy: {ratio['ratio']:.3f} [{low:.3f}, {high:.3f}] on {ratio['n_tasks']} tasks both solve"
+        )
     if before and set(runs.glob("*.npz")) == before:
         print(f"nothing left to plan: every run was already in {runs}; the summary was rebuilt from them")
     print(f"wrote {args.out}/planning.json, planning.csv and figures")

@@ -170,14 +170,33 @@ def compare_energies(energies: dict[str, np.ndarray], solved: np.ndarray) -> dic
 
 
 def ratio_of_means_ci(a: np.ndarray, b: np.ndarray, reps: int = 10_000, seed: int = 0) -> tuple[float, float, float]:
-    """``mean(a) / mean(b)`` over paired tasks (n,), with a 95 % bootstrap interval from resampling
-    the tasks (pairs kept together): ``(ratio, low, high)``."""
+    """``mean(a) / mean(b)`` over paired tasks, with a 95 % bootstrap interval: ``(ratio, low, high)``.
+
+    Args:
+        a: (n,) values per task, or (seeds, n) per model seed and task (e.g. one planner's energy
+            with each of several models).
+        b: (n,) the reference's values on the same tasks.
+        reps, seed: bootstrap replicates and their random seed.
+
+    The tasks are resampled with their pairs kept together and, for a 2-d ``a``, its seeds are
+    resampled too (a two-level bootstrap over tasks and seeds); a 1-d ``a`` and a (1, n) one give
+    the same interval.
+    """
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    if a.shape != b.shape or a.ndim != 1 or a.size == 0:
-        raise ValueError(f"a and b must be equal non-empty 1-d arrays, got shapes {a.shape} and {b.shape}")
-    idx = np.random.default_rng(seed).integers(0, a.size, (reps, a.size))
-    low, high = np.quantile(a[idx].mean(axis=1) / b[idx].mean(axis=1), [0.025, 0.975])
-    return float(a.mean() / b.mean()), float(low), float(high)
+    rows = a if a.ndim == 2 else a[None]
+    if b.ndim != 1 or b.size == 0 or a.ndim not in (1, 2) or rows.shape[1:] != b.shape or rows.shape[0] == 0:
+        raise ValueError(
+            f"a must be (n,) or (seeds, n) and b (n,) with n > 0 equal tasks, got shapes {a.shape} and {b.shape}"
+        )
+    rng = np.random.default_rng(seed)
+    idx = rng.integers(0, b.size, (reps, b.size))
+    if rows.shape[0] == 1:
+        numerators = rows[0][idx].mean(axis=1)
+    else:
+        seeds = rng.integers(0, rows.shape[0], (reps, rows.shape[0]))
+        numerators = rows[seeds[:, :, None], idx[:, None, :]].mean(axis=(1, 2))
+    low, high = np.quantile(numerators / b[idx].mean(axis=1), [0.025, 0.975])
+    return float(rows.mean() / b.mean()), float(low), float(high)
 
 
 def model_policy_factory(
@@ -334,33 +353,53 @@ def summarize_planning(
             for k, (d, e) in enumerate(zip(r["final_distance"], r["energy"], strict=True)):
                 w.writerow([v, i, k, f"{d:.6f}", f"{e:.6f}"])
     summary: dict = {**taskset.describe(), "variants": {}}
-    energies, distances = {}, {}
+    energies, distances = {}, {}  # variant -> (model seeds, tasks)
     for v in variants:
-        runs = [r for (vv, _), r in sorted(results.items()) if vv == v]
-        d = np.concatenate([r["final_distance"] for r in runs])
-        e = np.concatenate([r["energy"] for r in runs])
+        seeds = [(i, r) for (vv, i), r in sorted(results.items()) if vv == v]
+        if len({len(r["final_distance"]) for _, r in seeds}) > 1:
+            raise ValueError(f"the runs of variant {v!r} hold different task counts; plan every seed on one task set")
+        d = np.stack([r["final_distance"] for _, r in seeds])
+        e = np.stack([r["energy"] for _, r in seeds])
         energies[v], distances[v] = e, d
         summary["variants"][v] = {
-            "runs": len(d),
-            "failures": failure_counts(d),
+            "runs": d.size,
+            "failures": failure_counts(d.ravel()),
             "mean_energy": float(e.mean()),
-            "mean_return": float(np.mean(np.concatenate([r["returns"] for r in runs]))),
+            "mean_return": float(np.mean(np.concatenate([r["returns"] for _, r in seeds]))),
             "median_final_distance_m": float(np.median(d)),
             "mean_final_distance_m": float(d.mean()),
-            "seconds_per_run": float(np.mean([float(r["seconds"]) for r in runs])),
-            "evaluations_per_control_step": float(np.mean([float(r["evaluations_per_step"]) for r in runs])),
+            "seconds_per_run": float(np.mean([float(r["seconds"]) for _, r in seeds])),
+            "evaluations_per_control_step": float(np.mean([float(r["evaluations_per_step"]) for _, r in seeds])),
+            "per_seed": [
+                {
+                    "model_seed": i,
+                    "failures": failure_counts(r["final_distance"]),
+                    "mean_energy": float(np.mean(r["energy"])),
+                    "mean_return": float(np.mean(r["returns"])),
+                }
+                for i, r in seeds
+            ],
         }
     model_variants = [v for v in variants if v != "oracle"]
-    lengths = {len(energies[v]) for v in model_variants}
-    if model_variants and len(lengths) == 1:
-        solved = np.all([distances[v] <= 0.05 for v in model_variants], axis=0)
+    if model_variants and len({energies[v].shape for v in model_variants}) == 1:
+        # tasks every variant solved with every model seed; energies compared as per-task means over the seeds
+        solved = np.all([(distances[v] <= 0.05).all(0) for v in model_variants], axis=0)
         summary["solved_by_all"] = int(solved.sum())
-        summary["comparison"] = compare_energies({v: energies[v] for v in model_variants}, solved)
-    if "oracle" in energies and "+T+C" in energies and len(energies["oracle"]) == len(energies["+T+C"]):
-        both = (distances["+T+C"] <= 0.05) & (distances["oracle"] <= 0.05)
+        summary["comparison"] = compare_energies({v: energies[v].mean(0) for v in model_variants}, solved)
+    if "oracle" in energies and "+T+C" in energies and energies["oracle"].shape[1] == energies["+T+C"].shape[1]:
+        mpc, mpc_d = energies["+T+C"], distances["+T+C"]
+        oracle, oracle_ok = energies["oracle"][0], distances["oracle"][0] <= 0.05
+        both = (mpc_d <= 0.05).all(0) & oracle_ok  # solved by the oracle and with every model seed
         if both.any():
-            ratio, low, high = ratio_of_means_ci(energies["+T+C"][both], energies["oracle"][both])
+            ratio, low, high = ratio_of_means_ci(mpc[:, both], oracle[both])
             summary["energy_vs_oracle_+T+C"] = {"ratio": ratio, "ci95": [low, high], "n_tasks": int(both.sum())}
+            if len(mpc) > 1:
+                per_seed = []
+                for (_, i), e, d in zip(sorted(k for k in results if k[0] == "+T+C"), mpc, mpc_d, strict=True):
+                    own = (d <= 0.05) & oracle_ok
+                    r, lo, hi = ratio_of_means_ci(e[own], oracle[own]) if own.any() else (math.nan,) * 3
+                    per_seed.append({"model_seed": i, "ratio": r, "ci95": [lo, hi], "n_tasks": int(own.sum())})
+                summary["energy_vs_oracle_+T+C"]["per_seed"] = per_seed
     summary["provenance"] = provenance if provenance is not None else run_metadata(taskset=taskset)
     (out / "planning.json").write_text(json.dumps(summary, indent=2))
     _plot("plot_trajectories", results, taskset, out / "planning_trajectories.png")
@@ -420,18 +459,27 @@ def evaluate_prediction(
     **env_kwargs,
 ) -> dict:
     """The prediction protocol for the four variants on the tasks of ``split``/``seed``; writes
-    ``prediction.csv``/``.json``/``.png``."""
+    ``prediction.csv``/``.json``/``.png``.
+
+    Returns:
+        ``{variant: {"<metric>_at_<steps>": mean error}}`` over tasks and model seeds; with several
+        models per variant also ``"seeds"`` and ``"range_over_seeds"``: ``{"<metric>_at_<steps>":
+        [lowest, highest]}`` of the seeds' mean errors.
+    """
     import csv
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     taskset, obs, actions = prediction_trajectories(n_tasks, horizon, seed, split, **env_kwargs)
     curves: dict[str, dict[str, np.ndarray]] = {}
+    per_seed: dict[str, list[dict[str, np.ndarray]]] = {}
     for key, tag in (("no-lookup", "-T"), ("lookup", "+T")):
         for cal in (False, True):
             errs = [prediction_errors_per_step(m, taskset, obs, actions, cal) for m in models.get(key, [])]
             if errs:
-                curves[f"{tag}{'+' if cal else '-'}C"] = {k: np.concatenate([e[k] for e in errs]) for k in errs[0]}
+                variant = f"{tag}{'+' if cal else '-'}C"
+                curves[variant] = {k: np.concatenate([e[k] for e in errs]) for k in errs[0]}
+                per_seed[variant] = errs
     with open(out / "prediction.csv", "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["variant", "metric", "step", "mean", "q20", "q80"])
@@ -449,6 +497,14 @@ def evaluate_prediction(
         }
         for v, c in curves.items()
     }
+    for v, errs in per_seed.items():
+        if len(errs) > 1:
+            spread = {}
+            for key in summary[v]:
+                metric, steps = key.rsplit("_at_", 1)
+                seed_means = [float(e[metric][:, int(steps) - 1].mean()) for e in errs]
+                spread[key] = [min(seed_means), max(seed_means)]
+            summary[v] |= {"seeds": len(errs), "range_over_seeds": spread}
     provenance = run_metadata(models, taskset, horizon_steps=horizon, env=env_kwargs)
     (out / "prediction.json").write_text(json.dumps(summary | {"provenance": provenance}, indent=2))
     seeds = max(len(models.get(k, [])) for k in ("lookup", "no-lookup"))

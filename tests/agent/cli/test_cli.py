@@ -187,6 +187,13 @@ def test_planning_with_an_ensemble_of_files(tmp_path, capsys):
     assert main([*pessimistic, "--lookup-models", *files]) == 0
     summary = json.loads((tmp_path / "k" / "planning.json").read_text())
     assert summary["provenance"]["ensemble_std_weight"] == 1.5
+    capsys.readouterr()
+    # without --ensemble the files are model seeds: pooled, and a row per seed
+    seeds = ["evaluate", "planning", "--tasks", "1", "--variants=+T+C", "--out", str(tmp_path / "s"), "--quiet"]
+    assert main([*seeds, "--lookup-models", *files]) == 0
+    out = capsys.readouterr().out
+    per_seed = out[out.index("per model seed:") :].splitlines()
+    assert [line.split()[:2] for line in per_seed[3:5]] == [["+T+C", "0"], ["+T+C", "1"]]
 
 
 def test_planning_variants_are_a_comma_list(capsys):

@@ -16,8 +16,10 @@ from tradyn_agent.evaluation.protocols import (
     make_tasks,
     model_fingerprint,
     oracle_factory,
+    ratio_of_means_ci,
     record_calibration,
     run_planning,
+    summarize_planning,
 )
 
 
@@ -119,6 +121,75 @@ def test_prediction_protocol(tmp_path):
     s = evaluate_prediction(models, tmp_path, n_tasks=4, horizon=12)
     assert set(s) == {"-T-C", "-T+C", "+T-C", "+T+C"}
     assert (tmp_path / "prediction.png").exists() and (tmp_path / "prediction.csv").exists()
+
+
+def test_prediction_over_model_seeds_gives_the_seeds_range(tmp_path):
+    base = shipped("tradyn")
+    one = evaluate_prediction({"lookup": [base]}, tmp_path / "one", n_tasks=3, horizon=12)
+    other = evaluate_prediction({"lookup": [perturbed(base, seed=1)]}, tmp_path / "other", n_tasks=3, horizon=12)
+    both = evaluate_prediction({"lookup": [base, perturbed(base, seed=1)]}, tmp_path / "both", n_tasks=3, horizon=12)
+    assert "range_over_seeds" not in one["+T+C"]
+    assert both["+T+C"]["seeds"] == 2
+    for key, (low, high) in both["+T+C"]["range_over_seeds"].items():
+        seeds = sorted([one["+T+C"][key], other["+T+C"][key]])
+        np.testing.assert_allclose([low, high], seeds, rtol=1e-6)
+        np.testing.assert_allclose(both["+T+C"][key], np.mean(seeds), rtol=1e-6)  # the mean over the seeds
+    stored = json.loads((tmp_path / "both" / "prediction.json").read_text())
+    assert stored["+T-C"]["range_over_seeds"] == both["+T-C"]["range_over_seeds"]
+
+
+def _runs(rng: np.random.Generator, n: int, solved: float) -> dict:
+    return {
+        "final_distance": np.where(rng.random(n) < solved, 0.01, 0.2),
+        "energy": rng.uniform(0.2, 1.5, n),
+        "returns": rng.normal(9.0, 1.0, n),
+        "positions": rng.uniform(0, 1, (n, 51, 2)),  # only drawn
+        "seconds": 1.0,
+        "evaluations_per_step": 5.0,
+    }
+
+
+def test_planning_summary_over_model_seeds(tmp_path):
+    """750-run tables: failures pooled, a row per seed, the energy comparison on per-task means over
+    the seeds, and the oracle ratio pooled (two-level bootstrap) and per seed."""
+    rng = np.random.default_rng(3)
+    n = 40
+    taskset = make_tasks(n, seed=0)
+    results = {(v, i): _runs(rng, n, 0.9) for v in ("-T-C", "+T+C") for i in range(3)}
+    results[("oracle", 0)] = _runs(rng, n, 0.95)
+    s = summarize_planning(results, tmp_path, taskset, {"x": 1})
+    mpc = s["variants"]["+T+C"]
+    assert mpc["runs"] == 3 * n and [r["model_seed"] for r in mpc["per_seed"]] == [0, 1, 2]
+    for k in ("10cm", "5cm", "1cm"):
+        assert mpc["failures"][k] == sum(r["failures"][k] for r in mpc["per_seed"])
+    d = {v: np.stack([results[(v, i)]["final_distance"] for i in range(3)]) for v in ("-T-C", "+T+C")}
+    e = {v: np.stack([results[(v, i)]["energy"] for i in range(3)]) for v in ("-T-C", "+T+C")}
+    solved = (d["-T-C"] <= 0.05).all(0) & (d["+T+C"] <= 0.05).all(0)
+    assert s["solved_by_all"] == solved.sum()
+    assert s["comparison"] == compare_energies({v: e[v].mean(0) for v in e}, solved)
+    oracle = results[("oracle", 0)]
+    both = (d["+T+C"] <= 0.05).all(0) & (oracle["final_distance"] <= 0.05)
+    pooled = s["energy_vs_oracle_+T+C"]
+    assert pooled["n_tasks"] == both.sum()
+    assert pooled["ratio"] == pytest.approx(e["+T+C"][:, both].mean() / oracle["energy"][both].mean())
+    assert pooled["ci95"][0] < pooled["ratio"] < pooled["ci95"][1]
+    for i, row in enumerate(pooled["per_seed"]):
+        own = (d["+T+C"][i] <= 0.05) & (oracle["final_distance"] <= 0.05)
+        assert row["n_tasks"] == own.sum()
+        assert row["ratio"] == pytest.approx(e["+T+C"][i, own].mean() / oracle["energy"][own].mean())
+
+
+def test_ratio_of_means_ci_over_tasks_and_seeds():
+    rng = np.random.default_rng(0)
+    a, b = rng.uniform(1, 2, 30), rng.uniform(1, 2, 30)
+    assert ratio_of_means_ci(a, b) == ratio_of_means_ci(a[None], b)  # one seed: the tasks' bootstrap
+    seeds = np.stack([a, a * 1.5, a * 0.7])
+    ratio, low, high = ratio_of_means_ci(seeds, b)
+    assert ratio == pytest.approx(seeds.mean() / b.mean())
+    _, low_one, high_one = ratio_of_means_ci(seeds.mean(0), b)
+    assert high - low > high_one - low_one  # the seeds' spread widens the interval
+    with pytest.raises(ValueError, match=r"a must be \(n,\) or \(seeds, n\).*\(3, 29\) and \(30,\)"):
+        ratio_of_means_ci(seeds[:, 1:], b)
 
 
 def test_interrupted_planning_keeps_the_finished_runs(tmp_path, monkeypatch):
