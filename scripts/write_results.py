@@ -129,13 +129,34 @@ def planning_section(folder: Path, prov: dict) -> str:
             f"| {v} | {f['10cm']} | {f['5cm']} | {f['1cm']} | {r['runs']} | {r['mean_energy']:.3f} "
             f"| {100 * r['median_final_distance_m']:.2f} | {paper} |"
         )
+    seeds = max((len(r.get("per_seed", [])) for r in p["variants"].values()), default=1)
+    if seeds > 1:
+        out += [
+            "",
+            f"Per model seed ({seeds} seeds; failures of each seed's {p['n_tasks']} runs):",
+            "",
+            "| variant | model seed | failures > 10 cm | > 5 cm | > 1 cm | mean energy | mean return |",
+            "|---|---:|---:|---:|---:|---:|---:|",
+        ]
+        for v, r in p["variants"].items():
+            for row in r.get("per_seed", []) if len(r.get("per_seed", [])) > 1 else []:
+                f = row["failures"]
+                out.append(
+                    f"| {v} | {row['model_seed']} | {f['10cm']} | {f['5cm']} | {f['1cm']} "
+                    f"| {row['mean_energy']:.3f} | {row['mean_return']:.2f} |"
+                )
     if "comparison" in p:
         names = list(p["comparison"])
+        over = (
+            f" with every one of the {seeds} model seeds, energies as per-task means over the seeds"
+            if seeds > 1
+            else ""
+        )
         out += [
             "",
             f"Pairwise energy differences (row minus column) on the {p['solved_by_all']} tasks every model "
-            "variant ended within 5 cm: 20 % / median / 80 % quantiles; **bold**: the row uses less energy, "
-            "one-sided Wilcoxon signed-rank p < 0.05.",
+            f"variant ended within 5 cm{over}: 20 % / median / 80 % quantiles; **bold**: the row uses less "
+            "energy, one-sided Wilcoxon signed-rank p < 0.05.",
             "",
             "| | " + " | ".join(names) + " |",
             "|---" * (len(names) + 1) + "|",
@@ -153,11 +174,20 @@ def planning_section(folder: Path, prov: dict) -> str:
     ratio = p.get("energy_vs_oracle_+T+C")
     if ratio:
         r, (lo, hi), n = ratio["ratio"], ratio["ci95"], ratio["n_tasks"]
+        per_seed = ratio.get("per_seed", [])
+        both = "the oracle and every model seed" if per_seed else "both"
+        over = "tasks and model seeds" if per_seed else "tasks"
         out += [
             "",
-            f"Mean energy of +T+C / oracle on the {n} tasks both ended within 5 cm: **{r:.2f}** "
-            f"(bootstrap 95 % interval over tasks {lo:.2f}-{hi:.2f}).",
+            f"Mean energy of +T+C / oracle on the {n} tasks {both} ended within 5 cm: **{r:.2f}** "
+            f"(bootstrap 95 % interval over {over} {lo:.2f}-{hi:.2f}).",
         ]
+        if per_seed:
+            seeds_text = "; ".join(
+                f"seed {x['model_seed']} {x['ratio']:.2f} ({x['ci95'][0]:.2f}-{x['ci95'][1]:.2f}, {x['n_tasks']} tasks)"
+                for x in per_seed
+            )
+            out.append(f"Per model seed, on the tasks it and the oracle solved: {seeds_text}.")
     times = ", ".join(f"{v} {r['seconds_per_run']:.0f} s" for v, r in p["variants"].items())
     out += ["", f"Wall time per variant (all tasks planned in one batch): {times}."]
     return "\n".join(out)
@@ -182,8 +212,19 @@ def prediction_section(folder: Path, prov: dict) -> str:
         "| variant | " + " | ".join(f"{METRICS[m]}, {h} steps" for m, h, _ in columns) + " |",
         "|---|" + "---:|" * len(columns),
     ]
+    ranged = any("range_over_seeds" in r for r in variants.values())
+    if ranged:
+        seeds = max(r.get("seeds", 1) for r in variants.values())
+        out[2] = out[2].replace(
+            ", by quantity:", f", by quantity (mean over {seeds} model seeds, their range in brackets):"
+        )
     for v, r in variants.items():
-        out.append(f"| {v} | " + " | ".join(f"{r[k]:.3f}" if k in r else "-" for _, _, k in columns) + " |")
+        spread = r.get("range_over_seeds", {})
+        cells = [
+            (f"{r[k]:.3f}" + (f" ({spread[k][0]:.3f}-{spread[k][1]:.3f})" if k in spread else "")) if k in r else "-"
+            for _, _, k in columns
+        ]
+        out.append(f"| {v} | " + " | ".join(cells) + " |")
     return "\n".join(out)
 
 
