@@ -272,7 +272,9 @@ def evaluate_planning(
         env_kwargs: the env's noise levels and reward settings.
 
     Returns:
-        The summary written to ``planning.json``.
+        The summary written to ``planning.json`` (:func:`summarize_planning`): per variant the
+        failures and means over all runs (tasks x model seeds) and ``per_seed`` rows; the energy
+        comparison and the +T+C / oracle ratio over the seeds (docs/reproduce.md).
     """
     if variants is not None:
         unknown = sorted(set(variants) - set(PLANNING_VARIANTS))
