@@ -158,6 +158,36 @@ def _variant_list(text: str) -> list[str]:
     return names
 
 
+def planning_seed_lines(summary: dict) -> str:
+    """The per-seed failures and energies of a :func:`~tradyn_agent.evaluation.protocols.evaluate_planning`
+    summary with several model seeds, and the +T+C / oracle energy ratio, as text ("" if neither)."""
+    from tradyn_agent.infra.tables import text_table
+
+    lines = []
+    seeded = [(v, s) for v, r in summary["variants"].items() if len(r["per_seed"]) > 1 for s in r["per_seed"]]
+    if seeded:
+        rows = [
+            [
+                v,
+                s["model_seed"],
+                "/".join(str(s["failures"][k]) for k in ("10cm", "5cm", "1cm")),
+                f"{s['mean_energy']:.3f}",
+            ]
+            for v, s in seeded
+        ]
+        lines += [
+            "per model seed:",
+            text_table(["variant", "model seed", "failures 10/5/1 cm", "mean energy [sum u^2]"], rows),
+        ]
+    ratio = summary.get("energy_vs_oracle_+T+C")
+    if ratio:
+        low, high = ratio["ci95"]
+        lines.append(
+            f"+T+C / oracle energy: {ratio['ratio']:.3f} [{low:.3f}, {high:.3f}] on {ratio['n_tasks']} tasks both solve"
+        )
+    return "\n".join(lines)
+
+
 def cmd_evaluate_planning(args: argparse.Namespace) -> None:
     import json
 
@@ -194,29 +224,9 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
     headers = ["variant", "runs", "failures 10/5/1 cm", "mean energy [sum u^2]", "median distance [cm]", "time [s]"]
     print(f"planning on {args.tasks} tasks ({args.split} split, seed {args.seed}), preset {preset}:")
     print(text_table(headers, rows))
-    seeded = [(v, s) for v, r in summary["variants"].items() for s in r["per_seed"] if len(r["per_seed"]) > 1]
-    if seeded:
-        print("per model seed:")
-        print(
-            text_table(
-                ["variant", "model seed", "failures 10/5/1 cm", "mean energy [sum u^2]"],
-                [
-                    [
-                        v,
-                        s["model_seed"],
-                        "/".join(str(s["failures"][k]) for k in ("10cm", "5cm", "1cm")),
-                        f"{s['mean_energy']:.3f}",
-                    ]
-                    for v, s in seeded
-                ],
-            )
-        )
-    ratio = summary.get("energy_vs_oracle_+T+C")
-    if ratio:
-        low, high = ratio["ci95"]
-        print(
-            f"+T+C / oracle energy: {ratio['ratio']:.3f} [{low:.3f}, {high:.3f}] on {ratio['n_tasks']} tasks both solve"
-        )
+    extra = planning_seed_lines(summary)
+    if extra:
+        print(extra)
     if before and set(runs.glob("*.npz")) == before:
         print(f"nothing left to plan: every run was already in {runs}; the summary was rebuilt from them")
     print(f"wrote {args.out}/planning.json, planning.csv and figures")

@@ -8,6 +8,7 @@ import pytest
 from conftest import shipped
 
 from tradyn_agent.cli import build_parser, main
+from tradyn_agent.cli.main import planning_seed_lines
 
 COMMANDS = [
     [],
@@ -183,17 +184,32 @@ def test_planning_with_an_ensemble_of_files(tmp_path, capsys):
     assert "+T+C" in capsys.readouterr().out and (out / "planning.json").exists()
     assert main(args) == 2
     assert "--ensemble needs the members' files" in capsys.readouterr().err
-    pessimistic = [*args[:-3], "--out", str(tmp_path / "k"), "--quiet", "--ensemble-std-weight", "1.5"]
-    assert main([*pessimistic, "--lookup-models", *files]) == 0
-    summary = json.loads((tmp_path / "k" / "planning.json").read_text())
-    assert summary["provenance"]["ensemble_std_weight"] == 1.5
-    capsys.readouterr()
-    # without --ensemble the files are model seeds: pooled, and a row per seed
-    seeds = ["evaluate", "planning", "--tasks", "1", "--variants=+T+C", "--out", str(tmp_path / "s"), "--quiet"]
-    assert main([*seeds, "--lookup-models", *files]) == 0
-    out = capsys.readouterr().out
-    per_seed = out[out.index("per model seed:") :].splitlines()
-    assert [line.split()[:2] for line in per_seed[3:5]] == [["+T+C", "0"], ["+T+C", "1"]]
+
+
+def test_planning_takes_an_ensemble_std_weight(capsys):
+    args = build_parser().parse_args(["evaluate", "planning", "--ensemble", "--ensemble-std-weight", "1.5"])
+    assert (
+        args.ensemble_std_weight == 1.5 and build_parser().parse_args(["evaluate", "planning"]).ensemble_std_weight == 0
+    )
+    with pytest.raises(SystemExit):
+        build_parser().parse_args(["evaluate", "planning", "--ensemble-std-weight", "-1"])
+    assert "--ensemble-std-weight" in capsys.readouterr().err
+
+
+def test_planning_prints_a_row_per_model_seed_and_the_oracle_ratio():
+    def seed(i, energy):
+        return {"model_seed": i, "failures": {"10cm": 0, "5cm": i, "1cm": 2 * i}, "mean_energy": energy}
+
+    summary = {
+        "variants": {"+T+C": {"per_seed": [seed(0, 0.5), seed(1, 0.625)]}, "oracle": {"per_seed": [seed(0, 0.4)]}},
+        "energy_vs_oracle_+T+C": {"ratio": 1.2, "ci95": [1.1, 1.3], "n_tasks": 140},
+    }
+    lines = planning_seed_lines(summary).splitlines()
+    assert lines[0] == "per model seed:"
+    assert [line.split() for line in lines[3:5]] == [["+T+C", "0", "0/0/0", "0.500"], ["+T+C", "1", "0/1/2", "0.625"]]
+    assert lines[5] == "+T+C / oracle energy: 1.200 [1.100, 1.300] on 140 tasks both solve"
+    one = {"variants": {"+T+C": {"per_seed": [seed(0, 0.5)]}}}
+    assert planning_seed_lines(one) == ""
 
 
 def test_planning_variants_are_a_comma_list(capsys):
