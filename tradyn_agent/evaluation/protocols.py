@@ -287,9 +287,9 @@ def evaluate_planning(
         preset = default_preset(cost)
     cfg = get_preset(preset)
     resolve_cost(cost, ensemble_std_weight=ensemble_std_weight)  # a bad name or weight fails here, before any planning
-    common = {**taskset.describe(), "preset": dataclasses.asdict(cfg), "env": env_kwargs, "cost": cost}
-    if ensemble_std_weight:  # recorded only where set, so runs stored before it existed still match
-        common["ensemble_std_weight"] = float(ensemble_std_weight)
+    # the weight is recorded only where set, so runs stored before it existed still match
+    weight = {"ensemble_std_weight": float(ensemble_std_weight)} if ensemble_std_weight else {}
+    common = {**taskset.describe(), "preset": dataclasses.asdict(cfg), "env": env_kwargs, "cost": cost, **weight}
     jobs: list[tuple[str, int, Callable, bool, dict]] = []
     for key, tag in (("no-lookup", "-T"), ("lookup", "+T")):
         for i, model in enumerate(models.get(key, [])):
@@ -321,7 +321,6 @@ def evaluate_planning(
             with atomic_path(path) as tmp, open(tmp, "wb") as f:  # a run file is complete or absent
                 np.savez(f, config=np.array(key), **res)
             results[(variant, i)] = res
-    weight = {"ensemble_std_weight": float(ensemble_std_weight)} if ensemble_std_weight else {}
     provenance = run_metadata(models, taskset, preset, env=env_kwargs, bf16=bf16, cost=cost, **weight)
     return summarize_planning(results, out, taskset, provenance)
 
@@ -356,8 +355,10 @@ def summarize_planning(
                 w.writerow([v, i, k, f"{d:.6f}", f"{e:.6f}"])
     summary: dict = {**taskset.describe(), "variants": {}}
     energies, distances = {}, {}  # variant -> (model seeds, tasks)
+    model_seeds = {}  # variant -> its model seeds, in the rows' order
     for v in variants:
         seeds = [(i, r) for (vv, i), r in sorted(results.items()) if vv == v]
+        model_seeds[v] = [i for i, _ in seeds]
         if len({len(r["final_distance"]) for _, r in seeds}) > 1:
             raise ValueError(f"the runs of variant {v!r} hold different task counts; plan every seed on one task set")
         d = np.stack([r["final_distance"] for _, r in seeds])
@@ -397,7 +398,7 @@ def summarize_planning(
             summary["energy_vs_oracle_+T+C"] = {"ratio": ratio, "ci95": [low, high], "n_tasks": int(both.sum())}
             if len(mpc) > 1:
                 per_seed = []
-                for (_, i), e, d in zip(sorted(k for k in results if k[0] == "+T+C"), mpc, mpc_d, strict=True):
+                for i, e, d in zip(model_seeds["+T+C"], mpc, mpc_d, strict=True):
                     own = (d <= 0.05) & oracle_ok
                     r, lo, hi = ratio_of_means_ci(e[own], oracle[own]) if own.any() else (math.nan,) * 3
                     per_seed.append({"model_seed": i, "ratio": r, "ci95": [lo, hi], "n_tasks": int(own.sum())})
