@@ -16,7 +16,7 @@ penalty added to :class:`PaperCost` competes with these two, not with metres (se
 
 from __future__ import annotations
 
-import math
+import numbers
 from collections.abc import Mapping
 from typing import Protocol, runtime_checkable
 
@@ -26,6 +26,7 @@ from tradyn_agent.configs import COST_NAMES as COST_NAMES  # re-exported
 from tradyn_agent.configs import COST_PRESETS as COST_PRESETS  # re-exported
 from tradyn_agent.planning.envaccess import env_config
 from tradyn_agent.planning.optimizer import members_aggregate, planning_cost, throttle_energy, zscore
+from tradyn_env.checks import nonneg_float
 from tradyn_env.env import step_reward
 from tradyn_env.task import REWARD_SETTINGS, EnvConfig, reward_settings
 
@@ -61,12 +62,11 @@ def goal_distances(states: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:
 
 
 def check_std_weight(value: object) -> float:
-    """``ensemble_std_weight`` checked: a finite real number >= 0, returned as a float."""
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    """``ensemble_std_weight`` checked: a finite real number >= 0, returned as a float (a value
+    that is not a real number is a TypeError, as the env's checks have it)."""
+    if isinstance(value, bool) or not isinstance(value, numbers.Real):
         raise TypeError(f"ensemble_std_weight must be a real number >= 0, got {value!r}")
-    if not math.isfinite(value) or value < 0:
-        raise ValueError(f"ensemble_std_weight must be a finite number >= 0, got {value!r}")
-    return float(value)
+    return float(nonneg_float("ensemble_std_weight", value))
 
 
 class PaperCost:

@@ -171,9 +171,9 @@ def test_pessimistic_ensemble_costs_add_the_members_spread():
 @pytest.mark.parametrize(
     ("weight", "exc", "match"),
     [
-        (-0.5, ValueError, "finite number >= 0, got -0.5"),
-        (float("nan"), ValueError, "finite number >= 0, got nan"),
-        (float("inf"), ValueError, "finite number >= 0, got inf"),
+        (-0.5, ValueError, "finite and >= 0, got -0.5"),
+        (float("nan"), ValueError, "finite and >= 0, got nan"),
+        (float("inf"), ValueError, "finite and >= 0, got inf"),
         ("1", TypeError, "real number >= 0, got '1'"),
         (True, TypeError, "real number >= 0, got True"),
     ],
