@@ -200,7 +200,7 @@ def ratio_of_means_ci(a: np.ndarray, b: np.ndarray, reps: int = 10_000, seed: in
 
 
 def model_policy_factory(
-    model: TradynModel,
+    model: TradynModel | Sequence[TradynModel],
     calibrate: bool,
     preset: str | PlannerConfig,
     seed: int,

@@ -252,7 +252,8 @@ def _baseline(algo: str, records: list[dict[str, Any]]) -> tuple[AgentRuns, Curv
 
 
 def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | None, tuple[str, int, int], str | None]:
-    """A variant's row from its shards (None when they do not cover the task set, with the reason)."""
+    """A variant's row from its shards, one run per model (the seeds of one recipe are runs of one
+    row); None when some model's shards do not cover the task set, with the reason."""
     first = records[0]
     for r in records[1:]:
         for key in _PLANNING_KEYS:
@@ -268,50 +269,91 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
             )
     n_tasks = int(first["config"]["n_tasks"])
     taskset = (first["result"]["split"], int(first["result"]["seed"]), n_tasks)
-    owner: dict[int, str] = {}
-    distance, energy = np.full(n_tasks, np.nan), np.full(n_tasks, np.nan)
+    by_model: dict[Any, list[dict[str, Any]]] = {}
     for r in records:
-        res = r["result"]
-        for i, d, e in zip(res["task_indices"], res["final_distance"], res["energy"], strict=True):
-            if i in owner:
-                raise ValueError(
-                    f"planning shards {owner[i]!r} and {r['job']!r} of variant {variant!r} both hold task {i}; "
-                    "shards of a variant must not overlap"
-                )
-            owner[i] = r["job"]
-            distance[i], energy[i] = d, e
-    names = tuple(r["job"] for r in records)
-    if len(owner) != n_tasks:
-        return None, taskset, f"{variant}: its done shards {list(names)} cover {len(owner)} of {n_tasks} tasks"
-    model = first["result"]["model"]
+        model = r["result"]["model"]
+        by_model.setdefault(tuple(model) if isinstance(model, list) else model, []).append(r)
+    models = [shards[0]["result"]["model"] for shards in by_model.values()]
+    weight = first["result"].get("ensemble_std_weight", 0.0)
     recorded = first["result"].get("model_recipe")  # None: recorded without one, or none known
     recipe_name = recorded["name"] if recorded else None
+    shown = next((m for m in models if m == DEFAULT_MODELS.get(variant[:2])), models[0])  # a run's model names the row
+    name = _planning_name(variant, first["result"].get("cost"), shown, recipe_name, weight)
+    distance, energy = np.full((len(by_model), n_tasks), np.nan), np.full((len(by_model), n_tasks), np.nan)
+    for run, shards in enumerate(by_model.values()):
+        owner: dict[int, str] = {}
+        for r in shards:
+            res = r["result"]
+            for i, d, e in zip(res["task_indices"], res["final_distance"], res["energy"], strict=True):
+                if i in owner:
+                    raise ValueError(
+                        f"planning shards {owner[i]!r} and {r['job']!r} of variant {variant!r} both hold task {i} "
+                        "with one model; shards of a variant must not overlap"
+                    )
+                owner[i] = r["job"]
+                distance[run, i], energy[run, i] = d, e
+        if len(owner) != n_tasks:
+            done = [r["job"] for r in shards]
+            return None, taskset, f"{name}: its done shards {done} cover {len(owner)} of {n_tasks} tasks"
     row = AgentRuns(
-        name=_planning_name(variant, first["result"].get("cost"), model, recipe_name),
-        family=_planning_name(variant, first["result"].get("cost")),
-        success=_success(distance)[None],
-        energy=energy[None],
-        returns=_returns(distance, energy, start_distances(*taskset))[None],
-        jobs=names,
-        dataset_env_steps=recorded["env_steps"] if recorded else (None if model is None else recipe_env_steps(model)),
+        name=name,
+        family=_planning_name(variant, first["result"].get("cost"), members=_members(shown), std_weight=weight),
+        success=_success(distance),
+        energy=energy,
+        returns=_returns(distance, energy, start_distances(*taskset)),
+        jobs=tuple(r["job"] for r in records),
+        dataset_env_steps=recorded["env_steps"]
+        if recorded
+        else (recipe_env_steps(shown) if isinstance(shown, str) else None),
         cpu_seconds=_cpu_seconds(records),
-        decision_time_s=sum(r["result"]["seconds"] for r in records) / (n_tasks * EPISODE_STEPS),
+        decision_time_s=sum(r["result"]["seconds"] for r in records) / (len(by_model) * n_tasks * EPISODE_STEPS),
         batched=True,
     )
     return row, taskset, None
 
 
-def _planning_name(variant: str, cost: str | None, model: str | None = None, recipe: str | None = None) -> str:
+def _run_group(result: dict[str, Any]) -> Any:
+    """What makes planning runs the runs of one row: one model's recipe (its seeds are runs), or
+    else the model (a file of unknown recipe, or an ensemble's members)."""
+    model, recorded = result["model"], result.get("model_recipe")
+    if isinstance(model, list):
+        return tuple(model)
+    return ("recipe", recorded["sha256"]) if recorded else model
+
+
+def _members(model: str | list[str] | None) -> int:
+    """How many models a planning job planned with (a list: an ensemble; None: the oracle, 0)."""
+    return len(model) if isinstance(model, list) else int(model is not None)
+
+
+def _planning_name(
+    variant: str,
+    cost: str | None,
+    model: str | list[str] | None = None,
+    recipe: str | None = None,
+    std_weight: float = 0.0,
+    members: int | None = None,
+) -> str:
     """The table's name of a planning variant: the reward cost is the benchmark's; the paper
     cost gets a tag (MPC with ``cost="paper"`` is a row of its own). Results that record no cost
     (made before jobs had the field; they planned with the paper's) keep the variant's name. A
     model other than the variant's shipped default is named in brackets: its recipe's name, or
-    else its file."""
+    else its file. An ensemble (``model`` a list, or ``members`` > 1 for a name without the
+    model's label) is named with its size and, for a pessimistic cost, its std weight."""
     name = "oracle" if variant == "oracle" else f"MPC {variant}"
-    if model is not None and model != DEFAULT_MODELS.get(variant[:2]):
-        label = recipe or (model if model in PRETRAINED else "/".join(Path(model).parts[-3:]))
-        name += f" [{label}]"
+    members = _members(model) if members is None else members
+    if members > 1:
+        name += f" ensemble of {members}" + (f" (mean + {std_weight:g} std)" if std_weight else "")
+    if isinstance(model, list):
+        name += f" [{recipe or ', '.join(_model_label(m) for m in model)}]"
+    elif model is not None and model != DEFAULT_MODELS.get(variant[:2]):
+        name += f" [{recipe or _model_label(model)}]"
     return f"{name} (paper cost)" if cost == "paper" else name
+
+
+def _model_label(model: str) -> str:
+    """A shipped model's name, or a model file's last three path parts."""
+    return model if model in PRETRAINED else "/".join(Path(model).parts[-3:])
 
 
 def _read(reader: Callable[[str, list[dict[str, Any]]], Any], group: str, records: list[dict[str, Any]]) -> Any:
@@ -369,13 +411,14 @@ def load_results(out: str | Path | Sequence[str | Path], random: bool = True) ->
             if status.status == "done":
                 records.append(json.loads((status.folder / RESULT_FILE).read_text()))
     baselines: dict[str, list[dict]] = {}
-    planning: dict[tuple[str, str | None, str | None], list[dict]] = {}  # a cost or a model is a row of its own
+    planning: dict[tuple, list[dict]] = {}  # a cost, a model or an ensemble's aggregation is a row of its own
     for r in records:
         if r["kind"] == "baseline":
             baselines.setdefault(r["result"]["algo"], []).append(r)
         elif r["kind"] == "planning":
             res = r["result"]
-            planning.setdefault((res["variant"], res.get("cost"), res["model"]), []).append(r)
+            key = (res["variant"], res.get("cost"), _run_group(res), res.get("ensemble_std_weight", 0.0))
+            planning.setdefault(key, []).append(r)
     if not baselines and not planning:
         described = ", ".join(str(o) for o in outs)
         raise ValueError(f"{described} has no done baseline or planning job ({counts})")
@@ -389,7 +432,7 @@ def load_results(out: str | Path | Sequence[str | Path], random: bool = True) ->
         agents[algo] = row
         tasksets.setdefault(taskset, []).append(algo)
         curve_tasks.setdefault(n_curve, []).append(algo)
-    for (variant, _, _), shards in planning.items():
+    for (variant, *_), shards in planning.items():
         row, taskset, why = _read(_planning, variant, shards)
         if row is None:
             left_out.append(why)

@@ -30,7 +30,7 @@ import tradyn_env  # noqa: F401 - registers TerrainUnicycle-v0 in every worker t
 from tradyn_agent.infra.files import write_json
 from tradyn_agent.infra.interrupts import JobInterrupted
 from tradyn_agent.infra.provenance import machine_description, run_metadata
-from tradyn_env.checks import NonNegInt, PositiveInt, declared_check
+from tradyn_env.checks import NonNegFloat, NonNegInt, PositiveInt, declared_check
 
 RESULT_FILE = "result.json"
 ERROR_FILE = "error.json"
@@ -344,27 +344,55 @@ def _planner(config: dict[str, Any]):
         raise ValueError(f"field 'planner': {exc}") from None
 
 
+def _resolve_model(model: str, base_dir: Path) -> str:
+    """A shipped model's name as it is, or a model file resolved against ``base_dir``."""
+    from tradyn_agent.model.pretrained import PRETRAINED
+
+    if model in PRETRAINED:
+        return model
+    path = Path(model) if Path(model).is_absolute() else base_dir / model
+    if not path.is_file():
+        raise ValueError(f"field 'model' must be a shipped model {sorted(PRETRAINED)} or a model file, got {model!r}")
+    return str(path.resolve())
+
+
+def _resolve_members(members: list[Any], base_dir: Path) -> list[str]:
+    """An ensemble's members (:func:`_resolve_model` each): at least two, each once."""
+    if len(members) < 2:
+        raise ValueError(f"field 'model' as a list is an ensemble and needs at least 2 members, got {members!r}")
+    for member in members:
+        if not isinstance(member, str):
+            raise TypeError(f"field 'model': an ensemble's members must be names or files (str), got {member!r}")
+    resolved = [_resolve_model(m, base_dir) for m in members]
+    repeated = sorted({m for m in resolved if resolved.count(m) > 1})
+    if repeated:
+        raise ValueError(f"field 'model': an ensemble names each member once, got {repeated} more than once")
+    return resolved
+
+
 def _prepare_planning(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
     from tradyn_agent.evaluation.protocols import PLANNING_VARIANTS
-    from tradyn_agent.model.pretrained import PRETRAINED
     from tradyn_env.tasks import check_split
 
     variant = config["variant"]
     if variant not in PLANNING_VARIANTS:
         raise ValueError(f"field 'variant' must be one of {list(PLANNING_VARIANTS)}, got {variant!r}")
     model = config["model"]
+    weight = config["ensemble_std_weight"]
     if variant == "oracle":
         if model is not None:
             raise ValueError("field 'model' must be absent for variant 'oracle' (it plans on the true simulator)")
     elif model is None:
         config["model"] = DEFAULT_MODELS[variant[:2]]
-    elif model not in PRETRAINED:
-        path = Path(model) if Path(model).is_absolute() else base_dir / model
-        if not path.is_file():
-            raise ValueError(
-                f"field 'model' must be a shipped model {sorted(PRETRAINED)} or a model file, got {model!r}"
-            )
-        config["model"] = str(path.resolve())
+    elif isinstance(model, str):
+        config["model"] = _resolve_model(model, base_dir)
+    else:
+        config["model"] = _resolve_members(model, base_dir)
+    if weight and not isinstance(config["model"], list):
+        raise ValueError(
+            f"field 'ensemble_std_weight' ({weight!r}) weighs the spread over an ensemble's members; "
+            "this job plans with one model (give 'model' a list of members, or leave the weight out)"
+        )
     check_split(config["split"])
     _check_reward_mode(config)
     from tradyn_agent.configs import COST_NAMES
@@ -386,12 +414,15 @@ def _prepare_planning(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
     return config
 
 
-def _model_recipe_record(model: str) -> dict[str, Any] | None:
+def _model_recipe_record(model: str | list[str]) -> dict[str, Any] | None:
     """The recipe a model was made from (name, sha256, env steps of its datasets), or None where
-    :func:`~tradyn_agent.training.recipes.model_recipe` cannot tell; recorded so that reports need not find
-    the model file again."""
+    :func:`~tradyn_agent.training.recipes.model_recipe` cannot tell; for an ensemble, its members'
+    one recipe (None where they differ). Recorded so that reports need not find the model file again."""
     from tradyn_agent.training.recipes import model_recipe
 
+    if isinstance(model, list):
+        records = [_model_recipe_record(m) for m in model]
+        return records[0] if all(r == records[0] for r in records) else None
     recipe = model_recipe(model)
     if recipe is None:
         return None
@@ -411,8 +442,16 @@ def _run_planning(config: dict[str, Any], folder: Path) -> dict[str, Any]:
     if variant == "oracle":
         factory = oracle_factory(planner, config["planner_seed"], cost)
     else:
-        model = load_model(config["model"])
-        factory = model_policy_factory(model, calibrate, planner, config["planner_seed"], cost=cost)
+        model = config["model"]
+        loaded = [load_model(m) for m in model] if isinstance(model, list) else load_model(model)
+        factory = model_policy_factory(
+            loaded,
+            calibrate,
+            planner,
+            config["planner_seed"],
+            cost=cost,
+            ensemble_std_weight=config["ensemble_std_weight"],
+        )
     res = run_planning(factory, taskset, calibrate, progress=False, reward_mode=config["reward_mode"])
     return {
         "variant": variant,
@@ -423,6 +462,7 @@ def _run_planning(config: dict[str, Any], folder: Path) -> dict[str, Any]:
         "seed": config["seed"],
         "task_indices": list(range(start, stop)),
         "cost": cost,
+        "ensemble_std_weight": config["ensemble_std_weight"],
         "reward_mode": config["reward_mode"],
         "final_distance": res["final_distance"].tolist(),
         "energy": res["energy"].tolist(),
@@ -437,7 +477,11 @@ register_kind(
         "planning",
         {
             "variant": Field(str, help="-T-C, -T+C, +T-C, +T+C or oracle"),
-            "model": Field((str, type(None)), None, help="shipped model name or model file (default by variant)"),
+            "model": Field(
+                (str, list, type(None)),
+                None,
+                help="shipped model name or model file (default by variant), or a list of them (an ensemble)",
+            ),
             "preset": Field(str, "fast", help="planner preset"),
             "planner": Field(dict, {}, help="PlannerConfig fields replacing the preset's"),
             "split": Field(str, "test"),
@@ -448,6 +492,12 @@ register_kind(
             "cost": Field(str, "paper", help="planning cost: paper, or reward (minus the return under reward_mode)"),
             "reward_mode": Field(
                 str, "terminal", help="the env's reward (scored return; the reward cost plans for it)"
+            ),
+            "ensemble_std_weight": Field(
+                float,
+                0.0,
+                help="an ensemble's cost: the members' mean + this x their std (0: the mean)",
+                check=NonNegFloat,
             ),
         },
         _run_planning,

@@ -20,7 +20,7 @@ from tqdm.auto import tqdm
 
 from tradyn_agent.infra.interrupts import JobInterrupted, stop_on_signals, stop_requested, stop_signal
 from tradyn_agent.sweeps.executors import EXECUTORS, import_ray, run_local, run_ray
-from tradyn_agent.sweeps.jobs import ERROR_FILE, RESULT_FILE, write_json
+from tradyn_agent.sweeps.jobs import ERROR_FILE, KINDS, RESULT_FILE, write_json
 from tradyn_agent.sweeps.spec import JobSpec, load_sweep
 from tradyn_env.checks import positive_int
 
@@ -81,6 +81,7 @@ def _check_reclaim(out: Path, previous: dict[str, Any], sweep_path: Path, sha256
     old = {job["name"]: _relocated(job, str(moved_from), str(sweep_path.parent)) for job in previous.get("jobs", [])}
     new = {job.name: json.loads(json.dumps(asdict(job))) for job in jobs}
     done = [name for name in old if (job_folder(out, name) / RESULT_FILE).is_file()]
+    old = {name: _with_new_defaults(job, new.get(name)) for name, job in old.items()}
     changed = [name for name in done if new.get(name) != old[name]]
     if changed:
         raise ValueError(
@@ -98,6 +99,21 @@ def _check_reclaim(out: Path, previous: dict[str, Any], sweep_path: Path, sha256
     for name in stale:
         (job_folder(out, name) / ERROR_FILE).unlink(missing_ok=True)
         job_folder(out, name).rmdir()
+
+
+def _with_new_defaults(old: dict[str, Any], new: dict[str, Any] | None) -> dict[str, Any]:
+    """The recorded job ``old`` with the fields that its kind gained since, where ``new`` (the same
+    job in the new file) holds their defaults: a field added to a kind with a default that keeps
+    what jobs did (e.g. ``ensemble_std_weight = 0``) changes no recorded job."""
+    if new is None or new.get("kind") != old.get("kind") or old.get("kind") not in KINDS:
+        return old
+    fields = KINDS[old["kind"]].fields
+    added = {
+        key: value
+        for key, value in new["config"].items()
+        if key not in old["config"] and key in fields and not fields[key].required and value == fields[key].default
+    }
+    return {**old, "config": {**old["config"], **added}} if added else old
 
 
 def _relocated(value: Any, old_base: str, new_base: str) -> Any:

@@ -139,7 +139,7 @@ def test_results_and_aggregates_by_hand(sweep_out):
     assert results.counts == {"done": 10, "failed": 1, "pending": 1}
     assert list(results.agents) == ["sac", "ppo", REFERENCE, "oracle", f"{REFERENCE} (paper cost)"]
     assert results.tasks == ("test", 0, N_TASKS) and results.curve_tasks == CURVE_TASKS
-    assert results.left_out == ["-T-C: its done shards ['plan-T-C-tasks0'] cover 4 of 8 tasks"]
+    assert results.left_out == ["MPC -T-C [tradyn]: its done shards ['plan-T-C-tasks0'] cover 4 of 8 tasks"]
     sac, mpc = results.agents["sac"], results.agents[REFERENCE]
     np.testing.assert_array_equal(sac.success, SAC_SUCCESS)  # 5 cm exactly is a failure
     np.testing.assert_array_equal(mpc.success, [MPC_SUCCESS])
@@ -186,7 +186,10 @@ def test_cli_writes_table_and_figure_next_to_the_report(sweep_out, tmp_path, cap
     monkeypatch.chdir(here)  # by default the report goes to the current folder, not into the results
     assert main(["sweep", "report", str(sweep_out), "--reps", "300"]) == 0
     printed = capsys.readouterr().out
-    assert "10 of 12 jobs done; left out: 1 failed, 1 pending" in printed and "-T-C: its done shards" in printed
+    assert (
+        "10 of 12 jobs done; left out: 1 failed, 1 pending" in printed
+        and "MPC -T-C [tradyn]: its done shards" in printed
+    )
     assert sorted(p.name for p in sweep_out.iterdir()) == ["jobs", "sweep.json"]
     text = (here / "sweep-report.md").read_text()
     assert (here / "sweep-report-learning-curves.png").stat().st_size > 0
@@ -371,3 +374,36 @@ def test_models_of_other_data_sizes_are_points_of_one_curve_beside_the_baselines
     assert "Sweeps `baselines.toml` (sha256 abababababab) + `baselines.toml` (sha256 abababababab)" in text
     with pytest.raises(ValueError, match="job 'plan-data1e3' is in both"):
         load_results([curve_out, curve_out], random=False)
+
+
+def test_seeds_of_one_recipe_are_runs_of_one_row_and_an_ensemble_is_a_row_of_its_own(sweep_out, tmp_path):
+    """Models of one recipe (its seeds) pool into one row, one run per model, whatever their shards;
+    an ensemble of them is a row of its own, named by its size and std weight, off the single
+    models' curve; a seed whose shards miss tasks leaves the row out, naming them."""
+    recipe = {"name": "tradyn-data1e3", "sha256": "cd" * 32, "env_steps": 1000}
+
+    def run(start: int, stop: int, success: list[int], model: str | list[str], seconds: float, **extra) -> dict:
+        result = _planning("+T+C", start, stop, success, [1.0 + start] * N_TASKS, seconds)
+        return result | {"model": model, "model_recipe": recipe, **extra}
+
+    seed1, seed2 = "/runs/recipes/jobs/seed1/model.safetensors", "/runs/recipes/jobs/seed2/model.safetensors"
+    ones, halves = [1] * N_TASKS, [1, 0] * (N_TASKS // 2)
+    jobs = {
+        "s1": ("planning", run(0, 8, ones, seed1, 4.0), 60.0),
+        "s2-a": ("planning", run(0, 4, halves, seed2, 2.0), 30.0),
+        "s2-b": ("planning", run(4, 8, halves, seed2, 2.0), 30.0),
+        "ens": ("planning", run(0, 8, ones, [seed1, seed2], 16.0, ensemble_std_weight=1.0), 120.0),
+    }
+    results = load_results([sweep_out, _write_sweep(tmp_path / "seeds", jobs)], random=False)
+    pooled = results.agents[f"{REFERENCE} [tradyn-data1e3]"]
+    assert pooled.jobs == ("s1", "s2-a", "s2-b") and pooled.family == REFERENCE
+    np.testing.assert_array_equal(pooled.success, [ones, halves])
+    np.testing.assert_array_equal(pooled.energy[1], [1.0] * 4 + [5.0] * 4)
+    assert pooled.decision_time_s == pytest.approx(8.0 / (2 * N_TASKS * 50))
+    ensemble = results.agents[f"{REFERENCE} ensemble of 2 (mean + 1 std) [tradyn-data1e3]"]
+    assert ensemble.success.shape == (1, N_TASKS) and ensemble.family == f"{REFERENCE} ensemble of 2 (mean + 1 std)"
+    assert ensemble.name not in [p.name for p in model_points(results)]
+    del jobs["s2-b"]
+    partial = load_results([sweep_out, _write_sweep(tmp_path / "partial", jobs)], random=False)
+    assert f"{REFERENCE} [tradyn-data1e3]" not in partial.agents
+    assert f"{REFERENCE} [tradyn-data1e3]: its done shards ['s2-a'] cover 4 of 8 tasks" in partial.left_out

@@ -202,6 +202,33 @@ def test_an_edited_sweep_file_takes_over_its_folder_if_it_keeps_the_done_jobs(tm
         run_sweep(_write(tmp_path, _job_table("a", "+T-C", "broken.safetensors"), "r.toml"), out, progress=False)
 
 
+def test_a_field_added_to_a_kind_with_its_default_changes_no_done_job(tmp_path, monkeypatch):
+    """A sweep folder recorded before a kind gained a field (here ``ensemble_std_weight``) keeps its
+    done jobs when an edited file adds jobs: the new field at its default is what they did. The
+    same field set to another value is a change."""
+    from tradyn_agent.sweeps import runner
+
+    monkeypatch.setattr(runner, "run_local", lambda todo, *a, **k: (o for o in ()))  # nothing runs
+    ensemble = _job_table("a", "+T+C", "x").replace('model = "x"', 'model = ["tradyn", "tradyn-no-lookup"]')
+    out = tmp_path / "out"
+
+    def record_as_before_the_field():
+        record = json.loads((out / "sweep.json").read_text())
+        del record["jobs"][0]["config"]["ensemble_std_weight"]
+        (out / "sweep.json").write_text(json.dumps(record))
+
+    run_sweep(_write(tmp_path, ensemble), out, progress=False)
+    record_as_before_the_field()
+    (out / "jobs" / "a").mkdir(parents=True)
+    (out / "jobs" / "a" / "result.json").write_text("{}")
+    run_sweep(_write(tmp_path, ensemble + _job_table("b", "oracle"), "g.toml"), out, progress=False)
+    assert [j["name"] for j in json.loads((out / "sweep.json").read_text())["jobs"]] == ["a", "b"]
+    record_as_before_the_field()
+    weighted = ensemble + "ensemble_std_weight = 1.0\n" + _job_table("b", "oracle")
+    with pytest.raises(ValueError, match=r"its done jobs \['a'\] are changed or missing"):
+        run_sweep(_write(tmp_path, weighted, "w.toml"), out, progress=False)
+
+
 def test_hyperparams_are_checked_when_the_file_is_read(tmp_path, capsys):
     job = 'kind = "baseline"\nalgo = "sac"\ntotal_timesteps = 10\ncheckpoints = 1\n'
     sweep = _write(tmp_path, f"[[job]]\n{job}hyperparams = {{ learning_startz = 1 }}\n")
@@ -274,6 +301,29 @@ BAD = [  # (sweep file, parts of the error message)
         '[[grid]]\nkind = "planning"\nname = "p{seed}"\nvariant = "oracle"\nvary = { seed = [0, "1"] }\n',
         ["job 'p1'", "'seed' must be int"],
     ),
+    # An ensemble: a list of at least two distinct members; its std weight only with one.
+    (f'[[job]]\n{_PLAN}variant = "+T+C"\nmodel = ["tradyn"]\n', ["job 'p'", "needs at least 2 members"]),
+    (f'[[job]]\n{_PLAN}variant = "+T+C"\nmodel = ["tradyn", 3]\n', ["job 'p'", "names or files (str), got 3"]),
+    (
+        f'[[job]]\n{_PLAN}variant = "+T+C"\nmodel = ["tradyn", "tradyn"]\n',
+        ["job 'p'", "each member once, got ['tradyn'] more than once"],
+    ),
+    (
+        f'[[job]]\n{_PLAN}variant = "+T+C"\nmodel = ["tradyn", "nowhere.safetensors"]\n',
+        ["job 'p'", "field 'model'", "nowhere"],
+    ),
+    (
+        f'[[job]]\n{_PLAN}variant = "+T+C"\nensemble_std_weight = 1\n',
+        ["job 'p'", "'ensemble_std_weight' (1.0) weighs the spread", "plans with one model"],
+    ),
+    (
+        f'[[job]]\n{_PLAN}variant = "oracle"\nensemble_std_weight = 0.5\n',
+        ["job 'p'", "'ensemble_std_weight' (0.5)"],
+    ),
+    (
+        f'[[job]]\n{_PLAN}variant = "+T+C"\nmodel = ["tradyn", "tradyn-no-lookup"]\nensemble_std_weight = -1\n',
+        ["job 'p'", "field 'ensemble_std_weight' must be finite and >= 0, got -1"],
+    ),
     ("[job]\n", ["'job' must be an array of tables"]),
     ("[sweeps]\n", ["unknown top-level key(s) ['sweeps']"]),
     ("", ["the sweep has no jobs"]),
@@ -306,6 +356,29 @@ def test_grid_expands_in_order_with_templated_names(tmp_path):
     assert [j.config["seed"] for j in sweep.jobs] == [0, 1, 0, 1]
     assert sweep.jobs[2].config["model"] == "tradyn" and sweep.jobs[0].config["model"] is None
     assert sweep.jobs[1].config["planner_seed"] == 1  # default: the task-set seed
+
+
+def test_an_ensemble_job_plans_with_its_members_and_records_them(smoke_local, tmp_path):
+    """A planning job whose ``model`` is a list plans with those members as one ensemble, under its
+    std weight; the result records both, and the report names the row by its size and weight."""
+    from tradyn_agent.reports.benchmark import load_results
+
+    tiny = smoke_local / "jobs" / "recipe-tiny" / _results(smoke_local)["recipe-tiny"]["result"]["model"]
+    shutil.copy(tiny, tmp_path / "tiny.safetensors")
+    sweep = _write(
+        tmp_path,
+        f'[[job]]\n{_PLAN}variant = "+T+C"\nmodel = ["tradyn", "tiny.safetensors"]\nensemble_std_weight = 0.5\n'
+        f"n_tasks = 1\n{TINY_PLANNER}\n",
+    )
+    statuses = run_sweep(sweep, tmp_path / "out", progress=False)
+    assert [s.status for s in statuses] == ["done"], [s.error for s in statuses]
+    result = _results(tmp_path / "out")["p"]["result"]
+    assert result["model"] == ["tradyn", str((tmp_path / "tiny.safetensors").resolve())]
+    assert result["ensemble_std_weight"] == 0.5 and len(result["final_distance"]) == 1
+    assert result["model_recipe"] is None  # the members' recipes differ
+    (name,) = load_results(tmp_path / "out", random=False).agents
+    tiny_label = "/".join((tmp_path / "tiny.safetensors").resolve().parts[-3:])  # a file: its last three parts
+    assert name == f"MPC +T+C ensemble of 2 (mean + 0.5 std) [tradyn, {tiny_label}] (paper cost)"
 
 
 def test_model_file_resolves_against_the_sweep_folder(tmp_path):
