@@ -188,6 +188,21 @@ def planning_seed_lines(summary: dict) -> str:
     return "\n".join(lines)
 
 
+def planning_summary_text(summary: dict) -> str:
+    """A planning summary (:func:`~tradyn_agent.evaluation.protocols.summarize_planning`) as text:
+    per variant its runs, failures, energy, distance and time, then :func:`planning_seed_lines`."""
+    from tradyn_agent.infra.tables import text_table
+
+    rows = [
+        [v, r["runs"], f"{r['failures']['10cm']}/{r['failures']['5cm']}/{r['failures']['1cm']}"]
+        + [f"{r['mean_energy']:.3f}", f"{100 * r['median_final_distance_m']:.2f}", f"{r['seconds_per_run']:.0f}"]
+        for v, r in summary["variants"].items()
+    ]
+    headers = ["variant", "runs", "failures 10/5/1 cm", "mean energy [sum u^2]", "median distance [cm]", "time [s]"]
+    extra = planning_seed_lines(summary)
+    return text_table(headers, rows) + (f"\n{extra}" if extra else "")
+
+
 def cmd_evaluate_planning(args: argparse.Namespace) -> None:
     import json
 
@@ -214,19 +229,8 @@ def cmd_evaluate_planning(args: argparse.Namespace) -> None:
         **_noise_kwargs(args),
         **_reward_kwargs(args),
     )
-    from tradyn_agent.infra.tables import text_table
-
-    rows = [
-        [v, r["runs"], f"{r['failures']['10cm']}/{r['failures']['5cm']}/{r['failures']['1cm']}"]
-        + [f"{r['mean_energy']:.3f}", f"{100 * r['median_final_distance_m']:.2f}", f"{r['seconds_per_run']:.0f}"]
-        for v, r in summary["variants"].items()
-    ]
-    headers = ["variant", "runs", "failures 10/5/1 cm", "mean energy [sum u^2]", "median distance [cm]", "time [s]"]
     print(f"planning on {args.tasks} tasks ({args.split} split, seed {args.seed}), preset {preset}:")
-    print(text_table(headers, rows))
-    extra = planning_seed_lines(summary)
-    if extra:
-        print(extra)
+    print(planning_summary_text(summary))
     if before and set(runs.glob("*.npz")) == before:
         print(f"nothing left to plan: every run was already in {runs}; the summary was rebuilt from them")
     print(f"wrote {args.out}/planning.json, planning.csv and figures")

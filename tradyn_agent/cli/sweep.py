@@ -12,6 +12,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from tradyn_agent.configs import COST_NAMES
 from tradyn_agent.infra.argtypes import positive_int
 from tradyn_agent.sweeps.executors import EXECUTORS
 from tradyn_agent.sweeps.runner import JobStatus, run_sweep, sweep_status
@@ -87,6 +88,15 @@ def _cmd_report(args: argparse.Namespace) -> None:
     runs = {name: agent.success.shape[0] for name, agent in results.agents.items()}
     print(", ".join(f"{name} ({n} run{'s' * (n != 1)})" for name, n in runs.items()))
     print("wrote " + ", ".join(str(p) for p in (md, png) if p is not None))
+    if args.planning_tables:
+        from tradyn_agent.cli.main import planning_summary_text
+        from tradyn_agent.reports.planning_tables import planning_tables
+
+        summary = planning_tables(results, args.planning_tables, args.planning_cost)
+        split, seed, n_tasks = results.tasks
+        print(f"planning tables on {n_tasks} tasks ({split} split, seed {seed}), cost {args.planning_cost}:")
+        print(planning_summary_text(summary))
+        print(f"wrote {args.planning_tables}/planning.json, planning.csv and figures")
 
 
 def _tune_report(args: argparse.Namespace) -> None:
@@ -142,4 +152,17 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     )
     rep.add_argument("--reps", type=positive_int, default=2000, help="bootstrap replicates (default: %(default)s)")
     rep.add_argument("--no-random", action="store_true", help="do not evaluate a random policy on the task set")
+    rep.add_argument(
+        "--planning-tables",
+        metavar="DIR",
+        default=None,
+        help="also write the paper's planning tables (planning.json, planning.csv, figures) of the planning "
+        "jobs into DIR, as `tradyn evaluate planning` does",
+    )
+    rep.add_argument(
+        "--planning-cost",
+        choices=COST_NAMES,
+        default="paper",
+        help="the cost of the planning jobs those tables take (default: %(default)s)",
+    )
     rep.set_defaults(func=_cmd_report)

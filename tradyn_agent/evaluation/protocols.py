@@ -341,7 +341,8 @@ def summarize_planning(
     results: dict[tuple[str, int], dict[str, np.ndarray]], out: Path, taskset: TaskSet, provenance: dict | None = None
 ) -> dict:
     """Write ``planning.csv`` (per task), ``planning.json`` (summary, with ``provenance`` from
-    :func:`~tradyn_agent.infra.provenance.run_metadata`) and figures; returns the summary."""
+    :func:`~tradyn_agent.infra.provenance.run_metadata`) and figures (the trajectories' only where
+    every run holds its ``positions``); returns the summary."""
     import csv
 
     variants = sorted(
@@ -405,7 +406,8 @@ def summarize_planning(
                 summary["energy_vs_oracle_+T+C"]["per_seed"] = per_seed
     summary["provenance"] = provenance if provenance is not None else run_metadata(taskset=taskset)
     (out / "planning.json").write_text(json.dumps(summary, indent=2))
-    _plot("plot_trajectories", results, taskset, out / "planning_trajectories.png")
+    if all("positions" in r for r in results.values()):  # runs joined from sweep jobs keep no trajectories
+        _plot("plot_trajectories", results, taskset, out / "planning_trajectories.png")
     if "comparison" in summary:
         seeds = len({i for _, i in results})
         _plot("plot_comparison", summary["comparison"], out / "planning_comparison.png", _caption(taskset, seeds))

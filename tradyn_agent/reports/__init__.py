@@ -1,2 +1,3 @@
-"""Reports over sweep outputs: the baselines-against-MPC benchmark (:mod:`.benchmark`) and
-hyperparameter studies (:mod:`.tuning`)."""
+"""Reports over sweep outputs: the baselines-against-MPC benchmark (:mod:`.benchmark`), the
+paper's planning tables from planning jobs (:mod:`.planning_tables`) and hyperparameter studies
+(:mod:`.tuning`)."""

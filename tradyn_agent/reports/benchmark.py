@@ -89,6 +89,10 @@ class AgentRuns:
         batched: the decision time is a batched planner's: shard wall time / (tasks x steps).
         family: for planning rows, the name without the model's label (rows of one family differ
             only in their model: points of one curve over dataset sizes); None for others.
+        final_distance: (runs, tasks) final distance to the goal (m); planning rows only.
+        model_seeds: planning rows: each run's model seed (from the model file; None where the
+            job did not record it), in the runs' order.
+        evaluations_per_step: planning rows: model evaluations per control step, mean over jobs.
     """
 
     name: str
@@ -103,6 +107,9 @@ class AgentRuns:
     decision_time_s: float | None = None
     batched: bool = False
     family: str | None = None
+    final_distance: np.ndarray | None = None
+    model_seeds: tuple[int | None, ...] = ()
+    evaluations_per_step: float | None = None
 
 
 @dataclass(frozen=True)
@@ -278,7 +285,7 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
     recorded = first["result"].get("model_recipe")  # None: recorded without one, or none known
     recipe_name = recorded["name"] if recorded else None
     shown = next((m for m in models if m == DEFAULT_MODELS.get(variant[:2])), models[0])  # a run's model names the row
-    name = _planning_name(variant, first["result"].get("cost"), shown, recipe_name, weight)
+    name = planning_name(variant, first["result"].get("cost"), shown, recipe_name, weight)
     distance, energy = np.full((len(by_model), n_tasks), np.nan), np.full((len(by_model), n_tasks), np.nan)
     for run, shards in enumerate(by_model.values()):
         owner: dict[int, str] = {}
@@ -297,7 +304,7 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
             return None, taskset, f"{name}: its done shards {done} cover {len(owner)} of {n_tasks} tasks"
     row = AgentRuns(
         name=name,
-        family=_planning_name(variant, first["result"].get("cost"), members=_members(shown), std_weight=weight),
+        family=planning_name(variant, first["result"].get("cost"), members=_members(shown), std_weight=weight),
         success=_success(distance),
         energy=energy,
         returns=_returns(distance, energy, start_distances(*taskset)),
@@ -308,6 +315,9 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
         cpu_seconds=_cpu_seconds(records),
         decision_time_s=sum(r["result"]["seconds"] for r in records) / (len(by_model) * n_tasks * EPISODE_STEPS),
         batched=True,
+        final_distance=distance,
+        model_seeds=tuple(shards[0]["result"].get("model_seed") for shards in by_model.values()),
+        evaluations_per_step=float(np.mean([r["result"]["evaluations_per_step"] for r in records])),
     )
     return row, taskset, None
 
@@ -326,7 +336,7 @@ def _members(model: str | list[str] | None) -> int:
     return len(model) if isinstance(model, list) else int(model is not None)
 
 
-def _planning_name(
+def planning_name(
     variant: str,
     cost: str | None,
     model: str | list[str] | None = None,

@@ -429,6 +429,15 @@ def _model_recipe_record(model: str | list[str]) -> dict[str, Any] | None:
     return {"name": recipe.name, "sha256": recipe.sha256, "env_steps": recipe.env_steps}
 
 
+def _model_seed(model: Any) -> int | list[int | None] | None:
+    """The training seed a model file records (its ``seed`` metadata), None where it records none;
+    for an ensemble, its members' seeds."""
+    if isinstance(model, list):
+        return [_model_seed(m) for m in model]
+    seed = model.metadata.get("seed")
+    return int(seed) if seed is not None and str(seed).isdigit() else None
+
+
 def _run_planning(config: dict[str, Any], folder: Path) -> dict[str, Any]:
     from tradyn_agent.evaluation.protocols import make_tasks, model_policy_factory, oracle_factory, run_planning
     from tradyn_agent.model.pretrained import load_model
@@ -440,6 +449,7 @@ def _run_planning(config: dict[str, Any], folder: Path) -> dict[str, Any]:
     calibrate = variant.endswith("+C")
     cost = config["cost"]
     if variant == "oracle":
+        loaded = None
         factory = oracle_factory(planner, config["planner_seed"], cost)
     else:
         model = config["model"]
@@ -457,6 +467,7 @@ def _run_planning(config: dict[str, Any], folder: Path) -> dict[str, Any]:
         "variant": variant,
         "model": config["model"],
         "model_recipe": None if variant == "oracle" else _model_recipe_record(config["model"]),
+        "model_seed": None if variant == "oracle" else _model_seed(loaded),
         "planner": dataclasses.asdict(planner),
         "split": config["split"],
         "seed": config["seed"],

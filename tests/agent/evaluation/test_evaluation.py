@@ -112,7 +112,7 @@ def test_planning_with_an_ensemble(tmp_path):
         evaluate_planning({"lookup": [ensemble]}, tmp_path, ensemble_std_weight=1.0, **kw)
     s = evaluate_planning({"lookup": [ensemble]}, tmp_path / "pessimistic", ensemble_std_weight=1.0, **kw)
     assert s["provenance"]["ensemble_std_weight"] == 1.0 and s["variants"]["+T+C"]["runs"] == 2
-    with pytest.raises(ValueError, match="ensemble_std_weight must be a finite and >= 0, got -1"):
+    with pytest.raises(ValueError, match="ensemble_std_weight must be finite and >= 0, got -1"):
         evaluate_planning({"lookup": [ensemble]}, tmp_path / "bad", ensemble_std_weight=-1, **kw)
 
 

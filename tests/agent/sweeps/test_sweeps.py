@@ -376,6 +376,7 @@ def test_an_ensemble_job_plans_with_its_members_and_records_them(smoke_local, tm
     assert result["model"] == ["tradyn", str((tmp_path / "tiny.safetensors").resolve())]
     assert result["ensemble_std_weight"] == 0.5 and len(result["final_distance"]) == 1
     assert result["model_recipe"] is None  # the members' recipes differ
+    assert result["model_seed"] == [0, 1]  # the shipped model's seed and the tiny recipe run's
     (name,) = load_results(tmp_path / "out", random=False).agents
     tiny_label = "/".join((tmp_path / "tiny.safetensors").resolve().parts[-3:])  # a file: its last three parts
     assert name == f"MPC +T+C ensemble of 2 (mean + 0.5 std) [tradyn, {tiny_label}] (paper cost)"
