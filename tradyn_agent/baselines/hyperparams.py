@@ -68,18 +68,23 @@ HYPERPARAMS: dict[str, dict[str, Any]] = {
         "use_sde": False,
         "policy_kwargs": {"net_arch": {"pi": [256, 256], "vf": [256, 256]}, "activation_fn": "tanh"},
     },
+    # TD3: the best of 20 trials of the study in benchmarks/sweeps/tune.toml (trial 16, mean return
+    # 8.77 on the first 50 tasks of tuning/0 at 30,000 env steps), searched on top of rl-zoo3's TD3
+    # Pendulum-v1 preset (lr 1e-3, batch 256, gamma 0.98, train_freq 1, Gaussian noise 0.1,
+    # 400x300). Summary in docs/benchmarks.md, "Tuning".
     "td3": {
         "policy": "MlpPolicy",
-        "learning_rate": 1e-3,  # td3.yml Pendulum-v1
+        "learning_rate": 0.0008848006711550065,
         "buffer_size": 200_000,  # td3.yml Pendulum-v1
         "learning_starts": 1000,  # td3.yml Pendulum-v1 uses 10000; 20 episodes as for SAC
-        "batch_size": 256,  # SB3 default
-        "gamma": 0.98,  # td3.yml Pendulum-v1
-        "train_freq": 1,  # td3.yml Pendulum-v1
-        "gradient_steps": 1,  # td3.yml Pendulum-v1
-        "noise_type": "normal",  # td3.yml Pendulum-v1: Gaussian action noise ...
-        "noise_std": 0.1,  # ... of std 0.1 (actions in [-1, 1])
-        "policy_kwargs": {"net_arch": [400, 300]},  # td3.yml Pendulum-v1
+        "batch_size": 256,
+        "gamma": 0.9797702762546995,
+        "train_freq": 3,
+        "gradient_steps": 3,  # rl-zoo3: one gradient step per env step
+        "noise_type": "normal",  # Gaussian action noise ...
+        "noise_std": 0.45961642297920524,  # ... of this std (actions in [-1, 1])
+        "policy_kwargs": {"net_arch": [64, 64]},
+        "tau": 0.00790747089390727,
     },
     "sac-her": {
         "policy": "MultiInputPolicy",  # dict observations (TerrainUnicycleGoal-v0)

@@ -293,9 +293,11 @@ def _run_baseline(config: dict[str, Any], folder: Path) -> dict[str, Any]:
     final = None
     if config["final_tasks"] is not None:
         final = evaluate_run(algo, seed, train_dir, config["final_tasks"], *evaluation[1:])
+    trained = json.loads((train_dir / f"{algo}_seed{seed}.json").read_text())  # train_baseline's record
     return {
         "algo": algo,
         "seed": seed,
+        "hyperparams": trained["hyperparameters"],  # the preset with the job's entries: what trained
         "eval": {"split": config["eval_split"], "seed": config["eval_seed"]},
         "reward_mode": mode,
         "checkpoints": curve,

@@ -17,6 +17,7 @@ from tradyn_agent.model.network import TradynModel
 
 pytest.importorskip("stable_baselines3")
 
+from tradyn_agent.baselines import HYPERPARAMS  # noqa: E402
 from tradyn_agent.cli import main  # noqa: E402
 from tradyn_agent.sweeps import load_sweep, run_sweep, strip_timings, sweep_status  # noqa: E402
 from tradyn_agent.sweeps.jobs import checkpoint_budgets  # noqa: E402
@@ -57,6 +58,9 @@ def test_smoke_results(smoke_local):
     # The final model's first 3 tasks are the curve's tasks: the last checkpoint scores the same there.
     assert ppo["final"]["per_task"]["final_distance"][:3] == ppo["checkpoints"][-1]["per_task"]["final_distance"]
     assert [c["env_steps"] for c in results["sac-tiny"]["result"]["checkpoints"]] == [100, 150]
+    # What trained: the preset with the job's entries.
+    assert results["sac-tiny"]["result"]["hyperparams"]["batch_size"] == 32
+    assert results["sac-tiny"]["result"]["hyperparams"]["gamma"] == HYPERPARAMS["sac"]["gamma"]
     shard = results["plan-shard"]["result"]
     assert shard["task_indices"] == [1, 2] and len(shard["final_distance"]) == len(shard["energy"]) == 2
     assert results["plan-shard"]["config"]["model"] == "tradyn-no-lookup"  # default of a -T variant
