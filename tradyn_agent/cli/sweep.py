@@ -89,7 +89,7 @@ def _cmd_report(args: argparse.Namespace) -> None:
     print(", ".join(f"{name} ({n} run{'s' * (n != 1)})" for name, n in runs.items()))
     print("wrote " + ", ".join(str(p) for p in (md, png) if p is not None))
     if args.planning_tables:
-        from tradyn_agent.cli.main import planning_summary_text
+        from tradyn_agent.evaluation.summary_text import planning_summary_text
         from tradyn_agent.reports.planning_tables import planning_tables
 
         summary = planning_tables(results, args.planning_tables, args.planning_cost)

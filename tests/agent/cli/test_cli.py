@@ -8,7 +8,7 @@ import pytest
 from conftest import shipped
 
 from tradyn_agent.cli import build_parser, main
-from tradyn_agent.cli.main import planning_seed_lines
+from tradyn_agent.evaluation.summary_text import planning_seed_lines
 
 COMMANDS = [
     [],
