@@ -304,7 +304,7 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
             return None, taskset, f"{name}: its done shards {done} cover {len(owner)} of {n_tasks} tasks"
     row = AgentRuns(
         name=name,
-        family=planning_name(variant, first["result"].get("cost"), members=_members(shown), std_weight=weight),
+        family=_planning_family(variant, first["result"].get("cost"), _members(shown), weight),
         success=_success(distance),
         energy=energy,
         returns=_returns(distance, energy, start_distances(*taskset)),
@@ -342,22 +342,29 @@ def planning_name(
     model: str | list[str] | None = None,
     recipe: str | None = None,
     std_weight: float = 0.0,
-    members: int | None = None,
 ) -> str:
     """The table's name of a planning variant: the reward cost is the benchmark's; the paper
     cost gets a tag (MPC with ``cost="paper"`` is a row of its own). Results that record no cost
     (made before jobs had the field; they planned with the paper's) keep the variant's name. A
     model other than the variant's shipped default is named in brackets: its recipe's name, or
-    else its file. An ensemble (``model`` a list, or ``members`` > 1 for a name without the
-    model's label) is named with its size and, for a pessimistic cost, its std weight."""
+    else its file. An ensemble (``model`` a list) is named with its size and, for a pessimistic
+    cost, its std weight."""
+    label = None
+    if isinstance(model, list):
+        label = recipe or ", ".join(_model_label(m) for m in model)
+    elif model is not None and model != DEFAULT_MODELS.get(variant[:2]):
+        label = recipe or _model_label(model)
+    return _planning_family(variant, cost, _members(model), std_weight, label)
+
+
+def _planning_family(variant: str, cost: str | None, members: int, std_weight: float, label: str | None = None) -> str:
+    """:func:`planning_name` of ``members`` models, with ``label`` in brackets when given; without
+    it, the name of the rows that share a curve (one variant, cost and ensemble size)."""
     name = "oracle" if variant == "oracle" else f"MPC {variant}"
-    members = _members(model) if members is None else members
     if members > 1:
         name += f" ensemble of {members}" + (f" (mean + {std_weight:g} std)" if std_weight else "")
-    if isinstance(model, list):
-        name += f" [{recipe or ', '.join(_model_label(m) for m in model)}]"
-    elif model is not None and model != DEFAULT_MODELS.get(variant[:2]):
-        name += f" [{recipe or _model_label(model)}]"
+    if label:
+        name += f" [{label}]"
     return f"{name} (paper cost)" if cost == "paper" else name
 
 
@@ -401,7 +408,7 @@ def load_results(out: str | Path | Sequence[str | Path], random: bool = True) ->
 
     Raises ValueError for results that do not make one comparison: overlapping or inconsistent
     planning shards, baselines without a final evaluation, agents on different task sets, a job
-    name in two folders.
+    name in two folders, two planning evaluations with one row name.
     """
     outs = [Path(out).resolve()] if isinstance(out, (str, Path)) else [Path(o).resolve() for o in out]
     if not outs:
@@ -447,6 +454,12 @@ def load_results(out: str | Path | Sequence[str | Path], random: bool = True) ->
         if row is None:
             left_out.append(why)
             continue
+        if row.name in agents:
+            raise ValueError(
+                f"planning jobs {list(agents[row.name].jobs)} and {list(row.jobs)} are different evaluations that "
+                f"share the row name {row.name!r} (models of unknown recipe with the same file name, or a recipe "
+                "name given to two recipes); one comparison names each row once"
+            )
         agents[row.name] = row
         tasksets.setdefault(taskset, []).append(row.name)
     if len(tasksets) > 1:

@@ -407,3 +407,14 @@ def test_seeds_of_one_recipe_are_runs_of_one_row_and_an_ensemble_is_a_row_of_its
     partial = load_results([sweep_out, _write_sweep(tmp_path / "partial", jobs)], random=False)
     assert f"{REFERENCE} [tradyn-data1e3]" not in partial.agents
     assert f"{REFERENCE} [tradyn-data1e3]: its done shards ['s2-a'] cover 4 of 8 tasks" in partial.left_out
+
+
+def test_two_evaluations_with_one_row_name_are_refused(sweep_out, tmp_path):
+    """Two model files of unknown recipe whose last three path parts agree would share a row
+    name: the report refuses them, naming both jobs, instead of keeping one of them."""
+    jobs = {}
+    for root in ("a", "b"):
+        result = _planning("+T+C", 0, 8, [1] * N_TASKS, [1.0] * N_TASKS, 4.0)
+        jobs[f"plan-{root}"] = ("planning", result | {"model": f"/{root}/jobs/small/model.safetensors"}, 60.0)
+    with pytest.raises(ValueError, match=r"planning jobs \['plan-a'\] and \['plan-b'\] .* share the row name"):
+        load_results([sweep_out, _write_sweep(tmp_path / "same-name", jobs)], random=False)
