@@ -532,6 +532,17 @@ def test_goal_env_compute_reward_follows_the_terminal_mode(terminate):
     np.testing.assert_allclose(relabel, expected, rtol=1e-12, atol=1e-12)
     with pytest.raises(ValueError, match="previous_achieved_goal"):
         base.compute_reward(achieved, desired, {"throttle": 0.0})
+    # a batch of infos in a (1, n) shape, some without a throttle (0), is what each info gives alone
+    n = len(infos)
+    mixed = [dict(i) for i in infos]
+    for i in mixed[::2]:
+        del i["throttle"]
+    grid = np.empty((1, n), dtype=object)
+    grid[0, :] = mixed
+    one_by_one = [base.compute_reward(a, g, i) for a, g, i in zip(achieved, goal, mixed, strict=True)]
+    batched = base.compute_reward(achieved[None], goal[None], grid)
+    assert batched.shape == (1, n)
+    np.testing.assert_array_equal(batched[0], np.ravel(one_by_one))
 
 
 def test_rk45_integrator_env_is_close_to_exact():
