@@ -34,18 +34,22 @@ under ``reward_mode="terminal"`` with the env's default weights (docs/env.md, "R
 # of about 20 episodes (presets with 10k random steps would spend most small budgets exploring),
 # and replay buffers of 2e5 (TD3 Pendulum-v1) so that resumable checkpoints stay ~20 MB.
 HYPERPARAMS: dict[str, dict[str, Any]] = {
+    # SAC: the best of 20 trials of the study in benchmarks/sweeps/tune.toml (trial 26, mean return
+    # 9.13 on the first 50 tasks of tuning/0 at 30,000 env steps), searched on top of rl-zoo3's SAC
+    # Pendulum-v1 preset (lr 1e-3, batch 256, tau 0.005, gamma 0.98 here, train_freq 1, 256x256).
+    # Summary in docs/benchmarks.md, "Tuning".
     "sac": {
         "policy": "MlpPolicy",
-        "learning_rate": 1e-3,  # sac.yml Pendulum-v1 (the only change there from SB3's 3e-4)
+        "learning_rate": 0.0017142189100004981,
         "buffer_size": 200_000,  # td3.yml Pendulum-v1 (SB3 default 1e6); 4000 episodes
         "learning_starts": 1000,  # sac.yml FetchReach-v1; 20 random episodes (SB3 default 100)
-        "batch_size": 256,  # SB3 default = sac.yml LunarLanderContinuous-v3, FetchReach-v1
-        "tau": 0.005,  # SB3 default
-        "gamma": 0.98,  # parking-v0 / td3 Pendulum-v1: horizon of one 50-step episode
-        "train_freq": 1,  # SB3 default: one gradient step per env step
+        "batch_size": 128,
+        "tau": 0.00993970249431143,
+        "gamma": 0.9788439763685399,
+        "train_freq": 1,  # one gradient step per env step
         "gradient_steps": 1,
         "ent_coef": "auto",  # SB3 default (learned temperature)
-        "policy_kwargs": {"net_arch": [256, 256]},  # SB3 default (sac.yml Pendulum-v1 keeps it)
+        "policy_kwargs": {"net_arch": [256, 256]},
     },
     # PPO: the best of 20 trials of the study in benchmarks/sweeps/tune.toml (trial 21, mean return
     # 9.27 on the first 50 tasks of tuning/0 at 500,000 env steps), searched on top of rl-zoo3's
