@@ -50,7 +50,13 @@ from tradyn_agent.baselines.hyperparams import (
     normalize_kwargs,
 )
 from tradyn_agent.baselines.report import MARKER_END, MARKER_START, write_between_markers, write_report
-from tradyn_agent.baselines.training import planned_env_steps, rollout_steps, train_baseline, vecnormalize_path
+from tradyn_agent.baselines.training import (
+    planned_env_steps,
+    rollout_steps,
+    run_name,
+    train_baseline,
+    vecnormalize_path,
+)
 
 __all__ = [
     "ACTIVATIONS",
@@ -78,6 +84,7 @@ __all__ = [
     "planned_env_steps",
     "register_cli",
     "results_table",
+    "run_name",
     "rollout_steps",
     "train_baseline",
     "vecnormalize_path",

@@ -21,6 +21,7 @@ from tradyn_agent.baselines.training import (
     _read_record,
     planned_env_steps,
     rollout_steps,
+    run_name,
     train_baseline,
 )
 from tradyn_agent.configs import COST_PRESETS, PRESETS
@@ -39,7 +40,7 @@ def _cmd_train(args: argparse.Namespace) -> None:
     from tradyn_agent.infra.runtime import set_threads
 
     set_threads(args.threads, "training")
-    out, prefix = Path(args.out), f"{args.algo}_seed{args.seed}"
+    out, prefix = Path(args.out), run_name(args.algo, args.seed)
     latest = _latest_checkpoint(out, prefix) if out.is_dir() else None
     start = 0 if latest is None else latest[0]
     if start >= args.timesteps:

@@ -14,7 +14,7 @@ from gymnasium import spaces
 
 from tradyn_agent.baselines.agents import Agent, load_sb3_agents
 from tradyn_agent.baselines.hyperparams import REWARD_MODE, PolicyLike
-from tradyn_agent.baselines.training import _env_id
+from tradyn_agent.baselines.training import _env_id, run_name
 from tradyn_env.checks import positive_int
 from tradyn_env.task import REWARD_MODES
 from tradyn_env.tasks import TaskSet, make_tasks, single_task_options
@@ -133,7 +133,7 @@ def evaluate_run(
     """Scores of the final model ``<algo>_seed<seed>.zip`` in ``train_dir`` on the first ``n_tasks``
     tasks of ``split``/``eval_seed``: mean ``return`` under ``reward_mode``, success, energy, final
     distance, decision time, and ``per_task`` lists."""
-    agent = load_sb3_agents(train_dir)[f"{algo}_seed{seed}"]
+    agent = load_sb3_agents(train_dir)[run_name(algo, seed)]
     metrics = evaluate_agents({"agent": agent}, n_tasks, seed=eval_seed, split=split, reward_mode=reward_mode)["agent"]
     return {
         "env_steps": agent.train_env_steps,

@@ -58,6 +58,12 @@ def _train_env(algo: str, n_envs: int, out: Path, prefix: str, append: bool, env
     return DummyVecEnv([factory(r) for r in range(n_envs)])
 
 
+def run_name(algo: str, seed: int) -> str:
+    """The stem of a training run's files in its out folder: ``<algo>_seed<seed>`` (``.zip`` the
+    final model, ``.json`` its record, ``<stem>_<steps>_steps.zip`` its checkpoints)."""
+    return f"{algo}_seed{seed}"
+
+
 def _read_record(path: Path) -> dict[str, Any] | None:
     return json.loads(path.read_text()) if path.is_file() else None
 
@@ -158,7 +164,7 @@ def train_baseline(
 
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    prefix = f"{algo}_seed{seed}"
+    prefix = run_name(algo, seed)
     record_path = out / f"{prefix}.json"
     previous = _read_record(record_path)
     latest = _latest_checkpoint(out, prefix)

@@ -274,7 +274,7 @@ def _prepare_baseline(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
 def _run_baseline(config: dict[str, Any], folder: Path) -> dict[str, Any]:
     """Train to each budget in turn (``train_baseline`` resumes from the previous one), evaluating
     every checkpoint; evaluations are kept in ``curve.json`` so a killed job resumes too."""
-    from tradyn_agent.baselines import evaluate_run, train_baseline
+    from tradyn_agent.baselines import evaluate_run, run_name, train_baseline
 
     algo, seed = config["algo"], config["seed"]
     train_dir = folder / "train"
@@ -293,7 +293,7 @@ def _run_baseline(config: dict[str, Any], folder: Path) -> dict[str, Any]:
     final = None
     if config["final_tasks"] is not None:
         final = evaluate_run(algo, seed, train_dir, config["final_tasks"], *evaluation[1:])
-    trained = json.loads((train_dir / f"{algo}_seed{seed}.json").read_text())  # train_baseline's record
+    trained = json.loads((train_dir / f"{run_name(algo, seed)}.json").read_text())  # train_baseline's record
     return {
         "algo": algo,
         "seed": seed,

@@ -38,6 +38,7 @@ from tradyn_agent.baselines import (  # noqa: E402
     planned_env_steps,
     register_cli,
     rollout_steps,
+    run_name,
     train_baseline,
     write_report,
 )
@@ -74,6 +75,7 @@ def _check_metrics(m: dict, episodes: int) -> None:
 
 def test_train_writes_model_and_record(tiny_sac):
     assert tiny_sac.name == "sac_seed0.zip" and tiny_sac.is_file()
+    assert tiny_sac.stem == run_name("sac", 0)  # the name the sweep's jobs and evaluate_run look up
     record = _record(tiny_sac)
     assert record["status"] == "done" and record["env_steps"] == 200 and record["wall_time_s"] > 0
     assert record["hyperparameters"] == {**HYPERPARAMS["sac"], **TINY}
