@@ -93,6 +93,10 @@ class AgentRuns:
         model_seeds: planning rows: each run's model seed (from the model file; None where the
             job did not record it), in the runs' order.
         evaluations_per_step: planning rows: model evaluations per control step, mean over jobs.
+        reward_mode: baselines: the reward they trained on (``"terminal"``, the objective, or
+            ``"distance"``); None for others.
+        cost: planning rows: the cost they planned with (``"reward"`` or ``"paper"``; None: not
+            recorded, made before planning jobs had the field, with the paper's cost).
     """
 
     name: str
@@ -110,6 +114,8 @@ class AgentRuns:
     final_distance: np.ndarray | None = None
     model_seeds: tuple[int | None, ...] = ()
     evaluations_per_step: float | None = None
+    reward_mode: str | None = None
+    cost: str | None = None
 
 
 @dataclass(frozen=True)
@@ -227,6 +233,10 @@ def _baseline(algo: str, records: list[dict[str, Any]]) -> tuple[AgentRuns, Curv
     }
     if len(tasksets) != 1:
         raise ValueError(f"the final evaluations of {algo} ({names}) use different task sets {sorted(tasksets)}")
+    # Results written before jobs recorded the reward trained on the only reward there was then.
+    modes = {r["result"].get("reward_mode", "distance") for r in records}
+    if len(modes) != 1:
+        raise ValueError(f"the runs of {algo} ({names}) trained on different rewards {sorted(modes)}")
     split, seed, n_tasks = next(iter(tasksets))
     start = start_distances(split, seed, n_tasks)
     distance = np.array([f["per_task"]["final_distance"] for f in final], dtype=float)
@@ -241,6 +251,7 @@ def _baseline(algo: str, records: list[dict[str, Any]]) -> tuple[AgentRuns, Curv
         train_wall_time_s=tuple(float(f["wall_time_s"]) for f in final),
         cpu_seconds=_cpu_seconds(records),
         decision_time_s=float(np.mean([f["decision_time_s"] for f in final])),
+        reward_mode=modes.pop(),
     )
 
     def per_task(key: str) -> np.ndarray:
@@ -318,6 +329,7 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
         final_distance=distance,
         model_seeds=tuple(shards[0]["result"].get("model_seed") for shards in by_model.values()),
         evaluations_per_step=float(np.mean([r["result"]["evaluations_per_step"] for r in records])),
+        cost=first["result"].get("cost"),
     )
     return row, taskset, None
 
@@ -606,10 +618,9 @@ def report_markdown(
     lines += [_row(agent, summarize(agent, reference, reps)) for agent in results.agents.values()]
     notes = [
         f"Every agent on the same {n_tasks} tasks of the {split}/{seed} set, {EPISODE_STEPS} steps, no early "
-        "termination. Return: the undiscounted episode return under the objective every agent is asked for, "
+        "termination. Return: the undiscounted episode return under the benchmark's objective, "
         '`reward_mode="terminal"` with its default weights (25 x the decrease of the distance to the goal, in m, '
-        "minus 0.5 x the throttle energy; higher is better): the baselines train on it, MPC and the oracle plan "
-        'with `cost="reward"` for it, rows marked "paper cost" plan with the paper\'s cost instead. '
+        f"minus 0.5 x the throttle energy; higher is better): {_objective_note(results)}. "
         f"Success: final distance below {100 * SUCCESS_RADIUS_M:.0f} cm; energy: sum of squared "
         "throttle per episode (lower is better). A run is one training seed (baselines: the final model); "
         f"MPC, oracle and random have one run. IQM and mean over runs x tasks, with 95 % stratified bootstrap "
@@ -640,6 +651,28 @@ def report_markdown(
         lines += ["", f"![learning curves]({figure})", "", _caption(results)]
     lines.append(MARKER_END)
     return "\n".join(lines)
+
+
+def _objective_note(results: SweepResults) -> str:
+    """What the rows were asked for, as the results record it: the reward each baseline trained on
+    and the cost each planner planned with, against the objective the return scores."""
+    modes = sorted({a.reward_mode for a in results.agents.values() if a.reward_mode is not None})
+    costs = {a.cost for a in results.agents.values() if a.batched}
+    parts = []
+    if modes == ["terminal"]:
+        parts.append("the baselines train on it")
+    elif modes:
+        trained = " and ".join(f'`reward_mode="{m}"`' for m in modes)
+        parts.append(f"the baselines trained on {trained} and are scored under it")
+    if "reward" in costs:
+        parts.append('MPC and the oracle plan with `cost="reward"` for it')
+    if "paper" in costs:
+        parts.append('rows marked "paper cost" plan with the paper\'s cost')
+    if None in costs:
+        parts.append(
+            "the planning rows without a cost tag planned with the paper's cost (their results predate the field)"
+        )
+    return ", ".join(parts) or "every row is scored under it"
 
 
 EQUAL_STEPS_FACTOR = 1.5

@@ -19,6 +19,7 @@ from tradyn_agent.reports.benchmark import (
     load_results,
     model_points,
     recipe_env_steps,
+    report_markdown,
     start_distances,
     summarize,
     write_sweep_report,
@@ -61,6 +62,7 @@ def _baseline(algo: str, seed: int, success: list[int], energy: list[float], wal
         "algo": algo,
         "seed": seed,
         "eval": {"split": "test", "seed": 0},
+        "reward_mode": "terminal",
         "checkpoints": checkpoints,
         "final": _evaluation(success, energy, BUDGETS[-1], wall, decision),
     }
@@ -209,6 +211,10 @@ def test_cli_writes_table_and_figure_next_to_the_report(sweep_out, tmp_path, cap
     assert rows["ppo"][8] == "0.0 % [0.0, 0.0]" and rows["ppo"][12] == "0.94 [0.94, 0.94]"  # (7 + 0.5) / 8
     assert rows[f"{REFERENCE} (paper cost)"][8] == "100.0 %"
     assert "| return IQM | return mean | success@5cm IQM |" in text and 'reward_mode="terminal"' in text
+    assert (
+        'the baselines train on it, MPC and the oracle plan with `cost="reward"` for it, rows marked "paper cost"'
+        in text
+    )
     assert rows["oracle"][2] == "-"
     random = rows["random"]
     assert random[1] == "1" and random[5].endswith(" ms") and 0 <= float(random[9].split()[0]) <= 100
@@ -291,8 +297,25 @@ def test_inconsistent_results_are_refused(tmp_path):
     del jobs["ppo-seed1"][1]["eval"]
     with pytest.raises(ValueError, match=r"\['ppo-seed0', 'ppo-seed1'\] \(ppo\) lacks the entry 'eval'"):
         load_results(_write_sweep(tmp_path / "old", jobs), random=False)
+    jobs = {name: job for name, job in _jobs().items() if name.startswith("ppo")}
+    jobs["ppo-seed1"][1]["reward_mode"] = "distance"
+    with pytest.raises(ValueError, match=r"runs of ppo .* trained on different rewards \['distance', 'terminal'\]"):
+        load_results(_write_sweep(tmp_path / "modes", jobs), random=False)
     empty = _write_sweep(tmp_path / "empty", {"sac-seed0": ("baseline", None, 0.0)})
     assert main(["sweep", "report", str(empty)]) == 2
+
+
+def test_the_notes_say_what_results_made_before_the_objective_were_asked_for(tmp_path):
+    # Results from before the fields: baselines trained on the distance reward, planners the paper's cost.
+    jobs = {name: job for name, job in _jobs().items() if name.startswith(("ppo", "plan+T+C-tasks"))}
+    for _, result, _ in jobs.values():
+        result.pop("reward_mode" if "algo" in result else "cost")
+    results = load_results(_write_sweep(tmp_path / "old", jobs), random=False)
+    assert results.agents["ppo"].reward_mode == "distance" and results.agents[REFERENCE].cost is None
+    text = report_markdown(results, reps=50)
+    assert 'the baselines trained on `reward_mode="distance"` and are scored under it' in text
+    assert "the planning rows without a cost tag planned with the paper's cost" in text
+    assert 'plan with `cost="reward"`' not in text
 
 
 TINY_SWEEP = """

@@ -430,6 +430,20 @@ def test_final_and_tune_sweep_files_are_valid():
     assert all(j.config["reward_mode"] == "terminal" for j in load_sweep(SMOKE.with_name("tune.toml")).jobs)
 
 
+def test_baselines_sweep_pins_the_presets_it_shipped_with():
+    # Its results were made with the rl-zoo3 presets: a rerun must not pick up the tuned ones.
+    from tradyn_agent.baselines import HYPERPARAMS
+
+    jobs = [j for j in load_sweep(SMOKE.with_name("baselines.toml")).jobs if j.kind == "baseline"]
+    assert sorted({j.config["algo"] for j in jobs}) == ["ppo", "sac", "sac-her", "td3"]
+    for job in jobs:
+        unpinned = set(HYPERPARAMS[job.config["algo"]]) - set(job.config["hyperparams"])
+        assert unpinned <= {"policy", "replay_buffer_class"}, (job.name, unpinned)
+        assert job.config["reward_mode"] == "distance"
+    ppo = next(j for j in jobs if j.config["algo"] == "ppo").config["hyperparams"]
+    assert ppo["learning_rate"] == 1e-3 and ppo["use_sde"] and not ppo["normalize"]
+
+
 def test_mpc_curve_recipes_name_their_dataset_sizes():
     from tradyn_agent.training.recipes import load_recipe, model_recipe
 
