@@ -229,8 +229,9 @@ class Evaluation:
 
     def report(self, name: str = "your agent") -> str:
         """The published benchmark table with this evaluation as a row ``name``, and its provenance."""
-        check_comparable(self.task_set, self.n_tasks, self.config)
-        return beside_published({name: (self.success(0.05), self.energy, self.decision_time_s, self.batched)})
+        check_comparable(self.task_set, self.n_tasks, self.config)  # the default reward weights, too
+        row = (self.success(0.05), self.energy, self.returns[REFERENCE_MODE], self.decision_time_s, self.batched)
+        return beside_published({name: row})
 
 
 def evaluate(

@@ -2,7 +2,8 @@
 beside it, and the reference returns of :func:`tradyn_env.benchmark.normalized_score`.
 
 ``tradyn_env/data/published.json`` holds, for every agent of the table, its per-task success at
-5 cm and throttle energy on the test/0 set (runs x tasks) and its cost cells, taken from the
+5 cm, throttle energy and return under the benchmark's objective (``reward_mode="terminal"``,
+default weights) on the test/0 set (runs x tasks) and its cost cells, taken from the
 shipped sweep results (``benchmarks/sweeps/results/baselines``) by ``tradyn package-data
 published``, with the provenance line of docs/benchmarks.md. The score columns are recomputed
 from the per-task data with :func:`tradyn_env.stats.score_summary`, the same function as the
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import functools
 import json
+from dataclasses import replace
 from importlib import resources
 from typing import Any
 
@@ -30,6 +32,11 @@ PUBLISHED_FILE = "published.json"
 REFERENCES_FILE = "reference_returns.json"
 """The reference returns, in ``tradyn_env/data/``."""
 FORMAT = 1
+"""The format of the reference returns."""
+PUBLISHED_FORMAT = 2
+"""The format of the published table's data (2: with per-task returns)."""
+RETURN_COLUMNS = ("return IQM", "return mean")
+"""The table's first score columns: the return under the benchmark's objective."""
 REFERENCE_MODE = "terminal"
 """The reward mode of the reference returns and of normalised scores."""
 REFERENCE_POLICIES = {
@@ -48,9 +55,9 @@ def reward_weights(config: EnvConfig | None = None) -> dict[str, Any]:
     return reward_settings(config)
 
 
-def table_header(reference: str, leading: tuple[str, ...] = ()) -> list[str]:
+def table_header(reference: str, leading: tuple[str, ...] = RETURN_COLUMNS) -> list[str]:
     """The header and alignment lines of the benchmark table, with ``reference``'s P columns and
-    the score columns ``leading`` before the success columns."""
+    the score columns ``leading`` (default: the return's) before the success columns."""
     first = "".join(f"| {name} " for name in leading)
     return [
         "| agent | runs | env steps | training wall time | CPU-hours | decision time/step "
@@ -61,14 +68,17 @@ def table_header(reference: str, leading: tuple[str, ...] = ()) -> list[str]:
 
 
 def score_cells(summary: dict[str, Interval], runs: int, p_runs: int | None = None) -> list[str]:
-    """The table's six score cells from :func:`~tradyn_env.stats.score_summary`'s ``summary``:
-    intervals shown for ``runs >= 2``, those of the P columns for ``p_runs`` (default ``runs``) >= 2."""
+    """The table's score cells from :func:`~tradyn_env.stats.score_summary`'s ``summary``: the
+    return's two (when the summary has them), then success, energy and the P columns; intervals
+    shown for ``runs >= 2``, those of the P columns for ``p_runs`` (default ``runs``) >= 2."""
     p_runs = runs if p_runs is None else p_runs
 
     def p(key: str) -> str:
         return "-" if key not in summary else format_interval(summary[key], p_runs)
 
+    returns = [format_interval(summary[k], runs) for k in ("return_iqm", "return_mean") if k in summary]
     return [
+        *returns,
         format_interval(summary["success_iqm"], runs, 100, 1, " %"),
         format_interval(summary["success_mean"], runs, 100, 1, " %"),
         format_interval(summary["energy_iqm"], runs),
@@ -80,15 +90,15 @@ def score_cells(summary: dict[str, Interval], runs: int, p_runs: int | None = No
 
 def check_published(data: Any) -> dict[str, Any]:
     """Validate the published table's data (a dict as in ``published.json``) and return it."""
-    if not isinstance(data, dict) or data.get("format") != FORMAT:
-        raise ValueError(f"published table data must be a dict of format {FORMAT}, got {str(data)[:80]!r}")
+    if not isinstance(data, dict) or data.get("format") != PUBLISHED_FORMAT:
+        raise ValueError(f"published table data must be a dict of format {PUBLISHED_FORMAT}, got {str(data)[:80]!r}")
     names = [a["name"] for a in data["agents"]]
     if data["reference"] not in names:
         raise ValueError(f"the reference agent {data['reference']!r} is not among the agents {names}")
     n = data["task_set"]["n_tasks"]
     for agent in data["agents"]:
-        for key in ("success", "energy"):
-            shape = np.shape(agent[key])
+        for key in ("success", "energy", "returns"):
+            shape = np.shape(agent.get(key))
             if len(shape) != 2 or shape[1] != n:
                 raise ValueError(f"agent {agent['name']!r}: {key} must be (runs, {n}), got shape {shape}")
     return data
@@ -125,20 +135,20 @@ def load_published() -> dict[str, Any]:
     return check_published(_load(PUBLISHED_FILE))
 
 
-def _scores(agent: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
-    return np.asarray(agent["success"], dtype=float), np.asarray(agent["energy"], dtype=float)
+def _scores(agent: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    return tuple(np.asarray(agent[k], dtype=float) for k in ("success", "energy", "returns"))  # type: ignore[return-value]
 
 
 def published_rows(data: dict[str, Any] | None = None) -> list[str]:
     """The published table's rows, recomputed from the per-task data (default: the package's)."""
     data = load_published() if data is None else data
-    ref = next(_scores(a) for a in data["agents"] if a["name"] == data["reference"])
+    ref = next(_scores(a)[:2] for a in data["agents"] if a["name"] == data["reference"])
     rows = []
     for agent in data["agents"]:
-        success, energy = _scores(agent)
+        success, energy, returns = _scores(agent)
         is_ref = agent["name"] == data["reference"]
         summary = score_summary(
-            success, energy, None if is_ref else ref, reps=data["reps"], seed=data["bootstrap_seed"]
+            success, energy, None if is_ref else ref, reps=data["reps"], seed=data["bootstrap_seed"], returns=returns
         )
         rows.append("| " + " | ".join([agent["name"], *agent["cells"], *score_cells(summary, len(success))]) + " |")
     return rows
@@ -164,17 +174,23 @@ def check_comparable(task_set: str, n_tasks: int, config: EnvConfig, data: dict[
             f"the published table is without noise, early termination or rk45; this evaluation ran with "
             f"{ {**changed, 'integrator': config.integrator} }"
         )
+    weights = reward_settings(replace(config, reward_mode=REFERENCE_MODE))
+    if weights != reward_weights():
+        raise ValueError(
+            f"the published returns are under the reward weights {reward_weights()}; this evaluation ran with {weights}"
+        )
 
 
 def beside_published(
-    agents: dict[str, tuple[np.ndarray, np.ndarray, float | None, bool]], data: dict[str, Any] | None = None
+    agents: dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, float | None, bool]], data: dict[str, Any] | None = None
 ) -> str:
     """The published table (markdown) with a row per new agent, and the provenance.
 
     Args:
-        agents: name -> ``(success (n,), energy (n,), decision time per task and step in s or None,
-            batched)`` of one run on the table's ``n`` tasks (success at the table's 5 cm; energy:
-            sum of u**2; batched: the tasks were decided in one call).
+        agents: name -> ``(success (n,), energy (n,), returns (n,), decision time per task and
+            step in s or None, batched)`` of one run on the table's ``n`` tasks (success at the
+            table's 5 cm; energy: sum of u**2; returns: under ``reward_mode="terminal"`` with the
+            default weights; batched: the tasks were decided in one call).
         data: the table's data (default: the package's).
 
     A new row is one run: its IQM and mean intervals are 95 % bootstrap intervals over tasks
@@ -183,16 +199,17 @@ def beside_published(
     """
     data = load_published() if data is None else data
     n, reps, seed = data["task_set"]["n_tasks"], data["reps"], data["bootstrap_seed"]
-    ref = next(_scores(a) for a in data["agents"] if a["name"] == data["reference"])
+    ref = next(_scores(a)[:2] for a in data["agents"] if a["name"] == data["reference"])
     rows = []
-    for name, (success, energy, decision_s, batched) in agents.items():
-        success, energy = np.asarray(success, dtype=float), np.asarray(energy, dtype=float)
-        if success.shape != (n,) or energy.shape != (n,):
+    for name, (success, energy, returns, decision_s, batched) in agents.items():
+        success, energy, returns = (np.asarray(v, dtype=float) for v in (success, energy, returns))
+        if success.shape != (n,) or energy.shape != (n,) or returns.shape != (n,):
             raise ValueError(
-                f"agent {name!r}: success and energy must be per-task ({n},), got {success.shape}, {energy.shape}"
+                f"agent {name!r}: success, energy and returns must be per-task ({n},), got {success.shape}, "
+                f"{energy.shape}, {returns.shape}"
             )
         summary = score_summary(success[None], energy[None], ref, reps=reps, seed=seed)
-        for key, values in (("success", success), ("energy", energy)):
+        for key, values in (("return", returns), ("success", success), ("energy", energy)):
             for agg, interval in over_tasks(values, reps, seed).items():
                 summary[f"{key}_{agg}"] = interval
         decision = "-" if decision_s is None else f"{1000 * decision_s:.2f} ms" + (" (batched)" if batched else "")

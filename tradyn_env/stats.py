@@ -123,22 +123,26 @@ def score_summary(
     reference: tuple[object, object] | None = None,
     reps: int = 2000,
     seed: int = 0,
+    returns: object | None = None,
 ) -> dict[str, Interval]:
-    """The benchmark table's aggregates of one agent: IQM and mean of success and energy with 95 %
-    stratified bootstrap intervals over runs, and the probability that ``reference`` improves on
-    the agent (success: higher is better; energy: lower is better, so both are negated).
+    """The benchmark table's aggregates of one agent: IQM and mean of success and energy (and of
+    the return, when given) with 95 % stratified bootstrap intervals over runs, and the
+    probability that ``reference`` improves on the agent (success: higher is better; energy:
+    lower is better, so both are negated).
 
     Args:
         success, energy: ``(runs, tasks)`` scores (success 0/1, energy as sum of squared throttle).
         reference: ``(success, energy)`` of the reference agent, ``(runs, tasks)`` each, or None.
         reps, seed: bootstrap replicates and the resampling seed.
+        returns: ``(runs, tasks)`` episode returns under the benchmark's objective, or None.
 
     Returns:
-        ``success_iqm``, ``success_mean``, ``energy_iqm``, ``energy_mean`` and, with a
-        ``reference``, ``p_success`` and ``p_energy``.
+        ``success_iqm``, ``success_mean``, ``energy_iqm``, ``energy_mean``; with ``returns``,
+        ``return_iqm`` and ``return_mean``; with a ``reference``, ``p_success`` and ``p_energy``.
     """
     out = {}
-    for metric, scores in (("success", success), ("energy", energy)):
+    metrics = [("success", success), ("energy", energy)] + ([] if returns is None else [("return", returns)])
+    for metric, scores in metrics:
         for name, aggregate in (("iqm", iqm), ("mean", mean)):
             out[f"{metric}_{name}"] = stratified_bootstrap_ci(aggregate, scores, reps=reps, seed=seed)
     if reference is not None:

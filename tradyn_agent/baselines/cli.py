@@ -28,7 +28,7 @@ from tradyn_agent.configs import COST_PRESETS, PRESETS
 from tradyn_agent.infra.argtypes import add_threads_arg, positive_int
 from tradyn_agent.infra.provenance import describe_file, run_metadata
 from tradyn_agent.infra.tables import text_table
-from tradyn_env.published import beside_published, load_published
+from tradyn_env.published import REFERENCE_MODE, beside_published, load_published
 from tradyn_env.task import REWARD_MODES
 from tradyn_env.tasks import SPLITS
 
@@ -118,11 +118,15 @@ def _beside_published(results: Mapping[str, Mapping[str, Any]], args: argparse.N
             f"--episodes {ts['n_tasks']})"
         )
         return None
+    if args.reward_mode != REFERENCE_MODE:
+        print(f"(rows beside the published table need its returns: --reward-mode {REFERENCE_MODE})")
+        return None
     table = beside_published(
         {
             name: (
                 np.array(m["per_episode"]["success"]),
                 np.array(m["per_episode"]["energy"]),
+                np.array(m["per_episode"]["return"]),
                 m["decision_time_s"],
                 False,
             )

@@ -25,6 +25,7 @@ from tradyn_env.benchmark import N_TASKS, evaluate, make_env
 from tradyn_env.published import (
     FORMAT,
     PUBLISHED_FILE,
+    PUBLISHED_FORMAT,
     REFERENCE_MODE,
     REFERENCE_POLICIES,
     REFERENCES_FILE,
@@ -58,7 +59,7 @@ def published_data(sweep: str | Path, docs: str | Path, reps: int = 2000) -> dic
     except ValueError:
         source = Path(sweep).name
     data = {
-        "format": FORMAT,
+        "format": PUBLISHED_FORMAT,
         "task_set": {"split": split, "seed": seed, "n_tasks": n_tasks},
         "reference": REFERENCE,
         "success_radius_m": SUCCESS_RADIUS_M,
@@ -79,6 +80,7 @@ def published_data(sweep: str | Path, docs: str | Path, reps: int = 2000) -> dic
                 "cells": cost_cells(agent),
                 "success": agent.success.astype(int).tolist(),
                 "energy": agent.energy.tolist(),
+                "returns": agent.returns.tolist(),
             }
             for agent in results.agents.values()
         ],

@@ -39,7 +39,7 @@ from tradyn_agent.sweeps.jobs import DEFAULT_MODELS, RESULT_FILE
 from tradyn_agent.sweeps.runner import SWEEP_RECORD, sweep_status
 from tradyn_env.benchmark import terminal_return
 from tradyn_env.checks import positive_int
-from tradyn_env.published import score_cells, table_header
+from tradyn_env.published import RETURN_COLUMNS, score_cells, table_header
 from tradyn_env.stats import Interval, format_interval, iqm, mean, score_summary, stratified_bootstrap_ci
 from tradyn_env.task import EnvConfig
 from tradyn_env.tasks import make_tasks
@@ -520,10 +520,7 @@ def summarize(agent: AgentRuns, reference: AgentRuns | None, reps: int = 2000, s
     (when given and not ``agent``) improves on it (keys ``p_success``, ``p_energy``); and the
     same IQM and mean of the return (``return_iqm``, ``return_mean``)."""
     ref = None if reference is None or reference is agent else (reference.success, reference.energy)
-    summary = score_summary(agent.success, agent.energy, ref, reps=reps, seed=seed)
-    for name, aggregate in (("return_iqm", iqm), ("return_mean", mean)):
-        summary[name] = stratified_bootstrap_ci(aggregate, agent.returns, reps=reps, seed=seed)
-    return summary
+    return score_summary(agent.success, agent.energy, ref, reps=reps, seed=seed, returns=agent.returns)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -553,14 +550,8 @@ def cost_cells(agent: AgentRuns) -> list[str]:
     ]
 
 
-RETURN_COLUMNS = ("return IQM", "return mean")
-"""The table's first score columns: the return under the benchmark's objective."""
-
-
 def _row(agent: AgentRuns, s: dict[str, Interval]) -> str:
-    runs = agent.success.shape[0]
-    returns = [format_interval(s["return_iqm"], runs, 1, 2), format_interval(s["return_mean"], runs, 1, 2)]
-    return "| " + " | ".join([agent.name, *cost_cells(agent), *returns, *score_cells(s, runs)]) + " |"
+    return "| " + " | ".join([agent.name, *cost_cells(agent), *score_cells(s, agent.success.shape[0])]) + " |"
 
 
 def _provenance(results: SweepResults, commit: str | None = None) -> str:

@@ -377,17 +377,33 @@ def test_model_files_it_does_not_take_are_named_in_a_warning(tiny_sac, tmp_path)
     assert named == ["my_model.zip", "ppo-seed1.zip"]  # the checkpoint is skipped silently
 
 
+def trim_mean_half(values: list[float]) -> np.ndarray:
+    """The middle half of the sorted values (the IQM's scores)."""
+    v = np.sort(values)
+    return v[len(v) // 4 : len(v) - len(v) // 4]
+
+
 def test_rows_beside_the_published_table(capsys):
     rng = np.random.default_rng(0)
-    per_episode = {"success": (rng.random(150) < 0.9).tolist(), "energy": rng.uniform(0.5, 2, 150).tolist()}
+    per_episode = {
+        "success": (rng.random(150) < 0.9).tolist(),
+        "energy": rng.uniform(0.5, 2, 150).tolist(),
+        "return": rng.uniform(8, 10, 150).tolist(),
+    }
     results = {"sac_seed7": {"per_episode": per_episode, "decision_time_s": 4e-4}}
-    args = argparse.Namespace(split="test", seed=0, episodes=150)
+    args = argparse.Namespace(split="test", seed=0, episodes=150, reward_mode="terminal")
     table = _beside_published(results, args)
     (row,) = [line for line in table.splitlines() if line.startswith("| **sac_seed7**")]
     assert f"| {100 * np.mean(per_episode['success']):.1f} % [" in row and "| 0.40 ms |" in row
+    assert f"| 0.40 ms | {np.mean(trim_mean_half(per_episode['return'])):.2f} [" in row  # the return IQM first
     assert "| MPC +T+C |" in table and "one run each on the same 150 tasks" in table
     assert _beside_published(results, argparse.Namespace(split="test", seed=0, episodes=50)) is None
     assert "--episodes 150" in capsys.readouterr().out
+    assert (
+        _beside_published(results, argparse.Namespace(split="test", seed=0, episodes=150, reward_mode="distance"))
+        is None
+    )
+    assert "--reward-mode terminal" in capsys.readouterr().out
 
 
 def test_evaluate_rejects_bad_agents():
