@@ -229,7 +229,13 @@ class Evaluation:
 
     def report(self, name: str = "your agent") -> str:
         """The published benchmark table with this evaluation as a row ``name``, and its provenance."""
-        check_comparable(self.task_set, self.n_tasks, self.config)  # the default reward weights, too
+        check_comparable(self.task_set, self.n_tasks, self.config)
+        weights = reward_weights(mode_config(self.config, REFERENCE_MODE))
+        if weights != reward_weights():
+            raise ValueError(
+                f"the published returns are under the reward weights {reward_weights()}; this evaluation's "
+                f"{REFERENCE_MODE} returns are under {weights}"
+            )
         row = (self.success(0.05), self.energy, self.returns[REFERENCE_MODE], self.decision_time_s, self.batched)
         return beside_published({name: row})
 

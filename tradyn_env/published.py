@@ -18,7 +18,6 @@ from __future__ import annotations
 
 import functools
 import json
-from dataclasses import replace
 from importlib import resources
 from typing import Any
 
@@ -173,11 +172,6 @@ def check_comparable(task_set: str, n_tasks: int, config: EnvConfig, data: dict[
         raise ValueError(
             f"the published table is without noise, early termination or rk45; this evaluation ran with "
             f"{ {**changed, 'integrator': config.integrator} }"
-        )
-    weights = reward_settings(replace(config, reward_mode=REFERENCE_MODE))
-    if weights != reward_weights():
-        raise ValueError(
-            f"the published returns are under the reward weights {reward_weights()}; this evaluation ran with {weights}"
         )
 
 
