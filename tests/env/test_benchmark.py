@@ -121,6 +121,10 @@ def test_the_heuristic_on_the_published_test_set_and_its_row_beside_the_table():
     assert all(row in text for row in rows)
     (row,) = [line for line in text.splitlines() if line.startswith("| **heuristic**")]
     assert f"| {100 * res.success(0.05).mean():.1f} % [" in row
+    mean_return = res.aggregates["return/terminal"]["mean"]
+    assert f"| {mean_return[0]:.2f} [{mean_return[1]:.2f}, {mean_return[2]:.2f}] |" in row  # the objective's
+    with pytest.raises(ValueError, match="reward weights"):
+        evaluate(heuristic, reward_mode="terminal", energy_weight=1.0, reps=10).report()
     with pytest.raises(ValueError, match="without noise"):
         evaluate(heuristic, action_noise=0.1, reps=10).report()
     with pytest.raises(ValueError, match="150 tasks of test/0"):

@@ -46,13 +46,46 @@ def docs_provenance_line(docs: str | Path) -> str:
     return lines[lines.index(MARKER_START) + 1]
 
 
+def docs_cost_cells(docs: str | Path) -> dict[str, list[str]]:
+    """The cells before the scores (runs, env steps, wall time, CPU-hours, decision time) of each
+    row of the benchmark table in ``docs``, by agent name."""
+    lines = Path(docs).read_text().splitlines()
+    start = lines.index(MARKER_START) if MARKER_START in lines else None
+    if start is None:
+        raise ValueError(f"{docs} has no benchmark table (no {MARKER_START} line)")
+    cells = {}
+    for line in lines[start + 1 :]:
+        if line.startswith("<!--"):
+            break
+        parts = [p.strip() for p in line.strip().strip("|").split("|")]
+        if line.startswith("| ") and parts[0] != "agent":
+            cells[parts[0]] = parts[1:6]
+    return cells
+
+
 def published_data(sweep: str | Path, docs: str | Path, reps: int = 2000) -> dict[str, Any]:
     """The published table's data from the sweep output folder ``sweep`` and the page ``docs``.
 
     Scores are those the sweep report tabulates (:func:`tradyn_agent.reports.benchmark.load_results`,
-    a random policy included); the score columns are left to :mod:`tradyn_env.published`.
+    a random policy included); the score columns are left to :mod:`tradyn_env.published`. The cost
+    cells are the page's, so the package's table is the page's (the random policy's decision time
+    is measured anew by every report); a page whose rows are missing or differ from the sweep's
+    is refused.
     """
     results = load_results(sweep)
+    published = docs_cost_cells(docs)
+    missing = [name for name in results.agents if name not in published]
+    if missing:
+        raise ValueError(
+            f"{docs} has no rows for the agents {missing} of {sweep}: write the page from this sweep first"
+        )
+    for name, agent in results.agents.items():
+        kept = 4 if name == "random" else 5  # all but the random policy's decision time, measured anew
+        if published[name][:kept] != cost_cells(agent)[:kept]:
+            raise ValueError(
+                f"{docs}'s row {name!r} has the cells {published[name]}, the sweep {cost_cells(agent)}: "
+                "write the page from this sweep first"
+            )
     split, seed, n_tasks = results.tasks
     try:
         source = Path(sweep).resolve().relative_to(Path.cwd()).as_posix()
@@ -77,7 +110,7 @@ def published_data(sweep: str | Path, docs: str | Path, reps: int = 2000) -> dic
         "agents": [
             {
                 "name": agent.name,
-                "cells": cost_cells(agent),
+                "cells": published[agent.name],
                 "success": agent.success.astype(int).tolist(),
                 "energy": agent.energy.tolist(),
                 "returns": agent.returns.tolist(),

@@ -44,5 +44,16 @@ def test_the_published_table_data_is_made_from_the_shipped_sweep_results():
     assert [a["name"] for a in made["agents"]] == [a["name"] for a in shipped["agents"]]
     for a, b in zip(made["agents"], shipped["agents"], strict=True):
         assert a["success"] == b["success"] and a["energy"] == b["energy"], a["name"]
-        timed = a["name"] == "random"  # its decision time is measured when the data is made
-        assert a["cells"][: 4 if timed else 5] == b["cells"][: 4 if timed else 5], a["name"]
+        assert np.allclose(a["returns"], b["returns"]) and a["cells"] == b["cells"], a["name"]
+
+
+def test_a_page_that_is_not_the_sweeps_is_refused(tmp_path):
+    page = (ROOT / "docs/benchmarks.md").read_text()
+    stale = tmp_path / "stale.md"
+    stale.write_text(page.replace("| sac | 3 | 100,000 | 37.7 min |", "| sac | 3 | 100,000 | 99.9 min |", 1))
+    with pytest.raises(ValueError, match="row 'sac' has the cells .*write the page from this sweep first"):
+        published_data(ROOT / "benchmarks/sweeps/results/baselines", stale)
+    missing = tmp_path / "missing.md"
+    missing.write_text("\n".join(line for line in page.splitlines() if not line.startswith("| td3 |")))
+    with pytest.raises(ValueError, match=r"no rows for the agents \['td3'\]"):
+        published_data(ROOT / "benchmarks/sweeps/results/baselines", missing)
