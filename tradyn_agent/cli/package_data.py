@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import json
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -63,8 +64,13 @@ def docs_cost_cells(docs: str | Path) -> dict[str, list[str]]:
     return cells
 
 
-def published_data(sweep: str | Path, docs: str | Path, reps: int = 2000) -> dict[str, Any]:
-    """The published table's data from the sweep output folder ``sweep`` and the page ``docs``.
+PUBLISHED_SWEEPS = ("benchmarks/sweeps/results/final", "benchmarks/sweeps/results/mpc-curve-plan")
+"""The sweep output folders of the published table (docs/benchmarks.md's)."""
+
+
+def published_data(sweep: str | Path | Sequence[str | Path], docs: str | Path, reps: int = 2000) -> dict[str, Any]:
+    """The published table's data from the sweep output folder ``sweep`` (or several that make one
+    comparison, as ``tradyn sweep report`` takes them) and the page ``docs``.
 
     Scores are those the sweep report tabulates (:func:`tradyn_agent.reports.benchmark.load_results`,
     a random policy included); the score columns are left to :mod:`tradyn_env.published`. The cost
@@ -87,10 +93,13 @@ def published_data(sweep: str | Path, docs: str | Path, reps: int = 2000) -> dic
                 "write the page from this sweep first"
             )
     split, seed, n_tasks = results.tasks
-    try:
-        source = Path(sweep).resolve().relative_to(Path.cwd()).as_posix()
-    except ValueError:
-        source = Path(sweep).name
+    sources = []
+    for folder, record in zip(results.outs, results.sweeps, strict=True):
+        try:
+            name = folder.relative_to(Path.cwd()).as_posix()
+        except ValueError:
+            name = folder.name
+        sources.append(f"{name} (sweep sha256 {str(record.get('sha256', '?'))[:12]})")
     data = {
         "format": PUBLISHED_FORMAT,
         "task_set": {"split": split, "seed": seed, "n_tasks": n_tasks},
@@ -102,7 +111,7 @@ def published_data(sweep: str | Path, docs: str | Path, reps: int = 2000) -> dic
             "docs_line": docs_provenance_line(docs),
             "note": (
                 f"the table of docs/benchmarks.md, recomputed from the per-task results of the sweep output "
-                f"{source} (sweep sha256 {str(results.sweeps[0].get('sha256', '?'))[:12]}), packaged by "
+                f"{' + '.join(sources)}, packaged by "
                 f"`tradyn package-data published` at commit {git_commit() or 'unknown'}, {machine_description()}."
             ),
             "jobs": sorted(job for agent in results.agents.values() for job in agent.jobs),
@@ -201,8 +210,13 @@ def register_cli(subparsers: argparse._SubParsersAction) -> None:
     """Add ``package-data published`` and ``package-data references`` to an argparse ``add_subparsers()``."""
     p = subparsers.add_parser("package-data", help="make the benchmark data that ships in tradyn_env/data")
     sub = p.add_subparsers(dest="package_data_command", metavar="WHAT", required=True)
-    pub = sub.add_parser("published", help="the published benchmark table from a baselines sweep's results")
-    pub.add_argument("--sweep", default="benchmarks/sweeps/results/baselines", help="sweep output folder")
+    pub = sub.add_parser("published", help="the published benchmark table from the sweep results it was written from")
+    pub.add_argument(
+        "--sweep",
+        nargs="+",
+        default=list(PUBLISHED_SWEEPS),
+        help="sweep output folders, as given to `tradyn sweep report` (default: %(default)s)",
+    )
     pub.add_argument("--docs", default="docs/benchmarks.md", help="page with the published table")
     pub.add_argument("--out", default=str(PACKAGE_DATA / PUBLISHED_FILE), help="output JSON (default: %(default)s)")
     pub.set_defaults(func=_cmd_published)
