@@ -4,8 +4,8 @@ beside it, and the reference returns of :func:`tradyn_env.benchmark.normalized_s
 ``tradyn_env/data/published.json`` holds, for every agent of the table, its per-task success at
 5 cm, throttle energy and return under the benchmark's objective (``reward_mode="terminal"``,
 default weights) on the test/0 set (runs x tasks) and its cost cells, taken from the
-shipped sweep results (``benchmarks/sweeps/results/baselines``) by ``tradyn package-data
-published``, with the provenance line of docs/benchmarks.md. The score columns are recomputed
+shipped sweep results (``benchmarks/sweeps/results/final`` and ``mpc-curve-plan``) by ``tradyn
+package-data published``, with the provenance line of docs/benchmarks.md. The score columns are recomputed
 from the per-task data with :func:`tradyn_env.stats.score_summary`, the same function as the
 sweep report's, so they equal the published ones.
 

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from tradyn_agent.cli.package_data import published_data, reference_returns
+from tradyn_agent.cli.package_data import PUBLISHED_SWEEPS, published_data, reference_returns
 from tradyn_env.published import load_published, load_references, reward_weights
 
 ROOT = Path(__file__).resolve().parents[3]
@@ -35,7 +35,7 @@ def test_reference_returns_are_reproducible():
 
 
 def test_the_published_table_data_is_made_from_the_shipped_sweep_results():
-    made = published_data(ROOT / "benchmarks/sweeps/results/baselines", ROOT / "docs/benchmarks.md")
+    made = published_data([ROOT / p for p in PUBLISHED_SWEEPS], ROOT / "docs/benchmarks.md")
     shipped = load_published()
     assert (
         json.loads(json.dumps(made["task_set"])) == shipped["task_set"] == {"split": "test", "seed": 0, "n_tasks": 150}
@@ -50,10 +50,10 @@ def test_the_published_table_data_is_made_from_the_shipped_sweep_results():
 def test_a_page_that_is_not_the_sweeps_is_refused(tmp_path):
     page = (ROOT / "docs/benchmarks.md").read_text()
     stale = tmp_path / "stale.md"
-    stale.write_text(page.replace("| sac | 3 | 100,000 | 37.7 min |", "| sac | 3 | 100,000 | 99.9 min |", 1))
+    stale.write_text(page.replace("| sac | 3 | 100,000 | 31.0 min |", "| sac | 3 | 100,000 | 99.9 min |", 1))
     with pytest.raises(ValueError, match="row 'sac' has the cells .*write the page from this sweep first"):
-        published_data(ROOT / "benchmarks/sweeps/results/baselines", stale)
+        published_data([ROOT / p for p in PUBLISHED_SWEEPS], stale)
     missing = tmp_path / "missing.md"
     missing.write_text("\n".join(line for line in page.splitlines() if not line.startswith("| td3 |")))
     with pytest.raises(ValueError, match=r"no rows for the agents \['td3'\]"):
-        published_data(ROOT / "benchmarks/sweeps/results/baselines", missing)
+        published_data([ROOT / p for p in PUBLISHED_SWEEPS], missing)
