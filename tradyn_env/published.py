@@ -3,11 +3,11 @@ beside it, and the reference returns of :func:`tradyn_env.benchmark.normalized_s
 
 ``tradyn_env/data/published.json`` holds, for every agent of the table, its per-task success at
 5 cm, throttle energy and return under the benchmark's objective (``reward_mode="terminal"``,
-default weights) on the test/0 set (runs x tasks) and its cost cells, taken from the
-shipped sweep results (``benchmarks/sweeps/results/final`` and ``mpc-curve-plan``) by ``tradyn
-package-data published``, with the provenance line of docs/benchmarks.md. The score columns are recomputed
-from the per-task data with :func:`tradyn_env.stats.score_summary`, the same function as the
-sweep report's, so they equal the published ones.
+default weights) on the test/0 set (runs x tasks) and its cost cells, taken from the shipped
+sweep results (``benchmarks/sweeps/results/final`` and ``mpc-curve-plan``) by ``tradyn
+package-data published``, with the provenance line of docs/benchmarks.md. The score columns are
+recomputed from the per-task data with :func:`tradyn_env.stats.score_summary`, the same function
+as the sweep report's, so they equal the published ones.
 
 ``tradyn_env/data/reference_returns.json`` holds per-task returns of a random policy and of the
 oracle planner on the sets test/0 and tuning/0 under ``reward_mode="terminal"`` with the env's
@@ -135,7 +135,8 @@ def load_published() -> dict[str, Any]:
 
 
 def _scores(agent: dict[str, Any]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    return tuple(np.asarray(agent[k], dtype=float) for k in ("success", "energy", "returns"))  # type: ignore[return-value]
+    success, energy, returns = (np.asarray(agent[k], dtype=float) for k in ("success", "energy", "returns"))
+    return success, energy, returns
 
 
 def published_rows(data: dict[str, Any] | None = None) -> list[str]:

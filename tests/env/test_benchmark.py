@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import copy
 from pathlib import Path
 
 import gymnasium as gym
@@ -10,7 +11,7 @@ import pytest
 
 from tradyn_env import ENV_ID
 from tradyn_env.benchmark import SUCCESS_RADII_M, evaluate, make_env, normalized_score
-from tradyn_env.published import load_published, load_references, published_rows
+from tradyn_env.published import check_published, load_published, load_references, published_rows
 from tradyn_env.task import REWARD_MODES
 from tradyn_env.tasks import draw_tasks, env_seed, single_task_options
 
@@ -138,6 +139,15 @@ def test_the_packaged_table_is_the_published_one():
     for row in published_rows():
         assert row in docs.splitlines(), row
     assert [a["name"] for a in data["agents"]][-1] == "random" and data["reference"] == "MPC +T+C"
+
+
+def test_published_data_without_returns_or_of_another_format_is_refused():
+    data = copy.deepcopy(load_published())
+    with pytest.raises(ValueError, match="of format 2"):
+        check_published({**data, "format": 1})
+    del data["agents"][0]["returns"]
+    with pytest.raises(ValueError, match=r"returns must be \(runs, 150\), got shape \(\)"):
+        check_published(data)
 
 
 def test_a_policy_built_on_the_env():
