@@ -9,6 +9,7 @@ from typing import Any
 
 from tradyn_agent.baselines.tuning import SEARCH_SPACE_CHANGES, load_existing_study, study_summary
 from tradyn_agent.infra.files import markers
+from tradyn_agent.reports.benchmark import CLUSTER_CORES, cluster_hours
 from tradyn_agent.sweeps.runner import SWEEP_RECORD
 
 MARKER_START, MARKER_END = markers("tune")
@@ -103,13 +104,38 @@ def study_markdown(spec: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def cost_markdown(studies: list[dict[str, Any]]) -> str:
+    """The studies' measured trial time and its extrapolated wall time on clusters of
+    :data:`~tradyn_agent.reports.benchmark.CLUSTER_CORES` cores ('' before any trial finished)."""
+    times = []
+    for spec in studies:
+        study = load_existing_study(spec["storage"], spec["study"])
+        if study is not None:
+            times += [t["wall_time_s"] for t in study_summary(study)["trials"] if t["wall_time_s"]]
+    if not times:
+        return ""
+    on = ", ".join(f"{c} cores {cluster_hours(times, c):.1f} h" for c in CLUSTER_CORES)
+    return (
+        f"Cost: the {len(times)} finished trials of the {len(studies)} studies took {sum(times) / 3600:.1f} "
+        "CPU-hours (trial wall time x 1 thread; a trial resumed after a stop counts its last run only), the "
+        f"longest {max(times) / 3600:.2f} h. Packed longest first onto free cores, one trial per core (one `tune` job "
+        f"per worker, the jobs of a study sharing its storage): {on} "
+        "(`tradyn_agent.reports.benchmark.cluster_hours`; cores as fast as those the trials ran on). A study "
+        "run on more workers than its random startup trials samples more trials before TPE sees their scores."
+    )
+
+
 def tune_report_markdown(out: str | Path) -> str:
-    """The block between the tune markers: every study of the sweep folder ``out``, the space."""
+    """The block between the tune markers: every study of the sweep folder ``out``, their cost,
+    the search space."""
     studies = tune_studies(out)
     if not studies:
         raise ValueError(f"{out} holds no tune job")
     changes = "; ".join(f"{k}: {v}" for k, v in SEARCH_SPACE_CHANGES.items())
     parts = [MARKER_START, *(study_markdown(spec) for spec in studies)]
+    cost = cost_markdown(studies)
+    if cost:
+        parts.append(cost)
     parts.append(
         "Search space: rl-zoo3 2.9.2's `hyperparams_opt.py` (`tradyn_agent.baselines.tuning.sample_hyperparams`) on top of "
         f"`tradyn_agent.baselines.HYPERPARAMS`, with these changes: {changes}. TPE sampler (multivariate), "

@@ -95,6 +95,9 @@ def test_tune_sweep_runs_a_shared_study_and_resumes_a_stopped_trial(tmp_path, mo
         and f"return {summary['best']['value']:.3f}" in text
     )
     assert "rl-zoo3 2.9.2" in text and "batch_size" in text
+    walls = [t.user_attrs["wall_time_s"] for t in done]
+    assert f"Cost: the 2 finished trials of the 1 studies took {sum(walls) / 3600:.1f} CPU-hours" in text
+    assert "2 cores 0.0 h" in text
 
 
 def test_a_restarted_worker_draws_new_hyperparameters(tmp_path):
