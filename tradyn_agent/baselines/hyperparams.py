@@ -90,22 +90,26 @@ HYPERPARAMS: dict[str, dict[str, Any]] = {
         "policy_kwargs": {"net_arch": [64, 64]},
         "tau": 0.00790747089390727,
     },
+    # SAC + HER: the best of 20 trials of the study in benchmarks/sweeps/tune.toml (trial 25, mean
+    # return 9.26 on the first 50 tasks of tuning/0 at 30,000 env steps), searched on top of
+    # rl-zoo3's tqc.yml parking-v0 preset (lr 1.5e-3, batch 512, tau 0.005, gamma 0.98, 4 "future"
+    # goals, 256x256). Summary in docs/benchmarks.md, "Tuning".
     "sac-her": {
         "policy": "MultiInputPolicy",  # dict observations (TerrainUnicycleGoal-v0)
-        "learning_rate": 1.5e-3,  # tqc.yml parking-v0
+        "learning_rate": 0.0006405046303297488,
         "buffer_size": 200_000,  # parking-v0 uses 1e6; as for SAC
         "learning_starts": 500,  # tqc.yml parking-v0
-        "batch_size": 512,  # tqc.yml parking-v0
-        "tau": 0.005,  # tqc.yml parking-v0
-        "gamma": 0.98,  # tqc.yml parking-v0
-        "train_freq": 1,  # SB3 default
-        "gradient_steps": 1,
+        "batch_size": 1024,
+        "tau": 0.013273626581983274,
+        "gamma": 0.9955810007699177,
+        "train_freq": 4,
+        "gradient_steps": 4,
         "ent_coef": "auto",  # sac.yml FetchReach-v1
         "replay_buffer_class": "HerReplayBuffer",
-        # sac.yml FetchReach-v1 and SB3's default ("future"; parking-v0 uses "episode"): 4 relabelled goals per real one;
-        # copy_info_dict: compute_reward reads the step's throttle, previous position and last step from info
-        "replay_buffer_kwargs": {"goal_selection_strategy": "future", "n_sampled_goal": 4, "copy_info_dict": True},
-        "policy_kwargs": {"net_arch": [256, 256]},  # as the SAC baseline, so HER is the only difference
+        # 4 relabelled goals per real one, drawn from the whole episode; copy_info_dict: compute_reward
+        # reads the step's throttle, previous position and last step from info
+        "replay_buffer_kwargs": {"goal_selection_strategy": "episode", "n_sampled_goal": 4, "copy_info_dict": True},
+        "policy_kwargs": {"net_arch": [256, 256]},
     },
 }
 """Hyperparameters per algorithm, in rl-zoo3's vocabulary (``n_envs``, ``noise_type``, ``noise_std``
