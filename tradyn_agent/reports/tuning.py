@@ -53,12 +53,11 @@ def _cell(value: Any) -> str:
     return "-" if value is None else str(value)
 
 
-def study_markdown(spec: dict[str, Any]) -> str:
-    """One study's section: counts, best trial and its hyperparameters, CPU time, importances."""
-    study = load_existing_study(spec["storage"], spec["study"])
-    if study is None:
+def study_markdown(spec: dict[str, Any], summary: dict[str, Any] | None) -> str:
+    """One study's section from its :func:`study_summary` (None: not started): counts, best trial
+    and its hyperparameters, CPU time, importances."""
+    if summary is None:
         return f"**{spec['algo']}** (study `{spec['study']}`, jobs {', '.join(spec['jobs'])}): not started."
-    summary = study_summary(study)
     trials = summary["trials"]
     states = {
         s: sum(t["state"] == s and not t["stopped"] for t in trials) for s in ("COMPLETE", "PRUNED", "FAIL", "RUNNING")
@@ -104,19 +103,16 @@ def study_markdown(spec: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def cost_markdown(studies: list[dict[str, Any]]) -> str:
-    """The studies' measured trial time and its extrapolated wall time on clusters of
-    :data:`~tradyn_agent.reports.benchmark.CLUSTER_CORES` cores ('' before any trial finished)."""
-    times = []
-    for spec in studies:
-        study = load_existing_study(spec["storage"], spec["study"])
-        if study is not None:
-            times += [t["wall_time_s"] for t in study_summary(study)["trials"] if t["wall_time_s"]]
+def cost_markdown(summaries: list[dict[str, Any] | None]) -> str:
+    """The studies' measured trial time (from their :func:`study_summary`, None: not started) and its
+    extrapolated wall time on clusters of :data:`~tradyn_agent.reports.benchmark.CLUSTER_CORES`
+    cores ('' before any trial finished)."""
+    times = [t["wall_time_s"] for summary in summaries if summary for t in summary["trials"] if t["wall_time_s"]]
     if not times:
         return ""
     on = ", ".join(f"{c} cores {cluster_hours(times, c):.1f} h" for c in CLUSTER_CORES)
     return (
-        f"Cost: the {len(times)} finished trials of the {len(studies)} studies took {sum(times) / 3600:.1f} "
+        f"Cost: the {len(times)} finished trials of the {len(summaries)} studies took {sum(times) / 3600:.1f} "
         "CPU-hours (trial wall time x 1 thread; a trial resumed after a stop counts its last run only), the "
         f"longest {max(times) / 3600:.2f} h. Packed longest first onto free cores, one trial per core (one `tune` job "
         f"per worker, the jobs of a study sharing its storage): {on} "
@@ -132,8 +128,12 @@ def tune_report_markdown(out: str | Path) -> str:
     if not studies:
         raise ValueError(f"{out} holds no tune job")
     changes = "; ".join(f"{k}: {v}" for k, v in SEARCH_SPACE_CHANGES.items())
-    parts = [MARKER_START, *(study_markdown(spec) for spec in studies)]
-    cost = cost_markdown(studies)
+    summaries = []
+    for spec in studies:
+        study = load_existing_study(spec["storage"], spec["study"])
+        summaries.append(None if study is None else study_summary(study))
+    parts = [MARKER_START, *(study_markdown(spec, summary) for spec, summary in zip(studies, summaries, strict=True))]
+    cost = cost_markdown(summaries)
     if cost:
         parts.append(cost)
     parts.append(
