@@ -39,28 +39,30 @@ PACKAGE_DATA = Path(__file__).resolve().parents[2] / "tradyn_env" / "data"
 """Where the package data is written by default (this checkout's ``tradyn_env/data``)."""
 
 
-def docs_provenance_line(docs: str | Path) -> str:
-    """The provenance line of the benchmark table in ``docs`` (the line after the start marker)."""
+def _table_block(docs: str | Path) -> list[str]:
+    """The lines of ``docs`` after the benchmark table's start marker."""
     lines = Path(docs).read_text().splitlines()
     if MARKER_START not in lines:
         raise ValueError(f"{docs} has no benchmark table (no {MARKER_START} line)")
-    return lines[lines.index(MARKER_START) + 1]
+    return lines[lines.index(MARKER_START) + 1 :]
+
+
+def docs_provenance_line(docs: str | Path) -> str:
+    """The provenance line of the benchmark table in ``docs`` (the line after the start marker)."""
+    return _table_block(docs)[0]
 
 
 def docs_cost_cells(docs: str | Path) -> dict[str, list[str]]:
     """The cells before the scores (runs, env steps, wall time, CPU-hours, decision time) of each
-    row of the benchmark table in ``docs``, by agent name."""
-    lines = Path(docs).read_text().splitlines()
-    start = lines.index(MARKER_START) if MARKER_START in lines else None
-    if start is None:
-        raise ValueError(f"{docs} has no benchmark table (no {MARKER_START} line)")
+    row of the benchmark table in ``docs`` (the block's first table), by agent name."""
+    block = _table_block(docs)
+    first = next((i for i, line in enumerate(block) if line.startswith("| ")), len(block))
     cells = {}
-    for line in lines[start + 1 :]:
-        if line.startswith("<!--"):
+    for line in block[first + 2 :]:  # after the header and its alignment line
+        if not line.startswith("| "):
             break
         parts = [p.strip() for p in line.strip().strip("|").split("|")]
-        if line.startswith("| ") and parts[0] != "agent":
-            cells[parts[0]] = parts[1:6]
+        cells[parts[0]] = parts[1:6]
     return cells
 
 
