@@ -45,6 +45,7 @@ from tradyn_agent.baselines import (  # noqa: E402
 from tradyn_agent.baselines.cli import _beside_published  # noqa: E402
 from tradyn_agent.evaluation.protocols import make_tasks  # noqa: E402
 from tradyn_agent.planning.optimizer import PlannerConfig  # noqa: E402
+from tradyn_env.stats import iqm  # noqa: E402
 
 TINY = {"learning_starts": 50, "batch_size": 32, "buffer_size": 1000, "policy_kwargs": {"net_arch": [32, 32]}}
 """Small SAC settings so that a few hundred steps include gradient updates and stay fast."""
@@ -377,12 +378,6 @@ def test_model_files_it_does_not_take_are_named_in_a_warning(tiny_sac, tmp_path)
     assert named == ["my_model.zip", "ppo-seed1.zip"]  # the checkpoint is skipped silently
 
 
-def trim_mean_half(values: list[float]) -> np.ndarray:
-    """The middle half of the sorted values (the IQM's scores)."""
-    v = np.sort(values)
-    return v[len(v) // 4 : len(v) - len(v) // 4]
-
-
 def test_rows_beside_the_published_table(capsys):
     rng = np.random.default_rng(0)
     per_episode = {
@@ -395,7 +390,7 @@ def test_rows_beside_the_published_table(capsys):
     table = _beside_published(results, args)
     (row,) = [line for line in table.splitlines() if line.startswith("| **sac_seed7**")]
     assert f"| {100 * np.mean(per_episode['success']):.1f} % [" in row and "| 0.40 ms |" in row
-    assert f"| 0.40 ms | {np.mean(trim_mean_half(per_episode['return'])):.2f} [" in row  # the return IQM first
+    assert f"| 0.40 ms | {iqm([per_episode['return']]):.2f} [" in row  # the return IQM first
     assert "| MPC +T+C |" in table and "one run each on the same 150 tasks" in table
     assert _beside_published(results, argparse.Namespace(split="test", seed=0, episodes=50)) is None
     assert "--episodes 150" in capsys.readouterr().out
