@@ -140,6 +140,26 @@ def test_a_run_resumed_under_other_code_names_every_commit(tmp_path, monkeypatch
 
 
 @pytest.mark.slow
+def test_a_run_without_its_data_files_regenerates_them_and_checks_their_fingerprint(tmp_path):
+    torch.set_num_threads(1)
+    rec = tiny_recipe(steps=(2, 2))
+    whole = run_recipe(rec, tmp_path / "whole", seed=1, progress=False)
+    run = tmp_path / "run"
+    run_recipe(rec, run, seed=1, progress=False)
+    (run / "model.safetensors").unlink()
+    for f in (run / "data").glob("*.npz"):
+        f.unlink()
+    assert_same_weights(run_recipe(rec, run, seed=1, progress=False), whole)
+    state = json.loads((run / "run.json").read_text())
+    state["datasets"]["paper"]["fingerprint"] = "0" * 64
+    (run / "run.json").write_text(json.dumps(state))
+    (run / "data" / "paper.npz").unlink()
+    with pytest.raises(ValueError, match=r"dataset 'paper' of .* differs .* recorded 000000000000"):
+        run_recipe(rec, run, seed=1, progress=False)
+    assert not (run / "data" / "paper.npz").exists()
+
+
+@pytest.mark.slow
 def test_first_200_steps_are_reproducible(tmp_path):
     torch.set_num_threads(1)
     rec = tiny_recipe(steps=(200, 1), batch=2, checkpoint_every=100)

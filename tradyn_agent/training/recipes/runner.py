@@ -174,12 +174,25 @@ def _write_state(out: Path, state: dict) -> None:
 def _dataset(
     rec: Recipe, name: str, out: Path, seed: int, state: dict, progress: bool, cache: dict[str, Dataset]
 ) -> Path:
-    """Generate (once) and cache the dataset ``name``; returns its file."""
+    """Generate (once) and cache the dataset ``name``; returns its file.
+
+    A dataset file deleted from a run (e.g. a run folder kept without its data) is generated
+    again; if it differs from the one the run recorded, the run stops with a ``ValueError``
+    rather than resume training on other data."""
     path = out / "data" / f"{name}.npz"
     if name not in state["datasets"] or not path.is_file():
-        cache[name] = generate_dataset(rec.data_config(name, seed), progress=progress)
-        save_dataset(cache[name], path)
-        state["datasets"][name] = {"file": str(path.relative_to(out)), "fingerprint": data_fingerprint([cache[name]])}
+        data = generate_dataset(rec.data_config(name, seed), progress=progress)
+        fingerprint = data_fingerprint([data])
+        recorded = state["datasets"].get(name, {}).get("fingerprint")
+        if recorded is not None and recorded != fingerprint:
+            raise ValueError(
+                f"dataset {name!r} of {out} was generated again ({path} is missing) and differs from the "
+                f"one the run recorded: fingerprint {fingerprint[:12]}, recorded {recorded[:12]}; "
+                "restore the original file or start the run in a new folder"
+            )
+        cache[name] = data
+        save_dataset(data, path)
+        state["datasets"][name] = {"file": str(path.relative_to(out)), "fingerprint": fingerprint}
         _write_state(out, state)
     elif name not in cache:
         cache[name] = load_dataset(path)
