@@ -97,6 +97,9 @@ class AgentRuns:
             ``"distance"``); None for others.
         cost: planning rows: the cost they planned with (``"reward"`` or ``"paper"``; None: not
             recorded, made before planning jobs had the field, with the paper's cost).
+        selected: baselines whose final model is the checkpoint of highest tuning-split return
+            (``select_tasks``): per run ``(env steps of that checkpoint, tuning tasks)``; empty:
+            the final model is the run's last.
     """
 
     name: str
@@ -116,6 +119,7 @@ class AgentRuns:
     evaluations_per_step: float | None = None
     reward_mode: str | None = None
     cost: str | None = None
+    selected: tuple[tuple[int, int], ...] = ()
 
 
 @dataclass(frozen=True)
@@ -247,11 +251,12 @@ def _baseline(algo: str, records: list[dict[str, Any]]) -> tuple[AgentRuns, Curv
         energy=energy,
         returns=_returns(distance, energy, start),
         jobs=tuple(names),
-        env_steps=tuple(int(f["env_steps"]) for f in final),
+        env_steps=tuple(int(f.get("run_env_steps", f["env_steps"])) for f in final),
         train_wall_time_s=tuple(float(f["wall_time_s"]) for f in final),
         cpu_seconds=_cpu_seconds(records),
         decision_time_s=float(np.mean([f["decision_time_s"] for f in final])),
         reward_mode=modes.pop(),
+        selected=_selections(algo, records),
     )
 
     def per_task(key: str) -> np.ndarray:
@@ -267,6 +272,18 @@ def _baseline(algo: str, records: list[dict[str, Any]]) -> tuple[AgentRuns, Curv
         _returns(per_task("final_distance"), per_task("energy"), start),
     )
     return row, curve, tasksets.pop(), curve_tasks.pop()
+
+
+def _selections(algo: str, records: list[dict[str, Any]]) -> tuple[tuple[int, int], ...]:
+    """Per run, ``(env steps, tuning tasks)`` of the checkpoint its final model is (empty: none
+    selected); the runs of one algorithm select all or none."""
+    chosen = [r["result"].get("selection") for r in records]
+    if all(c is None for c in chosen):
+        return ()
+    if any(c is None for c in chosen):
+        names = [r["job"] for r, c in zip(records, chosen, strict=True) if c is None]
+        raise ValueError(f"the {algo} runs {names} report their last model, the other {algo} runs a selected one")
+    return tuple((int(c["env_steps"]), int(c["n_tasks"])) for c in chosen)
 
 
 def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | None, tuple[str, int, int], str | None]:
@@ -627,6 +644,9 @@ def report_markdown(
         "(training and every evaluation) x torch threads ('-': threads not recorded). Decision time: mean `predict` time per step; "
         "batched: a planning shard's wall time / (tasks x steps), its tasks planned in one batch.",
     ]
+    selection = _selection_note(results)
+    if selection:
+        notes += ["", selection]
     cost = _cost_note(results)
     if cost:
         notes += ["", cost]
@@ -642,6 +662,27 @@ def report_markdown(
         lines += ["", f"![learning curves]({figure})", "", _caption(results)]
     lines.append(MARKER_END)
     return "\n".join(lines)
+
+
+def _selection_note(results: SweepResults) -> str:
+    """Which baselines report a selected checkpoint instead of their last model, and where it was."""
+    parts = []
+    for agent in results.agents.values():
+        if agent.selected:
+            steps = ", ".join(f"{s:,}" for s, _ in agent.selected)
+            tasks = sorted({n for _, n in agent.selected})
+            parts.append(
+                f"{agent.name}: the checkpoint of highest mean return on the first "
+                f"{'/'.join(str(n) for n in tasks)} tasks of the tuning split, at {steps} env steps "
+                "(one per run); its env steps count the whole run"
+            )
+    if not parts:
+        return ""
+    return (
+        "Final model by selection (rl-zoo3's EvalCallback habit, scored on tasks the table never uses): "
+        + "; ".join(parts)
+        + ". Every other baseline reports its last model."
+    )
 
 
 def _objective_note(results: SweepResults) -> str:

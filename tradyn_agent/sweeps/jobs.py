@@ -19,6 +19,7 @@ import copy
 import dataclasses
 import hashlib
 import json
+import shutil
 import time
 import traceback
 from collections.abc import Callable, Mapping
@@ -271,30 +272,82 @@ def _prepare_baseline(config: dict[str, Any], base_dir: Path) -> dict[str, Any]:
     return config
 
 
+def _keep_budget_model(train_dir: Path, prefix: str, budget: int, models: Path) -> None:
+    """Copy the model ``train_baseline`` left at ``budget`` (zip, JSON record, VecNormalize
+    statistics) to ``models/<budget>/``, a candidate of the checkpoint selection."""
+    from tradyn_agent.baselines.training import vecnormalize_path
+
+    target = models / str(budget)
+    target.mkdir(parents=True, exist_ok=True)
+    zip_path = train_dir / f"{prefix}.zip"
+    for path in (zip_path, zip_path.with_suffix(".json"), vecnormalize_path(zip_path)):
+        if path.is_file():
+            shutil.copyfile(path, target / path.name)
+
+
+def _selected(curve: list[dict[str, Any]]) -> dict[str, Any]:
+    """The curve point whose tuning-split return is highest (the earliest of equal ones)."""
+    return max(curve, key=lambda point: (point["selection"]["return"], -point["budget"]))
+
+
 def _run_baseline(config: dict[str, Any], folder: Path) -> dict[str, Any]:
     """Train to each budget in turn (``train_baseline`` resumes from the previous one), evaluating
-    every checkpoint; evaluations are kept in ``curve.json`` so a killed job resumes too."""
+    every checkpoint; evaluations are kept in ``curve.json`` so a killed job resumes too.
+
+    With ``select_tasks``, every checkpoint is also scored by its mean return on the first
+    ``select_tasks`` tasks of the tuning split (rl-zoo3's EvalCallback habit of keeping the best
+    model, on tasks the final evaluation never sees); the final evaluation then scores the
+    checkpoint of the highest tuning return, and the last model's scores are kept beside it.
+    """
     from tradyn_agent.baselines import evaluate_run, run_name, train_baseline
 
     algo, seed = config["algo"], config["seed"]
-    train_dir = folder / "train"
+    prefix = run_name(algo, seed)
+    train_dir, models = folder / "train", folder / "models"
     curve_path = folder / "curve.json"
     curve: list[dict] = json.loads(curve_path.read_text()) if curve_path.is_file() else []
     mode = config["reward_mode"]
     evaluation = (config["eval_tasks"], config["eval_split"], config["eval_seed"], mode)
+    selecting = config["select_tasks"] is not None
+    unscored = [point["budget"] for point in curve if selecting and "selection" not in point]
+    if unscored:
+        raise ValueError(
+            f"{curve_path} holds checkpoints {unscored} evaluated without select_tasks; "
+            "resume with the job's first configuration or start another out folder"
+        )
     for budget in config["checkpoints"]:
         if any(point["budget"] == budget for point in curve):
             continue
         train_baseline(
             algo, budget, seed, train_dir, progress=False, hyperparams=config["hyperparams"], reward_mode=mode
         )
-        curve.append({"budget": budget, **evaluate_run(algo, seed, train_dir, *evaluation)})
+        point = {"budget": budget, **evaluate_run(algo, seed, train_dir, *evaluation)}
+        if selecting:
+            tuning = evaluate_run(algo, seed, train_dir, config["select_tasks"], "tuning", config["select_seed"], mode)
+            point["selection"] = {k: tuning[k] for k in ("n_tasks", "return", "success_rate", "energy")}
+            _keep_budget_model(train_dir, prefix, budget, models)
+        curve.append(point)
         write_json(curve_path, curve)
-    final = None
+    final = last = selection = None
     if config["final_tasks"] is not None:
-        final = evaluate_run(algo, seed, train_dir, config["final_tasks"], *evaluation[1:])
-    trained = json.loads((train_dir / f"{run_name(algo, seed)}.json").read_text())  # train_baseline's record
-    return {
+        last = evaluate_run(algo, seed, train_dir, config["final_tasks"], *evaluation[1:])
+    if selecting:
+        best = _selected(curve)
+        selection = {
+            "split": "tuning",
+            "seed": config["select_seed"],
+            "n_tasks": config["select_tasks"],
+            "budget": best["budget"],
+            "env_steps": best["env_steps"],
+            "return": best["selection"]["return"],
+        }
+        if config["final_tasks"] is not None:
+            final = evaluate_run(algo, seed, models / str(best["budget"]), config["final_tasks"], *evaluation[1:])
+            final["run_env_steps"] = last["env_steps"]  # what the run spent to find it
+    else:
+        final = last
+    trained = json.loads((train_dir / f"{prefix}.json").read_text())  # train_baseline's record
+    result = {
         "algo": algo,
         "seed": seed,
         "hyperparams": trained["hyperparameters"],  # the preset with the job's entries: what trained
@@ -303,6 +356,9 @@ def _run_baseline(config: dict[str, Any], folder: Path) -> dict[str, Any]:
         "checkpoints": curve,
         "final": final,
     }
+    if selecting:
+        result.update(selection=selection, final_last=last)
+    return result
 
 
 register_kind(
@@ -321,6 +377,13 @@ register_kind(
             ),
             "hyperparams": Field(dict, {}, help="entries replacing tradyn_agent.baselines.HYPERPARAMS[algo]"),
             "reward_mode": Field(str, "terminal", help="training reward and the scored return (the benchmark's)"),
+            "select_tasks": Field(
+                (int, type(None)),
+                None,
+                help="score every checkpoint on this many tuning tasks; the final evaluation takes the best",
+                check=PositiveInt,
+            ),
+            "select_seed": Field(int, 0, help="tuning task-set seed of the selection", check=NonNegInt),
         },
         _run_baseline,
         _prepare_baseline,

@@ -441,3 +441,21 @@ def test_two_evaluations_with_one_row_name_are_refused(sweep_out, tmp_path):
         jobs[f"plan-{root}"] = ("planning", result | {"model": f"/{root}/jobs/small/model.safetensors"}, 60.0)
     with pytest.raises(ValueError, match=r"planning jobs \['plan-a'\] and \['plan-b'\] .* share the row name"):
         load_results([sweep_out, _write_sweep(tmp_path / "same-name", jobs)], random=False)
+
+
+def test_a_selected_checkpoint_is_named_and_its_run_counts_its_whole_budget(tmp_path):
+    jobs = {name: job for name, job in _jobs().items() if name.startswith(("ppo", "sac"))}
+    for s in range(2):
+        result = jobs[f"ppo-seed{s}"][1]
+        result["selection"] = {"split": "tuning", "seed": 0, "n_tasks": 5, "budget": 1000, "env_steps": 1024}
+        result["selection"]["return"] = 1.0
+        result["final"] |= {"env_steps": 1024, "run_env_steps": BUDGETS[-1]}
+    results = load_results(_write_sweep(tmp_path / "selected", jobs), random=False)
+    assert results.agents["ppo"].selected == ((1024, 5), (1024, 5)) and results.agents["sac"].selected == ()
+    assert results.agents["ppo"].env_steps == (BUDGETS[-1], BUDGETS[-1])
+    text = report_markdown(results, reps=50)
+    assert "ppo: the checkpoint of highest mean return on the first 5 tasks of the tuning split" in text
+    assert "at 1,024, 1,024 env steps" in text and "Every other baseline reports its last model." in text
+    del jobs["ppo-seed1"][1]["selection"]
+    with pytest.raises(ValueError, match=r"the ppo runs \['ppo-seed1'\] report their last model"):
+        load_results(_write_sweep(tmp_path / "mixed", jobs), random=False)

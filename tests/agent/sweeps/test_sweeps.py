@@ -726,3 +726,57 @@ def test_an_edited_sweep_file_keeps_its_done_jobs_after_a_move(tmp_path):
         changed = _write(second, _job_table("a", "+T+C", str(tmp_path / "elsewhere.safetensors")), "c.toml")
         with pytest.raises(ValueError, match=r"its done jobs \['a'\] are changed or missing"):
             run_sweep(changed, moved_out, progress=False)
+
+
+_SELECTING_PPO = """
+[[job]]
+kind = "baseline"
+name = "ppo-select"
+algo = "ppo"
+total_timesteps = 192
+checkpoints = [64, 128, 192]
+eval_tasks = 3
+final_tasks = 4
+select_tasks = 2
+hyperparams = { n_envs = 2, n_steps = 32, batch_size = 32, n_epochs = 2, policy_kwargs = { net_arch = [16] } }
+"""
+
+
+@pytest.mark.slow
+def test_a_selecting_baseline_reports_the_checkpoint_of_best_tuning_return(tmp_path):
+    from tradyn_agent.baselines import evaluate_run
+
+    out = tmp_path / "out"
+    statuses = run_sweep(_write(tmp_path, _SELECTING_PPO), out, progress=False)
+    assert [s.status for s in statuses] == ["done"], [s.error for s in statuses]
+    result = _results(out)["ppo-select"]["result"]
+    curve = result["checkpoints"]
+    assert [p["selection"]["n_tasks"] for p in curve] == [2, 2, 2]
+    best = max(curve, key=lambda p: (p["selection"]["return"], -p["budget"]))
+    selection = result["selection"]
+    assert (selection["split"], selection["n_tasks"], selection["budget"]) == ("tuning", 2, best["budget"])
+    assert selection["return"] == best["selection"]["return"] and selection["env_steps"] == best["env_steps"]
+    # Each checkpoint's tuning score is that model's own evaluation on the tuning split.
+    job = out / "jobs" / "ppo-select"
+    for point in curve:
+        again = evaluate_run("ppo", 0, job / "models" / str(point["budget"]), 2, "tuning", 0, "terminal")
+        assert again["return"] == point["selection"]["return"]
+    # The final evaluation is the selected model's, on the test tasks whose first 3 are the curve's;
+    # the last model's is kept beside it.
+    final, last = result["final"], result["final_last"]
+    assert final["per_task"]["final_distance"][:3] == best["per_task"]["final_distance"]
+    assert last["per_task"]["final_distance"][:3] == curve[-1]["per_task"]["final_distance"]
+    assert final["env_steps"] == best["env_steps"] and final["run_env_steps"] == last["env_steps"] == 192
+
+
+def test_a_selecting_job_refuses_a_curve_scored_without_selection(tmp_path):
+    from tradyn_agent.sweeps.jobs import KINDS, check_config
+
+    folder = tmp_path / "job"
+    folder.mkdir()
+    (folder / "curve.json").write_text(json.dumps([{"budget": 64, "return": 0.0}]))
+    config = {"algo": "ppo", "total_timesteps": 128, "checkpoints": [64, 128], "select_tasks": 2}
+    kind = KINDS["baseline"]
+    config = kind.prepare(check_config(kind, config | {"hyperparams": {"n_envs": 2, "n_steps": 32}}, "job"), tmp_path)
+    with pytest.raises(ValueError, match=r"checkpoints \[64\] evaluated without select_tasks"):
+        kind.run(config, folder)
