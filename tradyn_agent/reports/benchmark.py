@@ -251,8 +251,13 @@ def _baseline(algo: str, records: list[dict[str, Any]]) -> tuple[AgentRuns, Curv
         energy=energy,
         returns=_returns(distance, energy, start),
         jobs=tuple(names),
-        env_steps=tuple(int(f.get("run_env_steps", f["env_steps"])) for f in final),
-        train_wall_time_s=tuple(float(f["wall_time_s"]) for f in final),
+        # A selecting run's costs are the whole run's, its last model's record (``final_last``).
+        env_steps=tuple(
+            int(r["result"].get("final_last", f)["env_steps"]) for r, f in zip(records, final, strict=True)
+        ),
+        train_wall_time_s=tuple(
+            float(r["result"].get("final_last", f)["wall_time_s"]) for r, f in zip(records, final, strict=True)
+        ),
         cpu_seconds=_cpu_seconds(records),
         decision_time_s=float(np.mean([f["decision_time_s"] for f in final])),
         reward_mode=modes.pop(),

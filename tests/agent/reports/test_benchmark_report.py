@@ -449,10 +449,13 @@ def test_a_selected_checkpoint_is_named_and_its_run_counts_its_whole_budget(tmp_
         result = jobs[f"ppo-seed{s}"][1]
         result["selection"] = {"split": "tuning", "seed": 0, "n_tasks": 5, "budget": 1000, "env_steps": 1024}
         result["selection"]["return"] = 1.0
-        result["final"] |= {"env_steps": 1024, "run_env_steps": BUDGETS[-1]}
+        result["final_last"] = dict(result["final"])
+        result["final"] = result["final"] | {"env_steps": 1024, "run_env_steps": BUDGETS[-1], "wall_time_s": 6.0}
     results = load_results(_write_sweep(tmp_path / "selected", jobs), random=False)
     assert results.agents["ppo"].selected == ((1024, 5), (1024, 5)) and results.agents["sac"].selected == ()
+    # Its costs are the whole run's: the last model's env steps and training time.
     assert results.agents["ppo"].env_steps == (BUDGETS[-1], BUDGETS[-1])
+    assert results.agents["ppo"].train_wall_time_s == (60.0, 60.0)
     text = report_markdown(results, reps=50)
     assert "ppo: the checkpoint of highest mean return on the first 5 tasks of the tuning split" in text
     assert "at 1,024, 1,024 env steps" in text and "Every other baseline reports its last model." in text
