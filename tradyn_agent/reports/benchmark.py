@@ -241,6 +241,8 @@ def _baseline(algo: str, records: list[dict[str, Any]]) -> tuple[AgentRuns, Curv
     modes = {r["result"].get("reward_mode", "distance") for r in records}
     if len(modes) != 1:
         raise ValueError(f"the runs of {algo} ({names}) trained on different rewards {sorted(modes)}")
+    # A selecting run's costs are the whole run's, its last model's record (``final_last``).
+    spent = [r["result"].get("final_last", f) for r, f in zip(records, final, strict=True)]
     split, seed, n_tasks = next(iter(tasksets))
     start = start_distances(split, seed, n_tasks)
     distance = np.array([f["per_task"]["final_distance"] for f in final], dtype=float)
@@ -251,13 +253,8 @@ def _baseline(algo: str, records: list[dict[str, Any]]) -> tuple[AgentRuns, Curv
         energy=energy,
         returns=_returns(distance, energy, start),
         jobs=tuple(names),
-        # A selecting run's costs are the whole run's, its last model's record (``final_last``).
-        env_steps=tuple(
-            int(r["result"].get("final_last", f)["env_steps"]) for r, f in zip(records, final, strict=True)
-        ),
-        train_wall_time_s=tuple(
-            float(r["result"].get("final_last", f)["wall_time_s"]) for r, f in zip(records, final, strict=True)
-        ),
+        env_steps=tuple(int(f["env_steps"]) for f in spent),
+        train_wall_time_s=tuple(float(f["wall_time_s"]) for f in spent),
         cpu_seconds=_cpu_seconds(records),
         decision_time_s=float(np.mean([f["decision_time_s"] for f in final])),
         reward_mode=modes.pop(),

@@ -342,7 +342,10 @@ def _run_baseline(config: dict[str, Any], folder: Path) -> dict[str, Any]:
             "return": best["selection"]["return"],
         }
         if config["final_tasks"] is not None:
-            final = evaluate_run(algo, seed, models / str(best["budget"]), config["final_tasks"], *evaluation[1:])
+            if best["budget"] == config["checkpoints"][-1]:  # the last model: already evaluated
+                final = dict(last)
+            else:
+                final = evaluate_run(algo, seed, models / str(best["budget"]), config["final_tasks"], *evaluation[1:])
             final["run_env_steps"] = last["env_steps"]  # what the run spent to find it
     else:
         final = last
