@@ -111,6 +111,18 @@ def test_base_install_in_a_fresh_venv(tmp_path):
     run = subprocess.run([python, "-c", code], cwd=tmp_path, capture_output=True, text=True, timeout=120)
     assert run.returncode == 0, run.stderr
     assert run.stdout.strip() == "(10,) [True, True, True, True]"
+    # The wheel holds the packages and their shipped models only: the recipes' extra seeds and other
+    # results under benchmarks/ stay in the repository.
+    listing = "import importlib.metadata as m\nprint('\\n'.join(str(f) for f in m.files('tradyn')))\n"
+    files = subprocess.run([python, "-c", listing], cwd=tmp_path, capture_output=True, text=True, timeout=60)
+    assert files.returncode == 0, files.stderr
+    installed = files.stdout.splitlines()
+    assert not [f for f in installed if f.split("/")[0] in ("benchmarks", "tests", "docs")]
+    shipped = sorted(
+        f"tradyn_agent/model/pretrained/{p.name}"
+        for p in (ROOT / "tradyn_agent/model/pretrained").glob("*.safetensors")
+    )
+    assert sorted(f for f in installed if f.endswith(".safetensors")) == shipped
     agent = subprocess.run([python, "-c", "import tradyn_agent"], cwd=tmp_path, capture_output=True, text=True)
     assert 'pip install "tradyn[agent]"' in agent.stderr
     # docs/benchmark-your-agent.md's torch-free path: a heuristic beside the published table
