@@ -52,18 +52,33 @@ from tradyn_env.tasks import make_env, make_tasks
 
 ROOT = Path(__file__).resolve().parents[1]
 VARIANTS = ("baseline", "baseline_bf16", "float32", "default")
+FORMER_MODEL_FILES = (
+    ("tradyn_agent/model/network.py", {}),
+    ("tradyn_agent/model.py", {"tradyn_agent.lookup": "tradyn_agent.model.lookup"}),
+)
+"""Where the model module lay, newest first, and the imports its older copies need renamed."""
 
 
 def baseline_class(commit: str) -> type[TradynModel]:
-    """``TradynModel`` with the methods (``predict_normalised`` and its helpers) that
-    ``tradyn_agent/model/network.py`` of ``commit`` defines; they read that file's module constants."""
-    src = subprocess.run(
-        ["git", "show", f"{commit}:tradyn_agent/model/network.py"], cwd=ROOT, capture_output=True, text=True, check=True
-    ).stdout
+    """``TradynModel`` with the methods (``predict_normalised`` and its helpers) that the model
+    module of ``commit`` defines (``tradyn_agent/model/network.py``, or ``tradyn_agent/model.py``
+    before the subpackages); they read that file's module constants."""
+    shown = [
+        (path, imports, subprocess.run(["git", "show", f"{commit}:{path}"], cwd=ROOT, capture_output=True, text=True))
+        for path, imports in FORMER_MODEL_FILES
+    ]
+    found = [(path, imports, show.stdout) for path, imports, show in shown if show.returncode == 0]
+    if not found:
+        raise ValueError(
+            f"commit {commit!r} has none of {[p for p, _ in FORMER_MODEL_FILES]}: {shown[0][2].stderr.strip()}"
+        )
+    path, imports, src = found[0]
+    for old, new in imports.items():
+        src = src.replace(f"from {old} import", f"from {new} import")
     name = f"_baseline_model_{commit}"
     module = importlib.util.module_from_spec(importlib.util.spec_from_loader(name, loader=None))
     sys.modules[name] = module  # dataclasses look their module up
-    exec(compile(src, f"{commit}:tradyn_agent/model/network.py", "exec"), module.__dict__)
+    exec(compile(src, f"{commit}:{path}", "exec"), module.__dict__)
     methods = {k: v for k, v in vars(module.TradynModel).items() if isinstance(v, types.FunctionType)}
     return type(f"TradynModel_{commit}", (TradynModel,), methods)
 
