@@ -59,22 +59,24 @@ FORMER_MODEL_FILES = (
 """Where the model module lay, newest first, and the imports its older copies need renamed."""
 
 
+def _model_source(commit: str) -> tuple[str, str]:
+    """The path and source of ``commit``'s model module (the first of :data:`FORMER_MODEL_FILES`
+    it has), its moved imports renamed."""
+    for path, imports in FORMER_MODEL_FILES:
+        show = subprocess.run(["git", "show", f"{commit}:{path}"], cwd=ROOT, capture_output=True, text=True)
+        if show.returncode == 0:
+            src = show.stdout
+            for old, new in imports.items():
+                src = src.replace(f"from {old} import", f"from {new} import")
+            return path, src
+    raise ValueError(f"commit {commit!r} has none of {[p for p, _ in FORMER_MODEL_FILES]}: {show.stderr.strip()}")
+
+
 def baseline_class(commit: str) -> type[TradynModel]:
     """``TradynModel`` with the methods (``predict_normalised`` and its helpers) that the model
     module of ``commit`` defines (``tradyn_agent/model/network.py``, or ``tradyn_agent/model.py``
     before the subpackages); they read that file's module constants."""
-    shown = [
-        (path, imports, subprocess.run(["git", "show", f"{commit}:{path}"], cwd=ROOT, capture_output=True, text=True))
-        for path, imports in FORMER_MODEL_FILES
-    ]
-    found = [(path, imports, show.stdout) for path, imports, show in shown if show.returncode == 0]
-    if not found:
-        raise ValueError(
-            f"commit {commit!r} has none of {[p for p, _ in FORMER_MODEL_FILES]}: {shown[0][2].stderr.strip()}"
-        )
-    path, imports, src = found[0]
-    for old, new in imports.items():
-        src = src.replace(f"from {old} import", f"from {new} import")
+    path, src = _model_source(commit)
     name = f"_baseline_model_{commit}"
     module = importlib.util.module_from_spec(importlib.util.spec_from_loader(name, loader=None))
     sys.modules[name] = module  # dataclasses look their module up
