@@ -28,11 +28,11 @@ def test_the_recipes_sweep_ships_other_seeds():
 @pytest.mark.parametrize("path", SEED_MODELS, ids=lambda p: p.parents[1].name)
 def test_a_shipped_seed_is_its_recipe_at_its_seed_and_loads_by_path(path):
     recipe, seed = path.parents[1].name.rsplit("-seed", 1)
-    header = read_model_header(path)
+    header, spec = read_model_header(path), load_recipe(recipe)
     assert (header["recipe"], header["seed"]) == (recipe, seed)
-    assert header["recipe_sha256"] == load_recipe(recipe).sha256
+    assert header["recipe_sha256"] == spec.sha256
     assert seed != read_model_header(recipe)["seed"] == "0"  # the default stays seed 0
-    assert int(header["train_steps"]) == load_recipe(recipe).train_steps()
+    assert int(header["train_steps"]) == spec.train_steps()
     model = load_model(path)
     assert model.config.terrain_lookup == (recipe == "tradyn")
     obs = np.zeros((2, 8), dtype=np.float32)
