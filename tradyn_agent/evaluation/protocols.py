@@ -175,28 +175,38 @@ def ratio_of_means_ci(a: np.ndarray, b: np.ndarray, reps: int = 10_000, seed: in
     Args:
         a: (n,) values per task, or (seeds, n) per model seed and task (e.g. one planner's energy
             with each of several models).
-        b: (n,) the reference's values on the same tasks.
+        b: the reference's values on the same tasks: (n,), or (seeds, n) with its own seeds.
         reps, seed: bootstrap replicates and their random seed.
 
-    The tasks are resampled with their pairs kept together and, for a 2-d ``a``, its seeds are
-    resampled too (a two-level bootstrap over tasks and seeds); a 1-d ``a`` and a (1, n) one give
-    the same interval.
+    The tasks are resampled with their pairs kept together and, for a 2-d ``a`` or ``b``, the
+    seeds of each are resampled too, independently (a two-level bootstrap over tasks and seeds);
+    a 1-d array and a (1, n) one give the same interval.
     """
     a, b = np.asarray(a, dtype=np.float64), np.asarray(b, dtype=np.float64)
-    rows = a if a.ndim == 2 else a[None]
-    if b.ndim != 1 or b.size == 0 or a.ndim not in (1, 2) or rows.shape[1:] != b.shape or rows.shape[0] == 0:
+    rows, ref = (a if a.ndim == 2 else a[None]), (b if b.ndim == 2 else b[None])
+    if (
+        a.ndim not in (1, 2)
+        or b.ndim not in (1, 2)
+        or 0 in rows.shape
+        or 0 in ref.shape
+        or rows.shape[1] != ref.shape[1]
+    ):
         raise ValueError(
-            f"a must be (n,) or (seeds, n) and b (n,) with n > 0 equal tasks, got shapes {a.shape} and {b.shape}"
+            f"a and b must be (n,) or (seeds, n) with n > 0 equal tasks, got shapes {a.shape} and {b.shape}"
         )
     rng = np.random.default_rng(seed)
-    idx = rng.integers(0, b.size, (reps, b.size))
-    if rows.shape[0] == 1:
-        numerators = rows[0][idx].mean(axis=1)
-    else:
-        seeds = rng.integers(0, rows.shape[0], (reps, rows.shape[0]))
-        numerators = rows[seeds[:, :, None], idx[:, None, :]].mean(axis=(1, 2))
-    low, high = np.quantile(numerators / b[idx].mean(axis=1), [0.025, 0.975])
-    return float(rows.mean() / b.mean()), float(low), float(high)
+    n = ref.shape[1]
+    idx = rng.integers(0, n, (reps, n))
+
+    def resampled_means(values: np.ndarray) -> np.ndarray:
+        if values.shape[0] == 1:
+            return values[0][idx].mean(axis=1)
+        seeds = rng.integers(0, values.shape[0], (reps, values.shape[0]))
+        return values[seeds[:, :, None], idx[:, None, :]].mean(axis=(1, 2))
+
+    numerators = resampled_means(rows)  # drawn first: a 1-d b keeps the intervals it always had
+    low, high = np.quantile(numerators / resampled_means(ref), [0.025, 0.975])
+    return float(rows.mean() / ref.mean()), float(low), float(high)
 
 
 def model_policy_factory(

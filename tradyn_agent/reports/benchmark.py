@@ -67,7 +67,9 @@ def recipe_env_steps(model: str) -> int | None:
     return None if recipe is None else recipe.env_steps
 
 
-_PLANNING_KEYS = ("planner", "split", "seed")
+_PLANNING_KEYS = {"planner": None, "split": None, "seed": None, "bf16": False}
+"""What the shards of one planning row share, with the value of results that record none (bf16:
+made before planning jobs had the field, in float32)."""
 
 
 @dataclass(frozen=True)
@@ -293,11 +295,12 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
     row); None when some model's shards do not cover the task set, with the reason."""
     first = records[0]
     for r in records[1:]:
-        for key in _PLANNING_KEYS:
-            if r["result"][key] != first["result"][key]:
+        for key, default in _PLANNING_KEYS.items():
+            mine, theirs = first["result"].get(key, default), r["result"].get(key, default)
+            if theirs != mine:
                 raise ValueError(
                     f"planning shards {first['job']!r} and {r['job']!r} of variant {variant!r} differ in "
-                    f"{key!r} ({first['result'][key]!r} and {r['result'][key]!r}); one variant is one evaluation"
+                    f"{key!r} ({mine!r} and {theirs!r}); one variant is one evaluation"
                 )
         if r["config"]["n_tasks"] != first["config"]["n_tasks"]:
             raise ValueError(
@@ -660,6 +663,11 @@ def report_markdown(
     equal = equal_steps_markdown(results, reps)
     if equal:
         lines += ["", *equal]
+    from tradyn_agent.reports.oracle_gap import oracle_gap_markdown  # it imports this module
+
+    gap = oracle_gap_markdown(results, reps)
+    if gap:
+        lines += ["", *gap]
     if figure is not None:
         lines += ["", f"![learning curves]({figure})", "", _caption(results)]
     lines.append(MARKER_END)

@@ -527,6 +527,7 @@ def _run_planning(config: dict[str, Any], folder: Path) -> dict[str, Any]:
             calibrate,
             planner,
             config["planner_seed"],
+            bf16=config["bf16"],
             cost=cost,
             ensemble_std_weight=config["ensemble_std_weight"],
         )
@@ -542,6 +543,7 @@ def _run_planning(config: dict[str, Any], folder: Path) -> dict[str, Any]:
         "task_indices": list(range(start, stop)),
         "cost": cost,
         "ensemble_std_weight": config["ensemble_std_weight"],
+        "bf16": config["bf16"],
         "reward_mode": config["reward_mode"],
         "final_distance": res["final_distance"].tolist(),
         "energy": res["energy"].tolist(),
@@ -577,6 +579,11 @@ register_kind(
                 0.0,
                 help="an ensemble's cost: the members' mean + this x their std (0: the mean)",
                 check=NonNegFloat,
+            ),
+            "bf16": Field(
+                bool,
+                False,
+                help="bfloat16 matrix products in the model's rollouts (false: float32, the same plans on every CPU)",
             ),
         },
         _run_planning,

@@ -188,8 +188,26 @@ def test_ratio_of_means_ci_over_tasks_and_seeds():
     assert ratio == pytest.approx(seeds.mean() / b.mean())
     _, low_one, high_one = ratio_of_means_ci(seeds.mean(0), b)
     assert high - low > high_one - low_one  # the seeds' spread widens the interval
-    with pytest.raises(ValueError, match=r"a must be \(n,\) or \(seeds, n\).*\(3, 29\) and \(30,\)"):
+    with pytest.raises(ValueError, match=r"a and b must be \(n,\) or \(seeds, n\).*\(3, 29\) and \(30,\)"):
         ratio_of_means_ci(seeds[:, 1:], b)
+
+
+def test_ratio_of_means_ci_with_seeds_of_the_reference():
+    rng = np.random.default_rng(1)
+    a, b = rng.uniform(1, 2, 30), rng.uniform(1, 2, 30)
+    assert ratio_of_means_ci(a, b[None]) == ratio_of_means_ci(a, b)  # one reference seed: as a 1-d b
+    ref = np.stack([b, b * 1.4, b * 0.8])
+    ratio, low, high = ratio_of_means_ci(a, ref)
+    assert ratio == pytest.approx(a.mean() / ref.mean())
+    _, low_one, high_one = ratio_of_means_ci(a, ref.mean(0))
+    assert high - low > high_one - low_one  # the reference's seeds widen the interval too
+    # both with seeds: the inverse of the swapped ratio, its interval within the resampling noise
+    swapped = ratio_of_means_ci(ref, np.stack([a, a * 1.1]))
+    both = ratio_of_means_ci(np.stack([a, a * 1.1]), ref)
+    assert both[0] == pytest.approx(1 / swapped[0])
+    assert both[1] == pytest.approx(1 / swapped[2], rel=0.05) and both[2] == pytest.approx(1 / swapped[1], rel=0.05)
+    with pytest.raises(ValueError, match=r"\(30,\) and \(1, 2, 30\)"):
+        ratio_of_means_ci(a, ref[None, :2])
 
 
 def test_interrupted_planning_keeps_the_finished_runs(tmp_path, monkeypatch):

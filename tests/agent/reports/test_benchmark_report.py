@@ -198,7 +198,11 @@ def test_cli_writes_table_and_figure_next_to_the_report(sweep_out, tmp_path, cap
     assert "![learning curves](sweep-report-learning-curves.png)" in text
     assert "10 of 12 jobs done (1 failed, 1 pending: left out)" in text and "sha256 abababababab" in text
     assert "jobs ran at commit abc1234, tradyn 0.2.0, 2-core CPU (x86_64), 2 thread(s) per job" in text
-    rows = {line.split(" | ")[0][2:]: line.split(" | ") for line in text.splitlines() if line.startswith("| ")}
+    rows, gap = {}, {}  # the first table's rows, then the oracle gap's
+    for line in text.splitlines():
+        if line.startswith("| "):
+            cells = line.split(" | ")
+            (gap if cells[0][2:] in rows and cells[0][2:] not in gap else rows).setdefault(cells[0][2:], cells)
     sac = rows["sac"]
     assert sac[1:6] == ["3", "10,000", "15.0 min", "6.00", "0.30 ms"]  # wall 600/900/1200 s, 3 x 1 h x 2 threads
     assert sac[6].startswith(f"{summarize(results_sac(sweep_out), None, 300)['return_iqm'][0]:.2f} [")
@@ -216,6 +220,12 @@ def test_cli_writes_table_and_figure_next_to_the_report(sweep_out, tmp_path, cap
         in text
     )
     assert rows["oracle"][2] == "-"
+    # The oracle gap: +T+C spends 0.5 against the oracle's 0.4 on tasks 0-6 (30 on task 7) and ends task 7 at 5 cm
+    # (a failure at 1 cm only); the paper-cost row has no oracle of its cost, 0.45 / 0.5 of +T+C.
+    assert "Oracle gap of the planning rows." in text
+    assert set(gap) == {"agent", REFERENCE, f"{REFERENCE} (paper cost)"}  # its header, then its rows
+    assert gap[REFERENCE][1:6] == ["1", "0 / 0 / 1 of 8", "4.188", "1.250 (1.250-1.250) [7]", "-"]
+    assert gap[f"{REFERENCE} (paper cost)"][2:6] == ["0 / 0 / 0 of 8", "0.450", "-", "0.900 (0.900-0.900) [7]"]
     random = rows["random"]
     assert random[1] == "1" and random[5].endswith(" ms") and 0 <= float(random[9].split()[0]) <= 100
     assert float(random[7]) < 0  # random actions drive away from the goal on average

@@ -9,6 +9,7 @@ import signal
 import subprocess
 import sys
 import time
+import warnings
 from pathlib import Path
 
 import pytest
@@ -64,6 +65,7 @@ def test_smoke_results(smoke_local):
     shard = results["plan-shard"]["result"]
     assert shard["task_indices"] == [1, 2] and len(shard["final_distance"]) == len(shard["energy"]) == 2
     assert results["plan-shard"]["config"]["model"] == "tradyn-no-lookup"  # default of a -T variant
+    assert shard["bf16"] is False  # float32 unless the job asks for bf16
     assert results["plan-oracle"]["result"]["task_indices"] == [0, 1, 2]
     assert results["plan-+T+C"]["result"]["planner"]["population"] == 16
     recipe = results["recipe-tiny"]["result"]
@@ -328,6 +330,7 @@ BAD = [  # (sweep file, parts of the error message)
         f'[[job]]\n{_PLAN}variant = "+T+C"\nmodel = ["tradyn", "tradyn-no-lookup"]\nensemble_std_weight = -1\n',
         ["job 'p'", "field 'ensemble_std_weight' must be finite and >= 0, got -1"],
     ),
+    (f'[[job]]\n{_PLAN}variant = "+T+C"\nbf16 = 1\n', ["job 'p'", "'bf16' must be bool"]),
     ("[job]\n", ["'job' must be an array of tables"]),
     ("[sweeps]\n", ["unknown top-level key(s) ['sweeps']"]),
     ("", ["the sweep has no jobs"]),
@@ -372,13 +375,16 @@ def test_an_ensemble_job_plans_with_its_members_and_records_them(smoke_local, tm
     sweep = _write(
         tmp_path,
         f'[[job]]\n{_PLAN}variant = "+T+C"\nmodel = ["tradyn", "tiny.safetensors"]\nensemble_std_weight = 0.5\n'
-        f"n_tasks = 1\n{TINY_PLANNER}\n",
+        f"n_tasks = 1\nbf16 = true\n{TINY_PLANNER}\n",
     )
-    statuses = run_sweep(sweep, tmp_path / "out", progress=False)
+    with warnings.catch_warnings():  # bf16 on a CPU without bf16 units warns that it is slow
+        warnings.simplefilter("ignore", UserWarning)
+        statuses = run_sweep(sweep, tmp_path / "out", progress=False)
     assert [s.status for s in statuses] == ["done"], [s.error for s in statuses]
     result = _results(tmp_path / "out")["p"]["result"]
     assert result["model"] == ["tradyn", str((tmp_path / "tiny.safetensors").resolve())]
     assert result["ensemble_std_weight"] == 0.5 and len(result["final_distance"]) == 1
+    assert result["bf16"] is True
     assert result["model_recipe"] is None  # the members' recipes differ
     assert result["model_seed"] == [0, 1]  # the shipped model's seed and the tiny recipe run's
     (name,) = load_results(tmp_path / "out", random=False).agents
