@@ -436,6 +436,22 @@ def test_final_and_tune_sweep_files_are_valid():
     assert all(j.config["reward_mode"] == "terminal" for j in load_sweep(SMOKE.with_name("tune.toml")).jobs)
 
 
+def test_ensembles_sweep_file_plans_the_tuning_split_with_three_recipe_seeds():
+    jobs = load_sweep(SMOKE.with_name("ensembles.toml")).jobs
+    assert {j.config["split"] for j in jobs} == {"tuning"} and {j.config["cost"] for j in jobs} == {"paper"}
+    models = [j for j in jobs if j.config["variant"] != "oracle"]
+    assert all(j.config["variant"] == "+T+C" and j.config["bf16"] for j in models)
+    ensembles = [j for j in models if isinstance(j.config["model"], list)]
+    assert sorted({j.config["ensemble_std_weight"] for j in ensembles}) == [0.0, 1.0]
+    (members,) = {tuple(j.config["model"]) for j in ensembles}
+    assert {j.config["model"] for j in models if isinstance(j.config["model"], str)} == {"tradyn"}
+    from tradyn_agent.model.pretrained import read_model_header
+
+    recipes = {read_model_header(m)["recipe_sha256"] for m in members}
+    seeds = sorted(read_model_header(m)["seed"] for m in members)
+    assert recipes == {read_model_header("tradyn")["recipe_sha256"]} and seeds == ["0", "1", "2"]
+
+
 def test_baselines_sweep_pins_the_presets_it_shipped_with():
     # Its results were made with the rl-zoo3 presets: a rerun must not pick up the tuned ones.
     from tradyn_agent.baselines import HYPERPARAMS
