@@ -450,6 +450,14 @@ def test_ensembles_sweep_file_plans_the_tuning_split_with_three_recipe_seeds():
     recipes = {read_model_header(m)["recipe_sha256"] for m in members}
     seeds = sorted(read_model_header(m)["seed"] for m in members)
     assert recipes == {read_model_header("tradyn")["recipe_sha256"]} and seeds == ["0", "1", "2"]
+    # the test split plans the tuning split's choice (the mean) with the same models once
+    test = load_sweep(SMOKE.with_name("ensembles-test.toml")).jobs
+    assert {j.config["split"] for j in test} == {"test"}
+    assert {(j.config["variant"], str(j.config["model"]), j.config["ensemble_std_weight"]) for j in test} == {
+        ("oracle", "None", 0.0),
+        ("+T+C", "tradyn", 0.0),
+        ("+T+C", str(list(members)), 0.0),
+    }
 
 
 def test_baselines_sweep_pins_the_presets_it_shipped_with():
