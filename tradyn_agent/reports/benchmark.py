@@ -67,9 +67,16 @@ def recipe_env_steps(model: str) -> int | None:
     return None if recipe is None else recipe.env_steps
 
 
-_PLANNING_KEYS = {"planner": None, "split": None, "seed": None, "bf16": False}
-"""What the shards of one planning row share, with the value of results that record none (bf16:
-made before planning jobs had the field, in float32)."""
+_PLANNING_KEYS = ("planner", "split", "seed", "bf16")
+"""What the shards of one planning row share."""
+_ADDED_PLANNING_KEYS = {"bf16": False}
+"""Keys of :data:`_PLANNING_KEYS` that planning results gained later, with what a result that
+records none did (bf16: made before planning jobs had the field, in float32); the others are required."""
+
+
+def _shared_value(result: dict[str, Any], key: str) -> Any:
+    """``result[key]`` of a planning shard, or its default for a key added later."""
+    return result.get(key, _ADDED_PLANNING_KEYS[key]) if key in _ADDED_PLANNING_KEYS else result[key]
 
 
 @dataclass(frozen=True)
@@ -295,8 +302,8 @@ def _planning(variant: str, records: list[dict[str, Any]]) -> tuple[AgentRuns | 
     row); None when some model's shards do not cover the task set, with the reason."""
     first = records[0]
     for r in records[1:]:
-        for key, default in _PLANNING_KEYS.items():
-            mine, theirs = first["result"].get(key, default), r["result"].get(key, default)
+        for key in _PLANNING_KEYS:
+            mine, theirs = _shared_value(first["result"], key), _shared_value(r["result"], key)
             if theirs != mine:
                 raise ValueError(
                     f"planning shards {first['job']!r} and {r['job']!r} of variant {variant!r} differ in "

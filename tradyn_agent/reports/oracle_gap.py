@@ -14,7 +14,7 @@ import math
 from dataclasses import dataclass
 
 from tradyn_agent.evaluation.protocols import THRESHOLDS_M, failure_counts, ratio_of_means_ci
-from tradyn_agent.reports.benchmark import SUCCESS_RADIUS_M, AgentRuns, SweepResults, reference_name
+from tradyn_agent.reports.benchmark import SUCCESS_RADIUS_M, AgentRuns, SweepResults, planning_name, reference_name
 
 
 @dataclass(frozen=True)
@@ -64,13 +64,13 @@ def oracle_gap(results: SweepResults, reps: int = 10_000) -> list[GapRow]:
     row): its energy against the oracle row planned with the same cost, and against the table's
     reference row (:func:`~tradyn_agent.reports.benchmark.reference_name`; none for itself)."""
     planning = {n: a for n, a in results.agents.items() if a.final_distance is not None}
-    oracles = {a.cost: a for n, a in planning.items() if n.startswith("oracle")}
+    oracles = {a.cost: a for n, a in planning.items() if n == planning_name("oracle", a.cost)}
     if not oracles:
         return []
     reference = planning.get(reference_name(results.agents))
     rows = []
     for name, agent in planning.items():
-        if name.startswith("oracle"):
+        if name == planning_name("oracle", agent.cost):
             continue
         oracle = oracles.get(agent.cost)
         rows.append(
